@@ -1,0 +1,63 @@
+"""``pincal fk``: platform poses for actuator readings (forward kinematics)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pincal.cli.common import (
+    add_geometry,
+    add_output,
+    add_units,
+    geometry_arg,
+    parse_units,
+    pose_columns,
+    read_readings,
+)
+from pincal.io.tables import write_table
+from pincal.mechanisms.hexapod.checks import check_poses_in_workspace, check_readings_in_stroke
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fk",
+        help="forward kinematics: actuator readings -> poses",
+        description=(
+            "Read READINGS (columns s1..s6 with a unit suffix, e.g. s1_mm) and write the "
+            "platform poses x,y,z,roll,pitch,yaw. Other columns pass through. The default "
+            "solver is the batched analytic Newton iteration; --solver pinocchio solves the "
+            "closed-chain constraints of the generated URDF instead (slower, same answer)."
+        ),
+    )
+    add_geometry(p)
+    p.add_argument("readings", metavar="READINGS.csv", help="actuator readings")
+    add_output(p, "poses CSV")
+    add_units(p)
+    p.add_argument(
+        "--solver",
+        choices=("analytic", "pinocchio"),
+        default="analytic",
+        help="forward kinematics solver (default: analytic)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    length_unit, angle_unit = parse_units(args.units)
+    geometry = geometry_arg(args.geometry)
+    table = read_readings(args.readings)
+    readings = table.values["readings"]
+    check_readings_in_stroke(geometry, readings, source=args.readings)
+    if args.solver == "pinocchio":
+        from pincal.mechanisms.hexapod.closed_chain import HexapodClosedChain
+
+        poses, _ = HexapodClosedChain(geometry).forward_kinematics(readings)
+    else:
+        poses = forward_kinematics(geometry, readings).poses
+    check_poses_in_workspace(geometry, poses, source=args.readings)
+    lu = length_unit or table.units["readings"]
+    au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")
+    cols = table.passthrough_columns() + pose_columns(poses, lu, au)
+    write_table(args.output, cols, force=args.force)
+    print(f"wrote {table.n_rows} poses to {args.output}")
+    return 0

@@ -1,0 +1,67 @@
+"""``pincal ik``: actuator readings for platform poses (inverse kinematics)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pincal.cli.common import (
+    add_geometry,
+    add_output,
+    add_units,
+    geometry_arg,
+    parse_units,
+    read_poses,
+    reading_columns,
+)
+from pincal.io.tables import write_table
+from pincal.mechanisms.hexapod.checks import check_poses_in_workspace, check_readings_in_stroke
+from pincal.mechanisms.hexapod.kinematics import (
+    SINGULAR_CONDITION,
+    inverse_kinematics,
+    jacobian_condition,
+    leg_jacobian,
+)
+from pincal.exceptions import SingularityError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ik",
+        help="inverse kinematics: poses -> actuator readings",
+        description=(
+            "Read POSES (columns x,y,z and roll,pitch,yaw with unit suffixes, e.g. x_mm, "
+            "roll_deg) and write the actuator readings s1..s6 that reach them. Other columns "
+            "pass through. Readings outside the stroke are an error; poses outside the "
+            "workspace a warning."
+        ),
+    )
+    add_geometry(p)
+    p.add_argument("poses", metavar="POSES.csv", help="platform poses")
+    add_output(p, "readings CSV")
+    add_units(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    length_unit, _ = parse_units(args.units)
+    geometry = geometry_arg(args.geometry)
+    table = read_poses(args.poses)
+    poses = __import__("numpy").concatenate(
+        [table.values["position"], table.values["orientation"]], axis=1
+    )
+    check_poses_in_workspace(geometry, poses, source=args.poses)
+    cond = jacobian_condition(geometry, leg_jacobian(geometry, poses))
+    bad = (cond > SINGULAR_CONDITION).nonzero()[0]
+    if bad.size:
+        raise SingularityError(
+            f"{args.poses}: poses in rows {(bad + 1).tolist()[:10]} are singular (condition "
+            f"numbers {[f'{c:.3g}' for c in cond[bad][:10]]} above {SINGULAR_CONDITION:.0e})",
+            rows=(bad + 1).tolist(),
+        )
+    readings = inverse_kinematics(geometry, poses)
+    check_readings_in_stroke(geometry, readings, source=args.poses)
+    unit = length_unit or table.units["position"]
+    cols = table.passthrough_columns() + reading_columns(readings, unit)
+    write_table(args.output, cols, force=args.force)
+    print(f"wrote {table.n_rows} readings to {args.output}")
+    return 0

@@ -1,0 +1,20 @@
+"""The 6-UPS Gough-Stewart platform: geometry, analytic kinematics, URDF, error models."""
+
+from pincal.mechanisms.hexapod.geometry import HexapodGeometry, POSE_NAMES
+from pincal.mechanisms.hexapod.kinematics import (
+    FKResult,
+    forward_kinematics,
+    inverse_kinematics,
+    leg_jacobian,
+    leg_lengths,
+)
+
+__all__ = [
+    "HexapodGeometry",
+    "POSE_NAMES",
+    "FKResult",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "leg_jacobian",
+    "leg_lengths",
+]

@@ -1,0 +1,148 @@
+"""Sanity checks of a hexapod geometry and of poses / readings against it.
+
+These turn physically impossible or dangerous inputs into clear errors (or
+warnings) before any computation silently produces a wrong number.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pincal.exceptions import InputError, PincalWarning
+from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry
+from pincal.mechanisms.hexapod.kinematics import (
+    SINGULAR_CONDITION,
+    jacobian_condition,
+    leg_jacobian,
+)
+
+__all__ = [
+    "validate_geometry",
+    "check_readings_in_stroke",
+    "check_poses_in_workspace",
+    "MIN_JOINT_SEPARATION",
+]
+
+#: Two joints closer than this are treated as coincident [m].
+MIN_JOINT_SEPARATION = 1e-4
+
+
+def _rows(idx: NDArray[np.int64]) -> list[int]:
+    return (np.asarray(idx) + 1).tolist()
+
+
+def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -> None:
+    """Raise :class:`InputError` for a geometry no real hexapod can have.
+
+    Checks: distinct joints on the base and on the platform; joints not all
+    collinear; positive leg lengths at home; the home pose non-singular; the
+    home readings inside the stroke; the home pose inside the workspace box.
+    """
+    src = source or geometry.name
+    for what, pts in (("platform_joints", geometry.a_platform), ("base_joints", geometry.b_base)):
+        d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+        i, j = np.where(np.triu(d < MIN_JOINT_SEPARATION, k=1))
+        if i.size:
+            raise InputError(
+                f"{what}: rows {i[0] + 1} and {j[0] + 1} coincide (distance "
+                f"{d[i[0], j[0]]:.3g} m); every joint needs its own position",
+                source=src,
+            )
+        centred = pts - pts.mean(axis=0)
+        sv = np.linalg.svd(centred, compute_uv=False)
+        if sv[1] < 1e-6 * max(sv[0], 1e-12):
+            raise InputError(
+                f"{what}: all six joints are collinear; a hexapod needs them spread in a plane",
+                source=src,
+            )
+    v = geometry.home_leg_vectors()
+    lengths = np.linalg.norm(v, axis=1)
+    if np.any(lengths < MIN_JOINT_SEPARATION):
+        legs = _rows(np.where(lengths < MIN_JOINT_SEPARATION)[0])
+        raise InputError(f"legs {legs} have zero length at the home pose", source=src)
+    cond = float(jacobian_condition(geometry, leg_jacobian(geometry, geometry.home_pose))[0])
+    if not np.isfinite(cond) or cond > SINGULAR_CONDITION:
+        raise InputError(
+            f"the home pose is singular (leg Jacobian condition number {cond:.3g}); "
+            "the platform cannot be controlled there",
+            source=src,
+        )
+    s_home = geometry.readings_from_lengths(lengths)
+    if geometry.stroke is not None:
+        lo, hi = geometry.stroke
+        bad = np.where((s_home < lo - 1e-12) | (s_home > hi + 1e-12))[0]
+        if bad.size:
+            k = bad[0]
+            raise InputError(
+                f"leg {k + 1} cannot reach the home pose: it needs a reading of "
+                f"{s_home[k] * 1e3:.3f} mm, outside the stroke [{lo * 1e3:.3f}, {hi * 1e3:.3f}] mm "
+                "(check leg_offsets, stroke and home_pose)",
+                source=src,
+            )
+        # Even the full stroke cannot span the distance between a_i and b_i: the platform
+        # is larger than the legs allow.
+        reach_max = geometry.leg_offsets + hi
+        reach_min = geometry.leg_offsets + lo
+        if np.any(reach_max <= 0):
+            raise InputError("stroke and leg_offsets give a non-positive maximum leg length",
+                             source=src)
+        if np.any(reach_min <= 0):
+            legs = _rows(np.where(reach_min <= 0)[0])
+            raise InputError(
+                f"legs {legs}: leg_offsets + stroke minimum is not a positive length", source=src
+            )
+
+
+def check_readings_in_stroke(
+    geometry: HexapodGeometry, readings: ArrayLike, *, source: str | None = None, tol: float = 1e-9
+) -> None:
+    """Raise :class:`InputError` naming the rows whose readings leave the stroke."""
+    if geometry.stroke is None:
+        return
+    s = np.atleast_2d(np.asarray(readings, dtype=float))
+    lo, hi = geometry.stroke
+    bad_rows, bad_legs = np.where((s < lo - tol) | (s > hi + tol))
+    if bad_rows.size:
+        r, leg = bad_rows[0], bad_legs[0]
+        rows = sorted(set(_rows(bad_rows)))
+        raise InputError(
+            f"readings outside the stroke [{lo * 1e3:.3f}, {hi * 1e3:.3f}] mm in rows "
+            f"{rows[:10]}{'...' if len(rows) > 10 else ''} (first: row {r + 1}, leg {leg + 1}: "
+            f"{s[r, leg] * 1e3:.3f} mm)",
+            source=source,
+            row=int(r + 1),
+            column=f"s{leg + 1}",
+        )
+
+
+def check_poses_in_workspace(
+    geometry: HexapodGeometry,
+    poses: ArrayLike,
+    *,
+    source: str | None = None,
+    strict: bool = False,
+    tol: float = 1e-9,
+) -> NDArray[np.bool_]:
+    """Flag poses outside the workspace box; warn (or raise if ``strict``). Returns the mask."""
+    q = np.atleast_2d(np.asarray(poses, dtype=float))
+    if geometry.workspace is None:
+        return np.zeros(q.shape[0], dtype=bool)
+    lim = geometry.workspace_absolute()
+    out = (q < lim[:, 0] - tol) | (q > lim[:, 1] + tol)
+    mask = np.any(out, axis=1)
+    if np.any(mask):
+        r = int(np.where(mask)[0][0])
+        c = int(np.where(out[r])[0][0])
+        rows = _rows(np.where(mask)[0])
+        msg = (
+            f"{int(mask.sum())} pose(s) outside the workspace, rows {rows[:10]}"
+            f"{'...' if len(rows) > 10 else ''} (first: row {r + 1}, {POSE_NAMES[c]} = "
+            f"{q[r, c]:.6g} outside [{lim[c, 0]:.6g}, {lim[c, 1]:.6g}] in SI units)"
+        )
+        if strict:
+            raise InputError(msg, source=source, row=r + 1, column=POSE_NAMES[c])
+        warnings.warn(f"{source}: {msg}" if source else msg, PincalWarning, stacklevel=2)
+    return mask

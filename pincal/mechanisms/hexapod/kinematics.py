@@ -1,0 +1,267 @@
+"""Batched analytic kinematics of the hexapod (paper eqs. 3-6).
+
+Inverse kinematics is closed form: ``l_i = |R a_i + t - b_i|`` (eq. 4) and
+``s_i = l_i - l0_i`` (eq. 5). Forward kinematics is a vectorised Newton
+iteration on the six leg equations (the paper's Section 2.2 Newton-Raphson),
+but with the orientation updated on SO(3) (``R <- exp([dw]x) R``) rather than
+in RPY angles, so that the Jacobian is the classical leg Jacobian
+``[u_i^T, ((R a_i) x u_i)^T]`` and no Euler-angle singularity enters the
+iteration. Poses whose Newton step stalls are retried with a damped
+(Levenberg-Marquardt) iteration before being reported as not converged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pincal.exceptions import ConvergenceError, InputError, SingularityError
+from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, so3_exp
+
+__all__ = [
+    "FKResult",
+    "leg_vectors",
+    "leg_lengths",
+    "inverse_kinematics",
+    "leg_jacobian",
+    "jacobian_condition",
+    "forward_kinematics",
+    "DEFAULT_FK_TOL",
+    "SINGULAR_CONDITION",
+]
+
+Array = NDArray[np.float64]
+
+#: Forward kinematics stops when every leg length matches to this [m].
+DEFAULT_FK_TOL = 1e-12
+#: A pose whose scaled leg Jacobian has a condition number above this is
+#: treated as singular (no trustworthy forward kinematics).
+SINGULAR_CONDITION = 1e6
+
+
+def _as_poses(poses: ArrayLike) -> Array:
+    q = np.asarray(poses, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != 6:
+        raise InputError(f"poses: expected shape (N, 6), got {np.shape(poses)}")
+    return q
+
+
+def leg_vectors(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
+    """(N, 6, 3) leg vectors ``R a_i + t - b_i`` in the base frame [m] (eq. 3)."""
+    q = _as_poses(poses)
+    R = rpy_to_matrix(q[:, 3:])
+    return np.einsum("nij,kj->nki", R, geometry.a_platform) + q[:, None, :3] - geometry.b_base
+
+
+def leg_lengths(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
+    """(N, 6) leg lengths ``l_i`` [m] at poses (N, 6) [m, rad] (eq. 4)."""
+    return np.linalg.norm(leg_vectors(geometry, poses), axis=-1)
+
+
+def inverse_kinematics(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
+    """(N, 6) actuator readings ``s_i`` [m] that put the platform at ``poses`` (eqs. 4-5)."""
+    return geometry.readings_from_lengths(leg_lengths(geometry, poses))
+
+
+def _jacobian_from(R: Array, t: Array, geometry: HexapodGeometry) -> tuple[Array, Array]:
+    aR = np.einsum("nij,kj->nki", R, geometry.a_platform)
+    v = aR + t[:, None, :] - geometry.b_base
+    lengths = np.linalg.norm(v, axis=-1)
+    u = v / lengths[..., None]
+    J = np.concatenate([u, np.cross(aR, u)], axis=-1)
+    return J, lengths
+
+
+def leg_jacobian(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
+    """(N, 6, 6) ``dl/d[t, w]``: rows ``[u_i^T, ((R a_i) x u_i)^T]``.
+
+    ``w`` is a small rotation in the base frame (``R <- exp([w]x) R``), the
+    paper's angular error vector ``δω`` of eq. 9. Units: [m/m, m/rad].
+    """
+    q = _as_poses(poses)
+    J, _ = _jacobian_from(rpy_to_matrix(q[:, 3:]), q[:, :3], geometry)
+    return J
+
+
+def jacobian_condition(geometry: HexapodGeometry, J: Array) -> Array:
+    """Condition numbers of leg Jacobians with rotations scaled by the platform size.
+
+    The angular columns are divided by :meth:`HexapodGeometry.characteristic_length`
+    so that both halves are dimensionless and comparable.
+    """
+    scale = np.ones(6)
+    scale[3:] = 1.0 / geometry.characteristic_length()
+    s = np.linalg.svd(J * scale, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return np.where(s[..., -1] > 0, s[..., 0] / s[..., -1], np.inf)
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """Forward kinematics of a batch of readings.
+
+    Attributes
+    ----------
+    poses:
+        (N, 6) platform poses [m, rad].
+    converged:
+        (N,) whether every leg length matches within ``tol``.
+    iterations:
+        (N,) Newton iterations used (damped iterations are added).
+    residual:
+        (N,) largest leg-length mismatch at the returned pose [m].
+    condition:
+        (N,) condition number of the scaled leg Jacobian at the pose.
+    """
+
+    poses: Array
+    converged: NDArray[np.bool_]
+    iterations: NDArray[np.int64]
+    residual: Array
+    condition: Array
+
+    @property
+    def all_converged(self) -> bool:
+        return bool(np.all(self.converged))
+
+
+def _newton(
+    geometry: HexapodGeometry,
+    target: Array,
+    R: Array,
+    t: Array,
+    tol: float,
+    max_iter: int,
+    iters: NDArray[np.int64],
+    damping: float = 0.0,
+) -> tuple[Array, Array, Array]:
+    """Newton (or damped) iteration on the rows of ``target``; updates in place."""
+    n = target.shape[0]
+    active = np.arange(n)
+    resid = np.full(n, np.inf)
+    for _ in range(max_iter):
+        J, lengths = _jacobian_from(R[active], t[active], geometry)
+        f = lengths - target[active]
+        err = np.max(np.abs(f), axis=1)
+        resid[active] = err
+        done = err <= tol
+        if np.all(done):
+            break
+        keep = ~done
+        active, J, f = active[keep], J[keep], f[keep]
+        if damping > 0.0:
+            JT = np.swapaxes(J, 1, 2)
+            A = JT @ J + damping * np.eye(6)
+            step = -np.linalg.solve(A, (JT @ f[..., None]))[..., 0]
+        else:
+            try:
+                step = -np.linalg.solve(J, f[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                step = -(np.linalg.pinv(J) @ f[..., None])[..., 0]
+        # Limit steps so a far-off guess cannot jump through the base.
+        norm = np.linalg.norm(step, axis=1)
+        cap = 0.5
+        big = norm > cap
+        if np.any(big):
+            step[big] *= (cap / norm[big])[:, None]
+        t[active] += step[:, :3]
+        R[active] = so3_exp(step[:, 3:]) @ R[active]
+        iters[active] += 1
+    else:
+        J, lengths = _jacobian_from(R[active], t[active], geometry)
+        resid[active] = np.max(np.abs(lengths - target[active]), axis=1)
+    return R, t, resid
+
+
+def forward_kinematics(
+    geometry: HexapodGeometry,
+    readings: ArrayLike,
+    *,
+    initial_poses: ArrayLike | None = None,
+    tol: float = DEFAULT_FK_TOL,
+    max_iter: int = 30,
+    raise_on_failure: bool = True,
+    singular_condition: float = SINGULAR_CONDITION,
+) -> FKResult:
+    """Platform poses (N, 6) [m, rad] for actuator readings (N, 6) [m].
+
+    Parameters
+    ----------
+    readings:
+        Actuator readings ``s_i`` [m], one row per pose.
+    initial_poses:
+        Starting guesses (N, 6) or (6,); default: the home pose. The solution
+        found is the assembly mode reached from that guess.
+    tol:
+        Leg-length tolerance [m].
+    raise_on_failure:
+        Raise :class:`ConvergenceError` naming the rows that did not converge,
+        or :class:`SingularityError` for rows at a singular pose; otherwise
+        return them flagged in the result.
+    """
+    s = np.asarray(readings, dtype=float)
+    if s.ndim == 1:
+        s = s[None, :]
+    if s.ndim != 2 or s.shape[1] != 6:
+        raise InputError(f"readings: expected shape (N, 6), got {np.shape(readings)}")
+    if not np.all(np.isfinite(s)):
+        bad = np.where(~np.all(np.isfinite(s), axis=1))[0] + 1
+        raise InputError(f"readings: non-finite values in rows {bad.tolist()[:10]}")
+    n = s.shape[0]
+    target = geometry.lengths_from_readings(s)
+    if np.any(target <= 0):
+        bad = np.where(np.any(target <= 0, axis=1))[0] + 1
+        raise InputError(f"readings give a non-positive leg length in rows {bad.tolist()[:10]}")
+    q0 = geometry.home_pose if initial_poses is None else np.asarray(initial_poses, dtype=float)
+    q0 = np.broadcast_to(q0, (n, 6))
+    R = np.ascontiguousarray(rpy_to_matrix(q0[:, 3:]))
+    t = np.array(q0[:, :3], dtype=float)
+    iters = np.zeros(n, dtype=np.int64)
+    R, t, resid = _newton(geometry, target, R, t, tol, max_iter, iters)
+
+    failed = np.where(resid > tol)[0]
+    if failed.size:
+        # Damped fallback from the home pose, then a plain Newton polish.
+        Rf = np.ascontiguousarray(rpy_to_matrix(np.broadcast_to(geometry.home_pose[3:], (failed.size, 3))))
+        tf = np.tile(geometry.home_pose[:3], (failed.size, 1))
+        it_f = np.zeros(failed.size, dtype=np.int64)
+        Rf, tf, _ = _newton(geometry, target[failed], Rf, tf, tol, 200, it_f, damping=1e-6)
+        Rf, tf, rf = _newton(geometry, target[failed], Rf, tf, tol, max_iter, it_f)
+        better = rf < resid[failed]
+        idx = failed[better]
+        R[idx], t[idx], resid[idx] = Rf[better], tf[better], rf[better]
+        iters[failed] += it_f
+
+    J, _ = _jacobian_from(R, t, geometry)
+    cond = jacobian_condition(geometry, J)
+    poses = np.concatenate([t, matrix_to_rpy(R)], axis=1)
+    converged = resid <= tol
+    result = FKResult(poses, converged, iters, resid, cond)
+    if raise_on_failure:
+        singular = np.where(cond > singular_condition)[0]
+        if singular.size:
+            rows = (singular + 1).tolist()
+            raise SingularityError(
+                f"forward kinematics: {singular.size} pose(s) at or near a singularity "
+                f"(rows {rows[:10]}{'...' if len(rows) > 10 else ''}; condition numbers "
+                f"{[f'{c:.3g}' for c in cond[singular][:10]]} above {singular_condition:.0e})",
+                rows=rows,
+                condition=cond[singular].tolist(),
+            )
+        bad = np.where(~converged)[0]
+        if bad.size:
+            rows = (bad + 1).tolist()
+            raise ConvergenceError(
+                f"forward kinematics did not converge for {bad.size} reading row(s) "
+                f"{rows[:10]}{'...' if len(rows) > 10 else ''}: leg-length residuals "
+                f"{[f'{r:.3g} m' for r in resid[bad][:10]]} above tol {tol:g} m "
+                f"(condition numbers {[f'{c:.3g}' for c in cond[bad][:10]]}); "
+                "check that the readings are reachable and within the stroke",
+                rows=rows,
+            )
+    return result

@@ -1,0 +1,442 @@
+"""A closed-chain mechanism: a URDF tree plus loop closures, on Pinocchio.
+
+URDF describes trees only, so the loops are kept in a *sidecar* YAML next to
+the URDF (``<robot>.closures.yaml``, schema ``pincal.closures/1``), in the
+spirit of the Extended-URDF convention::
+
+    schema: pincal.closures/1
+    robot: seed-hexapod
+    urdf: seed-hexapod.urdf
+    output_joint: platform_joint          # floating joint: the output pose
+    actuated_joints: [leg1_prismatic, ...]
+    closures:
+      - {name: leg1_spherical, type: spherical, frame1: leg1_tip, frame2: platform_anchor1}
+    home: {output_xyz: [0, 0, 3.0912], output_rpy: [0, 0, 0]}   # SI: m, rad
+
+A ``spherical`` closure makes the origins of two frames coincide (a 3-D point
+constraint, :class:`pinocchio.PointAnchorConstraintModel`). Each closure frame
+is converted to its parent joint and placement, so geometric errors can be
+injected either in the joint placements (``model.jointPlacements``) or in the
+closure anchors (the constraint models' ``joint1_placement`` /
+``joint2_placement``).
+
+Notation follows Pinocchio: ``oMi`` is the placement of frame ``i`` in the
+world (base) frame ``o``; ``q`` a configuration, ``v`` a tangent vector.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from pincal.exceptions import ConvergenceError, InputError
+from pincal.io.atomic import atomic_write
+from pincal.io.yaml_safe import dump_yaml, load_yaml_file
+
+__all__ = [
+    "SIDECAR_SCHEMA",
+    "CLOSURE_TYPES",
+    "Closure",
+    "ClosureSpec",
+    "ClosedChainModel",
+    "ClosureSolution",
+    "read_closure_spec",
+    "write_closure_spec",
+    "sidecar_path_for",
+]
+
+SIDECAR_SCHEMA = "pincal.closures/1"
+#: Closure types and what they constrain.
+CLOSURE_TYPES = {"spherical": "origins of frame1 and frame2 coincide (3 equations)"}
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Closure:
+    """One loop closure between two frames of the URDF tree."""
+
+    name: str
+    type: str
+    frame1: str
+    frame2: str
+
+
+@dataclass(frozen=True)
+class ClosureSpec:
+    """The content of a closure sidecar file."""
+
+    robot: str
+    urdf: str
+    output_joint: str
+    actuated_joints: tuple[str, ...]
+    closures: tuple[Closure, ...]
+    home_output_xyz: tuple[float, float, float] | None = None
+    home_output_rpy: tuple[float, float, float] | None = None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "schema": SIDECAR_SCHEMA,
+            "robot": self.robot,
+            "urdf": self.urdf,
+            "units": {"length": "m", "angle": "rad"},
+            "output_joint": self.output_joint,
+            "actuated_joints": list(self.actuated_joints),
+            "closures": [
+                {"name": c.name, "type": c.type, "frame1": c.frame1, "frame2": c.frame2}
+                for c in self.closures
+            ],
+        }
+        if self.home_output_xyz is not None:
+            out["home"] = {
+                "output_xyz": [float(v) for v in self.home_output_xyz],
+                "output_rpy": [float(v) for v in (self.home_output_rpy or (0.0, 0.0, 0.0))],
+            }
+        out.update(self.extra)
+        return out
+
+
+def sidecar_path_for(urdf_path: str | os.PathLike[str]) -> Path:
+    """``robot.urdf`` -> ``robot.closures.yaml`` in the same folder."""
+    p = Path(urdf_path)
+    return p.with_name(p.stem + ".closures.yaml")
+
+
+def _require(data: Mapping[str, Any], key: str, source: str) -> Any:
+    if key not in data:
+        raise InputError(f"missing key {key!r}", source=source)
+    return data[key]
+
+
+def closure_spec_from_dict(data: Any, *, source: str = "<sidecar>") -> ClosureSpec:
+    """Validate a parsed sidecar."""
+    if not isinstance(data, Mapping):
+        raise InputError("expected a YAML mapping", source=source)
+    if data.get("schema") != SIDECAR_SCHEMA:
+        raise InputError(f"schema: expected {SIDECAR_SCHEMA!r}, got {data.get('schema')!r}",
+                         source=source)
+    units = data.get("units", {"length": "m", "angle": "rad"})
+    if units != {"length": "m", "angle": "rad"}:
+        raise InputError(f"units: a sidecar is always in SI (m, rad), got {units!r}", source=source)
+    closures = []
+    raw = _require(data, "closures", source)
+    if not isinstance(raw, list) or not raw:
+        raise InputError("closures: expected a non-empty list", source=source)
+    for i, c in enumerate(raw):
+        if not isinstance(c, Mapping):
+            raise InputError(f"closures[{i}]: expected a mapping", source=source)
+        for k in ("name", "type", "frame1", "frame2"):
+            if not isinstance(c.get(k), str):
+                raise InputError(f"closures[{i}].{k}: expected a string", source=source)
+        if c["type"] not in CLOSURE_TYPES:
+            raise InputError(
+                f"closures[{i}].type: unknown closure type {c['type']!r}; valid: "
+                + ", ".join(f"{k} ({v})" for k, v in CLOSURE_TYPES.items()),
+                source=source,
+            )
+        closures.append(Closure(c["name"], c["type"], c["frame1"], c["frame2"]))
+    act = _require(data, "actuated_joints", source)
+    if not isinstance(act, list) or not all(isinstance(a, str) for a in act):
+        raise InputError("actuated_joints: expected a list of joint names", source=source)
+    home = data.get("home")
+    xyz = rpy = None
+    if home is not None:
+        try:
+            xyz = tuple(float(v) for v in home["output_xyz"])
+            rpy = tuple(float(v) for v in home.get("output_rpy", (0.0, 0.0, 0.0)))
+            assert len(xyz) == 3 and len(rpy) == 3
+        except (KeyError, TypeError, ValueError, AssertionError):
+            raise InputError("home: expected {output_xyz: [x, y, z], output_rpy: [r, p, y]}",
+                             source=source) from None
+    known = {"schema", "robot", "urdf", "units", "output_joint", "actuated_joints", "closures", "home"}
+    extra = {k: v for k, v in data.items() if k not in known}
+    return ClosureSpec(
+        robot=str(data.get("robot", "")),
+        urdf=str(data.get("urdf", "")),
+        output_joint=str(_require(data, "output_joint", source)),
+        actuated_joints=tuple(act),
+        closures=tuple(closures),
+        home_output_xyz=xyz,  # type: ignore[arg-type]
+        home_output_rpy=rpy,  # type: ignore[arg-type]
+        extra=extra,
+    )
+
+
+def read_closure_spec(path: str | os.PathLike[str]) -> ClosureSpec:
+    """Read a closure sidecar file."""
+    return closure_spec_from_dict(load_yaml_file(path), source=str(path))
+
+
+def write_closure_spec(path: str | os.PathLike[str], spec: ClosureSpec) -> Path:
+    """Write a closure sidecar file atomically."""
+    return atomic_write(path, dump_yaml(spec.to_dict()))
+
+
+@dataclass(frozen=True)
+class ClosureSolution:
+    """Result of solving the closure equations."""
+
+    q: Array
+    converged: bool
+    iterations: int
+    residual: float  # largest closure error [m]
+    damped: bool
+
+
+class ClosedChainModel:
+    """A Pinocchio model with loop closures, actuated joints and an output joint.
+
+    Parameters
+    ----------
+    model:
+        The tree model (from a URDF).
+    spec:
+        Closures, actuated joints and output joint (from the sidecar).
+    """
+
+    def __init__(self, model: pin.Model, spec: ClosureSpec, *, source: str = "<model>") -> None:
+        self.model = model
+        self.data = model.createData()
+        self.spec = spec
+        self.source = source
+        names = list(model.names)
+
+        def joint_id(name: str, what: str) -> int:
+            if name not in names:
+                raise InputError(
+                    f"{what}: no joint named {name!r} in the URDF; joints: {', '.join(names[1:])}",
+                    source=source,
+                )
+            return names.index(name)
+
+        self.actuated_joint_ids = [joint_id(n, "actuated_joints") for n in spec.actuated_joints]
+        for n, j in zip(spec.actuated_joints, self.actuated_joint_ids):
+            if model.joints[j].nq != 1 or model.joints[j].nv != 1:
+                raise InputError(f"actuated joint {n!r} must have one degree of freedom",
+                                 source=source)
+        self.idx_q_actuated = np.array([model.joints[j].idx_q for j in self.actuated_joint_ids])
+        self.idx_v_actuated = np.array([model.joints[j].idx_v for j in self.actuated_joint_ids])
+        self.output_joint_id = joint_id(spec.output_joint, "output_joint")
+        out = model.joints[self.output_joint_id]
+        if out.shortname() != "JointModelFreeFlyer":
+            raise InputError(
+                f"output_joint {spec.output_joint!r} must be a floating joint, got {out.shortname()}",
+                source=source,
+            )
+        self.idx_q_output = np.arange(out.idx_q, out.idx_q + out.nq)
+        self.idx_v_output = np.arange(out.idx_v, out.idx_v + out.nv)
+
+        self.constraint_models: list[pin.PointAnchorConstraintModel] = []
+        for c in spec.closures:
+            f1, f2 = self._frame(c.frame1, c.name), self._frame(c.frame2, c.name)
+            cm = pin.PointAnchorConstraintModel(
+                model, f1.parentJoint, pin.SE3(f1.placement), f2.parentJoint, pin.SE3(f2.placement)
+            )
+            cm.name = c.name
+            self.constraint_models.append(cm)
+        self.constraint_datas = [cm.createData() for cm in self.constraint_models]
+        self.n_constraints = 3 * len(self.constraint_models)
+
+        all_v = np.arange(model.nv)
+        self.passive_v_forward = np.setdiff1d(all_v, self.idx_v_actuated)
+        self.passive_v_inverse = np.setdiff1d(all_v, self.idx_v_output)
+        self._home_q: Array | None = None
+
+    # ---------------------------------------------------------------- loading
+    @classmethod
+    def from_urdf(
+        cls, urdf_path: str | os.PathLike[str], sidecar_path: str | os.PathLike[str] | None = None
+    ) -> ClosedChainModel:
+        """Load ``robot.urdf`` and its sidecar ``robot.closures.yaml``."""
+        urdf_path = Path(urdf_path)
+        if not urdf_path.is_file():
+            raise InputError("URDF file not found", source=str(urdf_path))
+        side = Path(sidecar_path) if sidecar_path else sidecar_path_for(urdf_path)
+        if not side.is_file():
+            raise InputError(
+                f"closure sidecar not found (expected {side.name} next to the URDF)",
+                source=str(urdf_path),
+            )
+        spec = read_closure_spec(side)
+        from pincal.io.xml_safe import read_xml_text
+
+        return cls.from_xml(read_xml_text(urdf_path), spec, source=str(urdf_path))
+
+    @classmethod
+    def from_xml(cls, urdf_xml: str, spec: ClosureSpec, *, source: str = "<urdf>") -> ClosedChainModel:
+        """Build from URDF text and a closure spec."""
+        from pincal.io.xml_safe import check_xml_safe
+
+        check_xml_safe(urdf_xml, source=source)
+        try:
+            model = pin.buildModelFromXML(urdf_xml)
+        except (RuntimeError, ValueError) as err:
+            raise InputError(f"Pinocchio cannot read this URDF: {err}", source=source) from None
+        return cls(model, spec, source=source)
+
+    def _frame(self, name: str, closure: str) -> pin.Frame:
+        if not self.model.existFrame(name):
+            raise InputError(
+                f"closure {closure!r}: no frame named {name!r} in the URDF", source=self.source
+            )
+        return self.model.frames[self.model.getFrameId(name)]
+
+    # ------------------------------------------------------------- equations
+    def closure_residual(self, q: Array) -> Array:
+        """Stacked closure errors (3 per closure) at ``q`` [m], each in its frame 1."""
+        pin.forwardKinematics(self.model, self.data, q)
+        out = np.empty(self.n_constraints)
+        for k, (cm, cd) in enumerate(zip(self.constraint_models, self.constraint_datas)):
+            cm.calc(self.model, self.data, cd)
+            out[3 * k : 3 * k + 3] = cd.constraint_position_error
+        return out
+
+    def closure_jacobian(self, q: Array) -> tuple[Array, Array]:
+        """``(residual, d residual / dv)`` at ``q``: shapes (3c,), (3c, nv)."""
+        pin.computeJointJacobians(self.model, self.data, q)  # also runs forward kinematics
+        res = np.empty(self.n_constraints)
+        J = np.empty((self.n_constraints, self.model.nv))
+        for k, (cm, cd) in enumerate(zip(self.constraint_models, self.constraint_datas)):
+            cm.calc(self.model, self.data, cd)
+            res[3 * k : 3 * k + 3] = cd.constraint_position_error
+            J[3 * k : 3 * k + 3] = cm.jacobian(self.model, self.data, cd)
+        return res, J
+
+    def solve_closure(
+        self,
+        q0: Array,
+        free_v: NDArray[np.int64],
+        *,
+        tol: float = 1e-12,
+        max_iter: int = 30,
+    ) -> ClosureSolution:
+        """Solve the closure equations over the tangent directions ``free_v``.
+
+        Newton steps (least squares when the system is not square); if Newton
+        stalls, a Levenberg-Marquardt iteration from the best point found.
+        """
+        q = np.array(q0, dtype=float)
+        best_q, best_r = q.copy(), np.inf
+        it = 0
+        for it in range(1, max_iter + 1):
+            r, J = self.closure_jacobian(q)
+            err = float(np.max(np.abs(r)))
+            if err < best_r:
+                best_q, best_r = q.copy(), err
+            if err <= tol:
+                return ClosureSolution(q, True, it - 1, err, False)
+            if err > 10 * best_r and it > 3:
+                break  # diverging
+            Jf = J[:, free_v]
+            step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
+            n = np.linalg.norm(step)
+            if n > 0.5:
+                step *= 0.5 / n
+            dv = np.zeros(self.model.nv)
+            dv[free_v] = step
+            q = pin.integrate(self.model, q, dv)
+        # Damped fallback.
+        q, lam = best_q.copy(), 1e-3
+        r, J = self.closure_jacobian(q)
+        cost = float(r @ r)
+        for k in range(1, 200):
+            Jf = J[:, free_v]
+            A = Jf.T @ Jf + lam * np.eye(len(free_v))
+            step = np.linalg.solve(A, -Jf.T @ r)
+            dv = np.zeros(self.model.nv)
+            dv[free_v] = step
+            q_try = pin.integrate(self.model, q, dv)
+            r_try, J_try = self.closure_jacobian(q_try)
+            c_try = float(r_try @ r_try)
+            if c_try < cost:
+                q, r, J, cost = q_try, r_try, J_try, c_try
+                lam = max(lam / 10, 1e-12)
+                if np.max(np.abs(r)) <= tol:
+                    return ClosureSolution(q, True, it + k, float(np.max(np.abs(r))), True)
+            else:
+                lam *= 10
+                if lam > 1e8:
+                    break
+        return ClosureSolution(q, False, it + k, float(np.max(np.abs(r))), True)
+
+    # ------------------------------------------------------------ kinematics
+    def output_placement(self, q: Array) -> pin.SE3:
+        """``oM_output``: the output joint's placement in the base frame."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.SE3(self.data.oMi[self.output_joint_id])
+
+    def set_output(self, q: Array, oM_output: pin.SE3) -> Array:
+        """A copy of ``q`` with the output (floating) joint set to ``oM_output``."""
+        q = np.array(q, dtype=float)
+        q[self.idx_q_output] = pin.SE3ToXYZQUAT(oM_output)
+        return q
+
+    def actuated(self, q: Array) -> Array:
+        """Actuated joint values of ``q``."""
+        return np.asarray(q)[self.idx_q_actuated].copy()
+
+    def home_configuration(self) -> Array:
+        """An assembled configuration at the sidecar's home output pose."""
+        if self._home_q is None:
+            if self.spec.home_output_xyz is None:
+                raise InputError("the closure sidecar has no 'home' output pose", source=self.source)
+            oM = pin.SE3(
+                pin.rpy.rpyToMatrix(np.array(self.spec.home_output_rpy)),
+                np.array(self.spec.home_output_xyz),
+            )
+            sol = self.inverse(oM, pin.neutral(self.model))
+            self._home_q = sol.q
+        return self._home_q.copy()
+
+    def forward(self, actuated: Array, q_guess: Array | None = None, **kw: Any) -> ClosureSolution:
+        """Assemble the mechanism for given actuated joint values (forward kinematics)."""
+        q = self.home_configuration() if q_guess is None else np.array(q_guess, dtype=float)
+        q[self.idx_q_actuated] = actuated
+        return self.solve_closure(q, self.passive_v_forward, **kw)
+
+    def inverse(self, oM_output: pin.SE3, q_guess: Array | None = None, **kw: Any) -> ClosureSolution:
+        """Assemble the mechanism for a given output placement (inverse kinematics)."""
+        q = self.home_configuration() if q_guess is None else np.array(q_guess, dtype=float)
+        q = self.set_output(q, oM_output)
+        return self.solve_closure(q, self.passive_v_inverse, **kw)
+
+    def forward_batch(
+        self, actuated: Array, *, warm_start: bool = False, raise_on_failure: bool = True, **kw: Any
+    ) -> list[ClosureSolution]:
+        """:meth:`forward` for each row of ``actuated`` (from home, or warm-started)."""
+        sols: list[ClosureSolution] = []
+        q = None
+        for row in np.atleast_2d(actuated):
+            s = self.forward(row, q if warm_start else None, **kw)
+            sols.append(s)
+            q = s.q if s.converged else None
+        if raise_on_failure:
+            bad = [i + 1 for i, s in enumerate(sols) if not s.converged]
+            if bad:
+                raise ConvergenceError(
+                    f"closed-chain forward kinematics did not converge for rows {bad[:10]} "
+                    f"(closure residuals {[f'{sols[i - 1].residual:.3g} m' for i in bad[:10]]})",
+                    rows=bad,
+                )
+        return sols
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "nq": self.model.nq,
+            "nv": self.model.nv,
+            "closures": len(self.constraint_models),
+            "actuated": list(self.spec.actuated_joints),
+            "output_joint": self.spec.output_joint,
+        }
+
+
+def frames_of(model: pin.Model, names: Sequence[str]) -> list[pin.Frame]:
+    return [model.frames[model.getFrameId(n)] for n in names]

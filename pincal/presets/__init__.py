@@ -1,0 +1,1 @@
+"""Geometry files shipped with pincal, loadable by name."""

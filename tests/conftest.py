@@ -1,0 +1,41 @@
+"""Shared fixtures: the seed geometry, seeded random poses, a CLI runner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pincal.io.geometry_file import load_geometry
+from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+
+
+@pytest.fixture(scope="session")
+def seed_geometry() -> HexapodGeometry:
+    return load_geometry("seed-hexapod")
+
+
+@pytest.fixture()
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261212)
+
+
+def random_poses(geometry: HexapodGeometry, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform random poses inside the geometry's workspace box [m, rad]."""
+    lim = geometry.workspace_absolute()
+    return rng.uniform(lim[:, 0], lim[:, 1], size=(n, 6))
+
+
+@pytest.fixture()
+def run_cli(capsys):
+    """Run ``pincal ARGS`` in-process; return (exit code, stdout, stderr)."""
+    from pincal.cli import main
+
+    def run(*args: str) -> tuple[int, str, str]:
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse usage errors
+            code = int(exc.code or 0)
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return run
