@@ -28,3 +28,46 @@ mechanism:
     yaw: [-0.17453292519943295, 0.17453292519943295]
   pose_convention: q = [x, y, z, roll, pitch, yaw], R = Rz(yaw) Ry(pitch) Rx(roll)
   reading_convention: s_i = |R a_i + t - b_i| - l0_i; prismatic joint value = s_i
+calibration_parameters:
+- joint: leg1_prismatic
+  components: [tz]
+- anchor: leg1_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg1_u1
+  components: [tx, ty, tz]
+- joint: leg2_prismatic
+  components: [tz]
+- anchor: leg2_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg2_u1
+  components: [tx, ty, tz]
+- joint: leg3_prismatic
+  components: [tz]
+- anchor: leg3_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg3_u1
+  components: [tx, ty, tz]
+- joint: leg4_prismatic
+  components: [tz]
+- anchor: leg4_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg4_u1
+  components: [tx, ty, tz]
+- joint: leg5_prismatic
+  components: [tz]
+- anchor: leg5_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg5_u1
+  components: [tx, ty, tz]
+- joint: leg6_prismatic
+  components: [tz]
+- anchor: leg6_spherical
+  side: 2
+  components: [x, y, z]
+- joint: leg6_u1
+  components: [tx, ty, tz]

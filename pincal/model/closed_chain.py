@@ -428,6 +428,43 @@ class ClosedChainModel:
                 )
         return sols
 
+    # ------------------------------------------------------------ placements
+    def anchor_placement(self, closure: int, side: int) -> pin.SE3:
+        """Placement of a closure's anchor in its joint frame (side 1 or 2)."""
+        cm = self.constraint_models[closure]
+        return pin.SE3(cm.joint1_placement if side == 1 else cm.joint2_placement)
+
+    def with_placements(
+        self,
+        joint_placements: Mapping[int, pin.SE3] | None = None,
+        anchor_placements: Mapping[tuple[int, int], pin.SE3] | None = None,
+    ) -> ClosedChainModel:
+        """A copy whose joint placements / closure anchors are replaced.
+
+        ``joint_placements`` maps joint ids to new ``jMi`` (placement of the
+        joint in its parent joint's frame); ``anchor_placements`` maps
+        ``(closure index, side)`` to new anchor placements in that side's
+        joint frame. The copy's closures keep their own anchors.
+        """
+        model = pin.Model(self.model)
+        for j, M in (joint_placements or {}).items():
+            model.jointPlacements[j] = pin.SE3(M)
+        new = ClosedChainModel.__new__(ClosedChainModel)
+        new.__dict__.update(self.__dict__)
+        new.model = model
+        new.data = model.createData()
+        new.constraint_models = []
+        for k, cm in enumerate(self.constraint_models):
+            p1 = (anchor_placements or {}).get((k, 1), cm.joint1_placement)
+            p2 = (anchor_placements or {}).get((k, 2), cm.joint2_placement)
+            c = pin.PointAnchorConstraintModel(model, cm.joint1_id, pin.SE3(p1), cm.joint2_id,
+                                               pin.SE3(p2))
+            c.name = cm.name
+            new.constraint_models.append(c)
+        new.constraint_datas = [c.createData() for c in new.constraint_models]
+        new._home_q = None if self._home_q is None else self._home_q.copy()
+        return new
+
     def describe(self) -> dict[str, Any]:
         return {
             "nq": self.model.nq,

@@ -92,6 +92,8 @@ def render_urdf(geometry: HexapodGeometry) -> str:
 
 def closure_spec(geometry: HexapodGeometry, urdf_name: str) -> ClosureSpec:
     """The sidecar for a generated hexapod URDF."""
+    from pincal.mechanisms.hexapod.placement import physical_equivalent_parameters
+
     closures = tuple(
         Closure(f"leg{i}_spherical", "spherical", f"leg{i}_tip", f"platform_anchor{i}")
         for i in range(1, N_LEGS + 1)
@@ -115,7 +117,7 @@ def closure_spec(geometry: HexapodGeometry, urdf_name: str) -> ClosureSpec:
         closures=closures,
         home_output_xyz=tuple(float(v) for v in geometry.home_pose[:3]),  # type: ignore[arg-type]
         home_output_rpy=tuple(float(v) for v in geometry.home_pose[3:]),  # type: ignore[arg-type]
-        extra={"mechanism": mech},
+        extra={"mechanism": mech, "calibration_parameters": physical_equivalent_parameters()},
     )
 
 

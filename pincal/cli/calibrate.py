@@ -1,0 +1,180 @@
+"""``pincal calibrate``: identify a geometry from measured poses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from pincal.cli.common import add_geometry, geometry_arg
+from pincal.exceptions import UsageError
+from pincal.identify.solvers import METHODS, SOLVERS
+from pincal.io.atomic import atomic_write, check_writable
+from pincal.io.geometry_file import write_geometry
+from pincal.io.measurement_file import read_measurements
+from pincal.mechanisms.hexapod.calibration import FRAME_CHOICES, MODELS, calibrate_hexapod
+from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
+from pincal.provenance import provenance
+from pincal.units import LENGTH_UNITS, to_si
+
+__all__ = ["register", "run", "parse_rot_weight", "summary_table"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="identify the geometry from measured poses (L-infinity, least squares or L1)",
+        description=(
+            "Identify geometric errors of GEOMETRY from MEASUREMENTS (one row per measured pose: "
+            "the readings s1..s6 and the measured pose x,y,z,roll,pitch,yaw, units by column "
+            "suffix). Writes DIR/calibrated.yaml (a geometry file with a calibration block) and "
+            "DIR/report.json. The fit is iterated: forward kinematics with the updated geometry, "
+            "re-linearise, solve, until the step is below tolerance."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "methods: linf = minimise the largest weighted residual (the paper's LP); "
+            "ls = least squares; l1 = least absolute deviations.\n"
+            "models: physical = per leg l0, a (3), b (3): 42 parameters; seed60 = the paper's "
+            "60-parameter model as published (see docs/seed60.md); placement = Pinocchio joint "
+            "placements and closure anchors (generic closed chains)."
+        ),
+    )
+    add_geometry(p)
+    p.add_argument("measurements", metavar="MEASUREMENTS.csv")
+    p.add_argument("--method", choices=METHODS, default="linf", help="fit criterion (default linf)")
+    p.add_argument("--model", choices=MODELS, default="physical", help="error model (default physical)")
+    p.add_argument("--solver", choices=SOLVERS, default="proxsuite",
+                   help="LP backend for linf / l1 (default proxsuite; the other is tried on failure)")
+    p.add_argument("--rot-weight", metavar="L",
+                   help="length per radian weighting orientation rows: metres, or with a unit "
+                        "(1400mm); default: mean distance of the platform joints from the z axis")
+    p.add_argument("--axis-weights", metavar="W,W,W,W,W,W",
+                   help="extra weights of the x,y,z,rx,ry,rz residual components (default 1s)")
+    p.add_argument("--iterations", type=int, metavar="N",
+                   help="maximum re-linearisations (default 20; 1 for seed60 as in the paper)")
+    p.add_argument("--unknown-frames", metavar="instrument,target",
+                   help="identify the instrument-to-base and/or platform-to-target transforms too")
+    p.add_argument("--regularization", type=float, default=0.0, metavar="LAMBDA",
+                   help="Tikhonov weight on column-scaled parameters (default 0)")
+    p.add_argument("--rcond", type=float, default=None, metavar="R",
+                   help="relative singular value below which a direction is unidentifiable")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="result folder")
+    p.add_argument("--force", action="store_true", help="overwrite existing results in DIR")
+    p.set_defaults(func=run)
+
+
+def parse_rot_weight(text: str | None) -> float | None:
+    if text is None:
+        return None
+    m = re.fullmatch(r"\s*([0-9.eE+-]+)\s*([a-z]*)\s*", text)
+    try:
+        value = float(m.group(1)) if m else float("nan")
+    except ValueError:
+        value = float("nan")
+    unit = (m.group(2) if m else "") or "m"
+    if not (value > 0 and np.isfinite(value)) or unit not in LENGTH_UNITS:
+        raise UsageError(
+            f"--rot-weight {text!r}: expected a positive length per radian, e.g. 1.4 (metres) "
+            f"or 1400mm; units: {', '.join(LENGTH_UNITS)}"
+        )
+    return float(to_si(value, unit))
+
+
+def _parse_axis_weights(text: str | None) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        w = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        w = np.zeros(0)
+    if w.shape != (6,) or np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise UsageError(f"--axis-weights {text!r}: expected six non-negative numbers")
+    return w
+
+
+def _parse_frames(text: str | None) -> tuple[str, ...]:
+    if not text:
+        return ()
+    frames = tuple(f.strip() for f in text.split(",") if f.strip())
+    bad = [f for f in frames if f not in FRAME_CHOICES]
+    if bad:
+        raise UsageError(f"--unknown-frames: unknown {bad}; valid: {', '.join(FRAME_CHOICES)}")
+    return frames
+
+
+def summary_table(result) -> str:  # noqa: ANN001
+    b, a = result.before, result.after
+    rows = [
+        ("", "before", "after"),
+        ("max position [mm]", f"{b.position_max * 1e3:.4f}", f"{a.position_max * 1e3:.4f}"),
+        ("RMS position [mm]", f"{b.position_rms * 1e3:.4f}", f"{a.position_rms * 1e3:.4f}"),
+    ]
+    if any(result.components[3:]):
+        rows += [
+            ("max orientation [deg]", f"{np.degrees(b.orientation_max):.5f}",
+             f"{np.degrees(a.orientation_max):.5f}"),
+            ("RMS orientation [deg]", f"{np.degrees(b.orientation_rms):.5f}",
+             f"{np.degrees(a.orientation_rms):.5f}"),
+        ]
+    w = max(len(r[0]) for r in rows)
+    return "\n".join(f"{r[0]:<{w}}  {r[1]:>12}  {r[2]:>12}" for r in rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    rot = parse_rot_weight(args.rot_weight)
+    axis = _parse_axis_weights(args.axis_weights)
+    frames = _parse_frames(args.unknown_frames)
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: exists and is not a folder")
+    targets = [out / "calibrated.yaml", out / "report.json"]
+    for t in targets:
+        check_writable(t, force=args.force)
+    geometry = geometry_arg(args.geometry)
+    meas = read_measurements(args.measurements)
+    check_readings_in_stroke(geometry, meas.readings, source=args.measurements)
+    options = {}
+    if args.rcond is not None:
+        options["rcond"] = args.rcond
+    result = calibrate_hexapod(
+        geometry, meas, model=args.model, method=args.method, solver=args.solver,
+        rot_weight=rot, axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
+        regularization=args.regularization, **options,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    write_geometry(out / "calibrated.yaml", result.calibrated, force=True,
+                   header=f"Calibrated by pincal calibrate --model {args.model} --method "
+                          f"{args.method} from {args.measurements}")
+    report = result.to_dict()
+    report["provenance"] = provenance(
+        {"geometry": args.geometry if Path(args.geometry).exists() else None,
+         "measurements": args.measurements},
+        geometry_spec=args.geometry, model=args.model, method=args.method, solver=args.solver,
+        rot_weight=result.weights[3], unknown_frames=list(frames), iterations=args.iterations,
+        regularization=args.regularization,
+    )
+    report["calibrated_geometry"] = "calibrated.yaml"
+    atomic_write(out / "report.json", json.dumps(report, indent=2, default=float) + "\n")
+
+    print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {result.solver} "
+          f"({result.solver_status}), {result.iterations} iteration(s), "
+          f"{'converged' if result.converged else 'NOT converged'}, "
+          f"{result.timings['total']:.3f} s")
+    print(f"{len(meas)} poses; identifiable parameters: {result.rank} of {len(result.parameters)} "
+          f"(condition number {result.condition_number:.3g})")
+    if result.identifiability.dropped:
+        print(result.identifiability.summary())
+    if "left_out" in result.notes:
+        print(f"left out of calibrated.yaml: {', '.join(result.notes['left_out'])} -- "
+              f"{result.notes.get('left_out_reason', '')}")
+    print(summary_table(result))
+    if args.model == "seed60" and result.linear_fit is not None:
+        lf = result.linear_fit
+        print(f"seed60 linear model fit (the paper's evaluation, δu included): max position "
+              f"{lf.position_max * 1e3:.4f} mm, max orientation {np.degrees(lf.orientation_max):.5f} deg")
+    print(f"wrote {targets[0]} and {targets[1]}")
+    return 0

@@ -1,0 +1,108 @@
+"""The abstract surface every error model implements.
+
+Pose errors are ``[δt, δω]``: position change and small rotation, both in the
+frame the poses are expressed in (the base frame, or the instrument frame when
+measurement frames are modelled), with ``R <- exp([δω]x) R``. A Jacobian has
+shape (N, 6, P): ``J[n, :, j]`` is the pose error at pose ``n`` per unit of
+parameter ``j`` (in the parameter's SI unit).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.rotations import pose_error
+
+__all__ = ["Parameter", "ErrorModel"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named model parameter.
+
+    Attributes
+    ----------
+    name:
+        Unique name, e.g. ``a3_x`` or ``leg2_u1.tx``.
+    unit:
+        SI unit of the parameter: ``"m"``, ``"rad"`` or ``"1"`` (dimensionless).
+    group:
+        What kind of parameter it is (``"a"``, ``"b"``, ``"l0"``, ``"u"``,
+        ``"instrument"``, ``"target"``, ``"joint"``, ``"anchor"``, ...).
+    description:
+        A sentence for reports.
+    geometric:
+        Whether the parameter has a counterpart in the calibrated model that
+        is written out (``False`` for the paper's ``δu``).
+    """
+
+    name: str
+    unit: str
+    group: str
+    description: str = ""
+    geometric: bool = True
+
+
+class ErrorModel(ABC):
+    """Maps a parameter correction ``delta`` to predicted poses and their Jacobian."""
+
+    #: Short name used on the command line (``physical``, ``seed60``, ``placement``).
+    name: str = "model"
+
+    @property
+    @abstractmethod
+    def parameters(self) -> tuple[Parameter, ...]:
+        """The model's parameters, in the order of ``delta``."""
+
+    @property
+    def n_params(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def parameter_names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    def zero(self) -> Array:
+        """The nominal parameter correction (all zeros)."""
+        return np.zeros(self.n_params)
+
+    @abstractmethod
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        """Predicted poses (N, 6) [m, rad] at actuator readings (N, k) for correction ``delta``.
+
+        ``initial`` may give starting guesses for an iterative forward kinematics.
+        """
+
+    @abstractmethod
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        """(N, 6, P) pose error per unit parameter at the predicted ``poses``."""
+
+    def update(self, delta: Array, step: Array) -> Array:
+        """The correction after a linearised step (default: ``delta + step``)."""
+        return delta + step
+
+    def residuals(self, delta: Array, readings: Array, measured: Array,
+                  *, initial: Array | None = None) -> tuple[Array, Array]:
+        """``(pose_error(measured, predicted), predicted)``, shapes (N, 6) each."""
+        predicted = self.predict(delta, readings, initial=initial)
+        return pose_error(measured, predicted), predicted
+
+    def describe(self, delta: Array) -> dict[str, Any]:
+        """Model-specific notes for reports (what a calibrated model leaves out, ...)."""
+        return {}
+
+    def index(self, names: Sequence[str]) -> list[int]:
+        """Positions of parameters by name."""
+        lookup = {p.name: i for i, p in enumerate(self.parameters)}
+        missing = [n for n in names if n not in lookup]
+        if missing:
+            raise KeyError(f"unknown parameter(s) {missing}; valid: {list(lookup)[:12]}...")
+        return [lookup[n] for n in names]

@@ -1,0 +1,187 @@
+"""Measurement frames: an instrument that measures in its own frame a target
+that is not the output frame.
+
+An instrument (laser tracker, CMM) reports ``instrument_T_target``:
+
+    instrument_T_target = instrument_T_base . base_T_output . output_T_target
+
+:class:`WithMeasurementFrames` wraps any error model and adds the parameters
+of the two unknown transforms (6 each, either or both): ``instrument.tx, ty,
+tz`` [m] and ``instrument.rx, ry, rz`` [rad] perturb ``instrument_T_base`` on
+the left (``R <- exp([r]x) R``, ``t <- t + δt`` in instrument coordinates);
+``target.tx..tz`` [m] and ``target.rx..rz`` [rad] perturb ``output_T_target``
+on the right (in output/target coordinates). Predicted poses and their errors
+are then expressed in the instrument frame.
+
+Frame parameters trade off with the mechanism's own (a rigid shift of all
+base joints is an instrument translation); the identifiability analysis names
+those combinations.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.error_models.base import ErrorModel, Parameter
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
+
+__all__ = ["WithMeasurementFrames", "compose_poses", "FRAME_COMPONENTS"]
+
+Array = NDArray[np.float64]
+FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+def compose_poses(A: Array, B: Array) -> Array:
+    """Pose of ``A . B`` for poses (..., 6) ``[x, y, z, roll, pitch, yaw]``."""
+    Ra, Rb = rpy_to_matrix(A[..., 3:]), rpy_to_matrix(B[..., 3:])
+    t = np.einsum("...ij,...j->...i", Ra, B[..., :3]) + A[..., :3]
+    return np.concatenate([t, matrix_to_rpy(Ra @ Rb)], axis=-1)
+
+
+def _perturb_left(pose: Array, d: Array) -> Array:
+    R = so3_exp(d[3:]) @ rpy_to_matrix(pose[3:])
+    return np.concatenate([pose[:3] + d[:3], matrix_to_rpy(R)])
+
+
+def _perturb_right(pose: Array, d: Array) -> Array:
+    R = rpy_to_matrix(pose[3:]) @ so3_exp(d[3:])
+    return np.concatenate([pose[:3] + d[:3], matrix_to_rpy(R)])
+
+
+class WithMeasurementFrames(ErrorModel):
+    """An error model plus unknown instrument and/or target frames."""
+
+    def __init__(
+        self,
+        inner: ErrorModel,
+        *,
+        instrument: bool = True,
+        target: bool = True,
+        instrument_T_base: Array | None = None,
+        output_T_target: Array | None = None,
+    ) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.estimate_instrument = instrument
+        self.estimate_target = target
+        self.instrument_T_base = np.zeros(6) if instrument_T_base is None else np.array(instrument_T_base, float)
+        self.output_T_target = np.zeros(6) if output_T_target is None else np.array(output_T_target, float)
+        extra: list[Parameter] = []
+        if instrument:
+            extra += [Parameter(f"instrument.{c}", "rad" if c[0] == "r" else "m", "instrument",
+                                f"instrument_T_base perturbation {c}") for c in FRAME_COMPONENTS]
+        if target:
+            extra += [Parameter(f"target.{c}", "rad" if c[0] == "r" else "m", "target",
+                                f"output_T_target perturbation {c}") for c in FRAME_COMPONENTS]
+        self._params = tuple(inner.parameters) + tuple(extra)
+        self._n_inner = inner.n_params
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return self._params
+
+    def __getattr__(self, item: str) -> Any:  # geometry(), nominal, ... of the inner model
+        if item == "inner":
+            raise AttributeError(item)
+        return getattr(self.inner, item)
+
+    def geometry(self, delta: Array):  # noqa: ANN201 - the inner model's calibrated object
+        """The inner model's calibrated geometry (frames are reported separately)."""
+        inner, _, _ = self.split(delta)
+        return self.inner.geometry(inner)  # type: ignore[attr-defined]
+
+    def split(self, delta: Array) -> tuple[Array, Array, Array]:
+        delta = np.asarray(delta, dtype=float)
+        inner = delta[: self._n_inner]
+        k = self._n_inner
+        d_inst = np.zeros(6)
+        d_targ = np.zeros(6)
+        if self.estimate_instrument:
+            d_inst = delta[k : k + 6]
+            k += 6
+        if self.estimate_target:
+            d_targ = delta[k : k + 6]
+        return inner, d_inst, d_targ
+
+    def frames(self, delta: Array) -> tuple[Array, Array]:
+        """``(instrument_T_base, output_T_target)`` poses for ``delta``."""
+        _, d_inst, d_targ = self.split(delta)
+        return _perturb_left(self.instrument_T_base, d_inst), _perturb_right(self.output_T_target, d_targ)
+
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        inner, _, _ = self.split(delta)
+        I, T = self.frames(delta)
+        base_poses = self.inner.predict(inner, readings)
+        return compose_poses(compose_poses(np.broadcast_to(I, base_poses.shape), base_poses),
+                             np.broadcast_to(T, base_poses.shape))
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        inner, _, _ = self.split(delta)
+        I, T = self.frames(delta)
+        base_poses = self.inner.predict(inner, readings)
+        J_in = self.inner.jacobian(inner, readings, base_poses)  # (N, 6, P) base frame
+        n = base_poses.shape[0]
+        R_I = rpy_to_matrix(I[3:])
+        R_P = rpy_to_matrix(base_poses[:, 3:])
+        R_T = rpy_to_matrix(T[3:])
+        lever = np.einsum("nij,j->ni", R_P, T[:3])  # R_P t_T, base frame
+        Jt, Jw = J_in[:, :3], J_in[:, 3:]
+        out_t = np.einsum("ij,njp->nip", R_I, Jt - skew(lever) @ Jw)
+        out_w = np.einsum("ij,njp->nip", R_I, Jw)
+        blocks = [np.concatenate([out_t, out_w], axis=1)]
+        pred = compose_poses(compose_poses(np.broadcast_to(I, base_poses.shape), base_poses),
+                             np.broadcast_to(T, base_poses.shape))
+        if self.estimate_instrument:
+            Ji = np.zeros((n, 6, 6))
+            Ji[:, :3, :3] = np.eye(3)
+            Ji[:, :3, 3:] = -skew(pred[:, :3] - I[:3])  # δω x (t_pred - t_I)
+            Ji[:, 3:, 3:] = np.eye(3)
+            blocks.append(Ji)
+        if self.estimate_target:
+            RIRP = np.einsum("ij,njk->nik", R_I, R_P)
+            Jtg = np.zeros((n, 6, 6))
+            Jtg[:, :3, :3] = RIRP
+            Jtg[:, 3:, 3:] = RIRP @ R_T
+            blocks.append(Jtg)
+        return np.concatenate(blocks, axis=2)
+
+    def update(self, delta: Array, step: Array) -> Array:
+        inner, d_inst, d_targ = self.split(delta)
+        s_inner, s_inst, s_targ = self.split(step)
+        new_inner = self.inner.update(inner, s_inner)
+        # Frame steps compose on the manifold; re-express as perturbations of the nominal.
+        I_new = _perturb_left(_perturb_left(self.instrument_T_base, d_inst), s_inst)
+        T_new = _perturb_right(_perturb_right(self.output_T_target, d_targ), s_targ)
+        parts = [new_inner]
+        if self.estimate_instrument:
+            parts.append(_left_delta(self.instrument_T_base, I_new))
+        if self.estimate_target:
+            parts.append(_right_delta(self.output_T_target, T_new))
+        return np.concatenate(parts)
+
+    def describe(self, delta: Array) -> dict[str, Any]:
+        inner, _, _ = self.split(delta)
+        out = dict(self.inner.describe(inner))
+        I, T = self.frames(delta)
+        out["measurement_frames"] = {
+            "instrument_T_base": I.tolist() if self.estimate_instrument else None,
+            "output_T_target": T.tolist() if self.estimate_target else None,
+        }
+        return out
+
+
+def _left_delta(nominal: Array, pose: Array) -> Array:
+    from pincal.rotations import so3_log
+
+    R = rpy_to_matrix(pose[3:]) @ rpy_to_matrix(nominal[3:]).T
+    return np.concatenate([pose[:3] - nominal[:3], so3_log(R)])
+
+
+def _right_delta(nominal: Array, pose: Array) -> Array:
+    from pincal.rotations import so3_log
+
+    R = rpy_to_matrix(nominal[3:]).T @ rpy_to_matrix(pose[3:])
+    return np.concatenate([pose[:3] - nominal[:3], so3_log(R)])

@@ -1,0 +1,284 @@
+"""The generic ``placement`` error model of any closed chain on Pinocchio.
+
+Parameters are perturbations of the model's geometry where Pinocchio keeps it:
+
+* ``joint`` parameters perturb a joint placement ``jMi`` (the joint frame in
+  its parent joint's frame): ``tx, ty, tz`` translate it along the *parent*
+  frame's axes [m]; ``rx, ry, rz`` rotate it about its own axes,
+  ``jMi <- jMi exp([r]x)`` [rad].
+* ``anchor`` parameters translate a closure anchor (side 1 or 2) along the
+  axes of the joint frame that carries it [m].
+
+The pose sensitivity comes from the implicit function theorem on the closure
+constraints ``c(q, p) = 0`` with the actuated joints held: ``dq_passive =
+-J_passive^-1 dc/dp``; the output (floating) joint's part of ``dq_passive`` is
+the pose error. ``dc/dp`` follows from how each perturbation moves the two
+anchor points: a joint translation moves every point of the joint's subtree by
+``R_parent e``, a joint rotation by ``(R_F e) x (x - o_F)`` with ``F`` the
+joint frame at zero motion, an anchor translation moves its point by
+``R_joint e``. Nothing here is specific to a mechanism.
+
+Which parameters to use is the caller's choice (``select``); the closure
+sidecar may list them under ``calibration_parameters``, e.g.::
+
+    calibration_parameters:
+      - {joint: leg1_u1, components: [tx, ty, tz]}
+      - {joint: leg1_prismatic, components: [tz]}
+      - {anchor: leg1_spherical, side: 2, components: [x, y, z]}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from pincal.error_models.base import ErrorModel, Parameter
+from pincal.exceptions import ConvergenceError, InputError
+from pincal.model.closed_chain import ClosedChainModel
+
+__all__ = ["PlacementParameter", "PlacementModel", "parameters_from_spec", "all_placement_parameters"]
+
+Array = NDArray[np.float64]
+_JOINT_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
+_ANCHOR_COMPONENTS = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class PlacementParameter:
+    """One scalar placement perturbation."""
+
+    kind: str  # "joint" or "anchor"
+    element: str  # joint name, or closure name
+    component: str  # tx..rz for joints, x/y/z for anchors
+    side: int = 0  # anchors: 1 or 2
+
+    @property
+    def name(self) -> str:
+        if self.kind == "joint":
+            return f"{self.element}.{self.component}"
+        return f"{self.element}.anchor{self.side}.{self.component}"
+
+    @property
+    def unit(self) -> str:
+        return "rad" if self.kind == "joint" and self.component.startswith("r") else "m"
+
+
+def parameters_from_spec(entries: Any, *, source: str = "calibration_parameters") -> list[PlacementParameter]:
+    """Parse a ``calibration_parameters`` list (see module docstring)."""
+    if not isinstance(entries, Sequence) or isinstance(entries, str):
+        raise InputError(f"{source}: expected a list of {{joint|anchor: ..., components: [...]}}")
+    out: list[PlacementParameter] = []
+    for k, e in enumerate(entries):
+        if not isinstance(e, Mapping):
+            raise InputError(f"{source}[{k}]: expected a mapping")
+        comps = e.get("components")
+        if "joint" in e:
+            valid = _JOINT_COMPONENTS
+            kind, element, side = "joint", str(e["joint"]), 0
+        elif "anchor" in e:
+            valid = _ANCHOR_COMPONENTS
+            kind, element, side = "anchor", str(e["anchor"]), int(e.get("side", 0))
+            if side not in (1, 2):
+                raise InputError(f"{source}[{k}].side: expected 1 or 2, got {e.get('side')!r}")
+        else:
+            raise InputError(f"{source}[{k}]: expected a 'joint' or an 'anchor' key")
+        if not isinstance(comps, Sequence) or not comps or any(c not in valid for c in comps):
+            raise InputError(f"{source}[{k}].components: expected a list from {', '.join(valid)}")
+        out += [PlacementParameter(kind, element, c, side) for c in comps]
+    return out
+
+
+def all_placement_parameters(chain: ClosedChainModel) -> list[PlacementParameter]:
+    """Every joint-placement component (except the output joint's) and every anchor translation."""
+    out: list[PlacementParameter] = []
+    for j in range(1, chain.model.njoints):
+        if j == chain.output_joint_id:
+            continue
+        out += [PlacementParameter("joint", chain.model.names[j], c) for c in _JOINT_COMPONENTS]
+    for c in chain.spec.closures:
+        for side in (1, 2):
+            out += [PlacementParameter("anchor", c.name, a, side) for a in _ANCHOR_COMPONENTS]
+    return out
+
+
+class PlacementModel(ErrorModel):
+    """Generic error model over joint placements and closure anchors."""
+
+    name = "placement"
+
+    def __init__(self, chain: ClosedChainModel, select: Sequence[PlacementParameter] | None = None,
+                 *, fk_tol: float = 1e-12) -> None:
+        self.chain = chain
+        self.fk_tol = fk_tol
+        sel = list(select) if select is not None else all_placement_parameters(chain)
+        names = list(chain.model.names)
+        closures = [c.name for c in chain.spec.closures]
+        self.select = sel
+        self._kind = np.zeros(len(sel), dtype=int)  # 0 joint-t, 1 joint-r, 2 anchor
+        self._elem = np.zeros(len(sel), dtype=int)  # joint id or closure index
+        self._axis = np.zeros(len(sel), dtype=int)
+        self._side = np.zeros(len(sel), dtype=int)
+        for k, p in enumerate(sel):
+            if p.kind == "joint":
+                if p.element not in names:
+                    raise InputError(f"placement parameter {p.name}: no joint {p.element!r}")
+                j = names.index(p.element)
+                if j == chain.output_joint_id:
+                    raise InputError(f"placement parameter {p.name}: the output joint's placement "
+                                     "is the pose itself, not a parameter")
+                self._kind[k] = 0 if p.component.startswith("t") else 1
+                self._elem[k] = j
+                self._axis[k] = "xyz".index(p.component[1])
+            else:
+                if p.element not in closures:
+                    raise InputError(f"placement parameter {p.name}: no closure {p.element!r}; "
+                                     f"closures: {', '.join(closures)}")
+                self._kind[k] = 2
+                self._elem[k] = closures.index(p.element)
+                self._axis[k] = "xyz".index(p.component)
+                self._side[k] = p.side
+        if len({p.name for p in sel}) != len(sel):
+            raise InputError("placement parameters: the same component is selected twice")
+        self._params = tuple(
+            Parameter(p.name, p.unit, p.kind, f"{p.kind} placement perturbation {p.name}")
+            for p in sel
+        )
+        # supports[j] = ancestors of joint j (itself included).
+        self._ancestors = [set(chain.model.supports[j]) for j in range(chain.model.njoints)]
+        self._cache: tuple[bytes, ClosedChainModel] | None = None
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return self._params
+
+    # --------------------------------------------------------------- perturbation
+    def perturbed_chain(self, delta: Array) -> ClosedChainModel:
+        """The closed-chain model with ``delta`` applied to its placements."""
+        delta = np.asarray(delta, dtype=float)
+        key = delta.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        if not np.any(delta):
+            chain = self.chain
+        else:
+            joints: dict[int, pin.SE3] = {}
+            anchors: dict[tuple[int, int], pin.SE3] = {}
+            for k, d in enumerate(delta):
+                if d == 0.0:
+                    continue
+                kind, e, ax = self._kind[k], int(self._elem[k]), self._axis[k]
+                if kind < 2:
+                    M = joints.setdefault(e, pin.SE3(self.chain.model.jointPlacements[e]))
+                    vec = np.zeros(3)
+                    vec[ax] = d
+                    if kind == 0:
+                        M.translation = M.translation + vec
+                    else:
+                        M.rotation = M.rotation @ pin.exp3(vec)
+                else:
+                    side = int(self._side[k])
+                    M = anchors.setdefault((e, side), self.chain.anchor_placement(e, side))
+                    t = M.translation.copy()
+                    t[ax] += d
+                    M.translation = t
+            chain = self.chain.with_placements(joints, anchors)
+        self._cache = (key, chain)
+        return chain
+
+    # --------------------------------------------------------------- kinematics
+    def configurations(self, delta: Array, readings: Array, *, initial: Array | None = None) -> list[Array]:
+        chain = self.perturbed_chain(delta)
+        qs = []
+        bad = []
+        for n, s in enumerate(np.atleast_2d(readings)):
+            guess = None if initial is None else np.asarray(initial)[n]
+            sol = chain.forward(s, guess, tol=self.fk_tol)
+            if not sol.converged:
+                bad.append(n + 1)
+            qs.append(sol.q)
+        if bad:
+            raise ConvergenceError(f"placement model: closed-chain forward kinematics did not "
+                                   f"converge for rows {bad[:10]}", rows=bad)
+        return qs
+
+    @staticmethod
+    def output_pose(chain: ClosedChainModel, q: Array) -> Array:
+        oM = chain.output_placement(q)
+        return np.concatenate([oM.translation, pin.rpy.matrixToRpy(oM.rotation)])
+
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        chain = self.perturbed_chain(delta)
+        init_q = None
+        if initial is not None:
+            # Initial guesses as poses: start from home with the output joint moved there.
+            init_q = []
+            for pose in np.atleast_2d(initial):
+                q0 = chain.home_configuration()
+                oM = pin.SE3(pin.rpy.rpyToMatrix(pose[3:]), pose[:3].copy())
+                init_q.append(chain.set_output(q0, oM))
+        qs = self.configurations(delta, readings, initial=init_q)
+        return np.array([self.output_pose(chain, q) for q in qs])
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        chain = self.perturbed_chain(delta)
+        qs = self.configurations(delta, readings, initial=[
+            chain.set_output(chain.home_configuration(),
+                             pin.SE3(pin.rpy.rpyToMatrix(p[3:]), p[:3].copy()))
+            for p in np.atleast_2d(poses)
+        ])
+        return np.array([self.jacobian_at(chain, q) for q in qs])
+
+    def jacobian_at(self, chain: ClosedChainModel, q: Array) -> Array:
+        """(6, P) output pose error per parameter at an assembled configuration ``q``."""
+        model, data = chain.model, chain.data
+        _, Jc = chain.closure_jacobian(q)  # runs forward kinematics, calc of every closure
+        P = len(self.select)
+        n_c = len(chain.constraint_models)
+        oMi = data.oMi
+        dc = np.zeros((3 * n_c, P))
+        # Per-parameter world axis and origin (joint parameters).
+        kind, elem, axis = self._kind, self._elem, self._axis
+        for c, (cm, cd) in enumerate(zip(chain.constraint_models, chain.constraint_datas)):
+            x1, x2 = cd.oMc1.translation, cd.oMc2.translation
+            R1 = cd.oMc1.rotation
+            j1, j2 = cm.joint1_id, cm.joint2_id
+            dx = np.zeros((3, P))  # d(x2 - x1)
+            for k in range(P):
+                if kind[k] == 2:
+                    if elem[k] != c:
+                        continue
+                    side = self._side[k]
+                    R = oMi[j1 if side == 1 else j2].rotation
+                    v = R[:, axis[k]]
+                    dx[:, k] = v if side == 2 else -v
+                    continue
+                j = int(elem[k])
+                in1, in2 = j in self._ancestors[j1], j in self._ancestors[j2]
+                if in1 == in2:
+                    continue  # moves both points alike (or neither)
+                parent = model.parents[j]
+                if kind[k] == 0:
+                    v = oMi[parent].rotation[:, axis[k]]
+                    disp = v
+                    dx[:, k] = disp if in2 else -disp
+                else:
+                    oMF = oMi[parent] * model.jointPlacements[j]
+                    w = oMF.rotation[:, axis[k]]
+                    x = x2 if in2 else x1
+                    disp = np.cross(w, x - oMF.translation)
+                    dx[:, k] = disp if in2 else -disp
+            dc[3 * c : 3 * c + 3] = R1.T @ dx
+        passive = chain.passive_v_forward
+        dv = -np.linalg.solve(Jc[:, passive], dc) if len(passive) == Jc.shape[0] else \
+            -np.linalg.lstsq(Jc[:, passive], dc, rcond=None)[0]
+        # Output joint part, as a body twist of the output joint; to base frame.
+        pos = {int(v): i for i, v in enumerate(passive)}
+        rows = [pos[int(v)] for v in chain.idx_v_output]
+        twist = dv[rows]
+        R_out = oMi[chain.output_joint_id].rotation
+        return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])

@@ -1,0 +1,387 @@
+"""Iterated identification: forward kinematics -> residual -> solve -> update.
+
+Each iteration linearises the model at the current estimate (forward
+kinematics with the corrected parameters), builds the weighted problem
+``A step ≈ b``, solves it in the identifiable subspace by the chosen method
+and applies the step. Iterating removes the linearisation error, so large
+errors (the paper's Table 5) are identified as exactly as small ones. The
+identifiable set is fixed at the first linearisation and reported; dropped
+parameters stay at their nominal values, never at a meaningless estimate.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.error_models.base import ErrorModel
+from pincal.exceptions import InputError, NumericalError, PincalWarning
+from pincal.identify.identifiability import DEFAULT_RCOND, Identifiability, analyse_identifiability
+from pincal.identify.problem import build_problem, row_weights
+from pincal.identify.solvers import METHODS, Solution, solve
+from pincal.measurements import Measurements
+from pincal.metrics import Indicators, indicators
+
+__all__ = ["ParameterEstimate", "IterationRecord", "CalibrationResult", "calibrate", "fit_objective"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """An identified parameter correction [SI unit]."""
+
+    name: str
+    unit: str
+    group: str
+    value: float
+    identifiable: bool
+    geometric: bool
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    iteration: int
+    objective: float  # method's objective of the weighted residuals before the step [m]
+    position_max: float  # [m]
+    orientation_max: float  # [rad]
+    predicted_change: float  # max |A step| [m]
+    solver: str
+    status: str
+    solve_time: float
+    model_time: float
+
+
+def fit_objective(method: str, weighted_residuals: Array) -> float:
+    """The method's objective of weighted residuals: max |r|, mean |r| or RMS [m]."""
+    r = np.asarray(weighted_residuals).ravel()
+    if r.size == 0:
+        return 0.0
+    if method == "linf":
+        return float(np.max(np.abs(r)))
+    if method == "l1":
+        return float(np.mean(np.abs(r)))
+    return float(np.sqrt(np.mean(r**2)))
+
+
+@dataclass
+class CalibrationResult:
+    """Everything a calibration produced; :meth:`to_dict` is the ``report.json`` content."""
+
+    model: str
+    method: str
+    solver: str
+    solver_status: str
+    converged: bool
+    iterations: int
+    delta: Array
+    parameters: list[ParameterEstimate]
+    identifiability: Identifiability
+    weights: Array
+    residuals_before: Array
+    residuals_after: Array
+    components: tuple[bool, ...]
+    history: list[IterationRecord]
+    timings: dict[str, float]
+    warnings: list[str] = field(default_factory=list)
+    notes: dict[str, Any] = field(default_factory=dict)
+    calibrated: Any = None
+    row_ids: tuple[str, ...] = ()
+    solution: Solution | None = None
+    linear_fit_residuals: Array | None = None
+
+    @property
+    def linear_fit(self) -> Indicators | None:
+        """Residuals of the last linearised model (``r - J step``): what a purely linear
+        error model such as the paper's predicts after calibration."""
+        if self.linear_fit_residuals is None:
+            return None
+        return indicators(self.linear_fit_residuals, self.components)
+
+    @property
+    def before(self) -> Indicators:
+        return indicators(self.residuals_before, self.components)
+
+    @property
+    def after(self) -> Indicators:
+        return indicators(self.residuals_after, self.components)
+
+    @property
+    def rank(self) -> int:
+        return self.identifiability.rank
+
+    @property
+    def condition_number(self) -> float:
+        return self.identifiability.condition_identifiable
+
+    def weighted(self, residuals: Array) -> Array:
+        return residuals[:, np.asarray(self.components)] * self.weights[np.asarray(self.components)]
+
+    @property
+    def objective_before(self) -> float:
+        return fit_objective(self.method, self.weighted(self.residuals_before))
+
+    @property
+    def objective_after(self) -> float:
+        return fit_objective(self.method, self.weighted(self.residuals_after))
+
+    def parameter(self, name: str) -> ParameterEstimate:
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
+        from pincal.units import from_si
+
+        def value(p: ParameterEstimate) -> tuple[float, str]:
+            if p.unit == "m":
+                return float(from_si(p.value, length_unit)), length_unit
+            if p.unit == "rad":
+                return float(from_si(p.value, angle_unit)), angle_unit
+            return float(p.value), p.unit
+
+        params = []
+        for p in self.parameters:
+            v, u = value(p)
+            params.append({"name": p.name, "value": v, "unit": u, "value_si": p.value,
+                           "unit_si": p.unit, "group": p.group, "identifiable": p.identifiable,
+                           "geometric": p.geometric, "description": p.description})
+        return {
+            "model": self.model,
+            "method": self.method,
+            "solver": self.solver,
+            "solver_status": self.solver_status,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "rank": self.rank,
+            "n_parameters": len(self.parameters),
+            "condition_number": self.condition_number,
+            "rot_weight_m_per_rad": float(self.weights[3]),
+            "component_weights": self.weights.tolist(),
+            "measured_components": list(self.components),
+            "objective": {"units": "m (weighted)", "before": self.objective_before,
+                          "after": self.objective_after},
+            "fit": {"before": self.before.to_dict(length_unit, angle_unit),
+                    "after": self.after.to_dict(length_unit, angle_unit)},
+            "parameters": params,
+            "identifiability": self.identifiability.to_dict(),
+            "linear_model_fit": None if self.linear_fit is None
+            else self.linear_fit.to_dict(length_unit, angle_unit),
+            "history": [r.__dict__ for r in self.history],
+            "timings_s": self.timings,
+            "warnings": list(self.warnings),
+            "notes": self.notes,
+            "per_pose": {
+                "ids": list(self.row_ids),
+                "units": "m, rad",
+                "residual_before": self.residuals_before.tolist(),
+                "residual_after": self.residuals_after.tolist(),
+            },
+        }
+
+
+def calibrate(
+    model: ErrorModel,
+    measurements: Measurements,
+    *,
+    method: str = "linf",
+    solver: str = "proxsuite",
+    rot_weight: float,
+    axis_weights: Array | None = None,
+    max_iter: int = 20,
+    xtol: float = 1e-11,
+    rcond: float = DEFAULT_RCOND,
+    regularization: float = 0.0,
+    prior_sigma: Array | None = None,
+) -> CalibrationResult:
+    """Identify ``model``'s parameters from ``measurements``.
+
+    Parameters
+    ----------
+    method:
+        ``linf`` (minimax LP, the paper's), ``l1`` (least absolute deviations)
+        or ``ls`` (least squares).
+    solver:
+        ``proxsuite`` or ``highs`` for the LPs (least squares uses LAPACK).
+    rot_weight:
+        Length per radian [m/rad] that weights orientation residual rows.
+    axis_weights:
+        Optional extra weights of the six pose-error components.
+    max_iter:
+        Re-linearisations at most; ``1`` is the paper's single linear solve.
+    xtol:
+        Stop when a step changes no weighted residual by more than this [m]
+        (plus ``1e-9`` of the largest residual), or when no weighted residual
+        exceeds it.
+    rcond:
+        Relative singular-value threshold of the identifiability analysis.
+    regularization:
+        Tikhonov weight on the column-scaled parameters (0: none).
+    prior_sigma:
+        Optional Gaussian prior standard deviations per parameter [SI]; with
+        ``regularization`` = the noise variance [m²] this is a MAP estimate.
+    """
+    if method not in METHODS:
+        raise InputError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
+    if max_iter < 1:
+        raise InputError(f"max_iter must be at least 1, got {max_iter}")
+    t_start = time.perf_counter()
+    weights = row_weights(rot_weight, axis_weights)
+    comps = measurements.components
+    readings, measured = measurements.readings, measurements.poses
+    names = model.parameter_names
+    units = [p.unit for p in model.parameters]
+
+    delta = model.zero()
+    predicted = None
+    history: list[IterationRecord] = []
+    ident: Identifiability | None = None
+    base: NDArray[np.int64] | None = None
+    warn_list: list[str] = []
+    best: tuple[float, Array] | None = None
+    linear_fit: Array | None = None
+    residuals_before = None
+    converged = False
+    sol: Solution | None = None
+    model_time = solve_time = 0.0
+    penalty_full = None
+    for it in range(1, max_iter + 1):
+        t0 = time.perf_counter()
+        try:
+            r, predicted = model.residuals(delta, readings, measured, initial=predicted)
+            J = model.jacobian(delta, readings, predicted)
+        except NumericalError as err:
+            if it == 1 or best is None:
+                raise
+            msg = (f"iteration {it}: the updated model cannot be evaluated ({err}); the iteration "
+                   "diverged, returning the best earlier iterate")
+            warn_list.append(msg)
+            warnings.warn(msg, PincalWarning, stacklevel=2)
+            delta = best[1]
+            predicted = None
+            break
+        t1 = time.perf_counter()
+        model_time += t1 - t0
+        if residuals_before is None:
+            residuals_before = r.copy()
+        prob = build_problem(r, J, components=comps, weights=weights, parameter_names=names,
+                             parameter_units=units)
+        obj = fit_objective(method, prob.b)
+        if best is None or obj < best[0]:
+            best = (obj, delta.copy())
+        if ident is None:
+            prefer = np.array([p.geometric for p in model.parameters])
+            ident = analyse_identifiability(prob.A, names, units, rcond=rcond, prefer=prefer)
+            base = ident.identifiable_index
+            if not ident.full_rank:
+                msg = (f"{len(ident.dropped)} of {len(names)} parameters are not identifiable from "
+                       f"these {len(measurements)} poses and stay at nominal: "
+                       f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
+                warn_list.append(msg)
+                warnings.warn(msg, PincalWarning, stacklevel=2)
+            if prob.A.shape[0] < len(names):
+                msg = (f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
+                       f"({len(measurements)} poses); measure more poses")
+                warn_list.append(msg)
+                warnings.warn(msg, PincalWarning, stacklevel=2)
+            if regularization > 0:
+                col = np.linalg.norm(prob.A, axis=0)
+                if prior_sigma is not None:
+                    penalty_full = regularization / np.asarray(prior_sigma, dtype=float) ** 2
+                else:
+                    penalty_full = regularization * col**2
+        assert base is not None
+        scale = float(np.max(np.abs(prob.b))) if prob.b.size else 0.0
+        if it > 1 and scale <= xtol:
+            # Nothing measurable is left to fit (noise-free data at the rounding floor).
+            converged = True
+            break
+        pen = None if penalty_full is None else penalty_full[base]
+        sol = None
+        if pen is None and method != "ls":
+            # A (numerically) consistent system: every method's optimum is below the floor,
+            # and interior-point LP solvers struggle with such degenerate problems.
+            ls = solve(prob.A[:, base], prob.b, method="ls")
+            if float(np.max(np.abs(prob.b - prob.A[:, base] @ ls.x))) <= xtol:
+                sol = ls
+        if sol is None:
+            # The penalty acts on the total correction delta + step, not on the step alone.
+            center = None if pen is None else -np.asarray(delta)[base]
+            sol = solve(prob.A[:, base], prob.b, method=method, solver=solver, penalty=pen,
+                        penalty_center=center)
+        solve_time += sol.time
+        step = np.zeros(len(names))
+        step[base] = sol.x
+        linear_fit = r - np.einsum("nkp,p->nk", J, step)
+        change = float(np.max(np.abs(prob.A @ step))) if prob.A.size else 0.0
+        pos_max = float(np.max(np.linalg.norm(r[:, :3], axis=1))) if r.size else 0.0
+        rot_max = float(np.max(np.linalg.norm(r[:, 3:], axis=1))) if any(comps[3:]) else 0.0
+        history.append(IterationRecord(it, obj, pos_max, rot_max, change, sol.solver, sol.status,
+                                       sol.time, t1 - t0))
+        delta = model.update(delta, step)
+        if change <= xtol + 1e-9 * scale:
+            converged = True
+            break
+
+    t0 = time.perf_counter()
+    r_after, _ = model.residuals(delta, readings, measured, initial=predicted)
+    model_time += time.perf_counter() - t0
+    final_obj = fit_objective(method, r_after[:, np.asarray(comps)] * weights[np.asarray(comps)])
+    if best is not None and best[0] < final_obj * (1 - 1e-6) - xtol and max_iter > 1:
+        # The iteration did not improve on an earlier iterate: keep the best one, say so.
+        msg = (f"the {method} iteration ended at objective {final_obj:.4g} m above the best "
+               f"iterate's {best[0]:.4g} m; returning the best iterate")
+        warn_list.append(msg)
+        warnings.warn(msg, PincalWarning, stacklevel=2)
+        delta = best[1]
+        r_after, _ = model.residuals(delta, readings, measured)
+    obj_before = fit_objective(method, residuals_before[:, np.asarray(comps)] * weights[np.asarray(comps)])
+    obj_after = fit_objective(method, r_after[:, np.asarray(comps)] * weights[np.asarray(comps)])
+    if obj_after > obj_before * (1 + 1e-6) + xtol:
+        msg = (f"the calibrated model fits the measurements WORSE than the nominal one ({method} "
+               f"objective {obj_after:.4g} m after vs {obj_before:.4g} m before): the {model.name} "
+               "model cannot represent these errors; do not use this calibration")
+        warn_list.append(msg)
+        warnings.warn(msg, PincalWarning, stacklevel=2)
+    if not converged and max_iter > 1:
+        msg = f"the {method} iteration did not converge in {max_iter} iterations"
+        warn_list.append(msg)
+        warnings.warn(msg, PincalWarning, stacklevel=2)
+
+    assert ident is not None and sol is not None and residuals_before is not None
+    ident_set = set(ident.identifiable_index.tolist())
+    params = [
+        ParameterEstimate(p.name, p.unit, p.group, float(delta[k]), k in ident_set, p.geometric,
+                          p.description)
+        for k, p in enumerate(model.parameters)
+    ]
+    result = CalibrationResult(
+        model=model.name,
+        method=method,
+        solver=sol.solver,
+        solver_status=sol.status,
+        converged=converged or max_iter == 1,
+        iterations=len(history),
+        delta=delta,
+        parameters=params,
+        identifiability=ident,
+        weights=weights,
+        residuals_before=residuals_before,
+        residuals_after=r_after,
+        components=tuple(comps),
+        history=history,
+        timings={"model": model_time, "solve": solve_time, "total": time.perf_counter() - t_start},
+        warnings=warn_list,
+        notes=model.describe(delta),
+        row_ids=measurements.ids,
+        solution=sol,
+        linear_fit_residuals=linear_fit,
+    )
+    return result

@@ -1,0 +1,314 @@
+"""Solve ``A x ≈ b`` in the L∞, L1 or least-squares sense, behind one ``solver=``.
+
+==========  ==========================================  =====================
+method      problem                                      backends
+==========  ==========================================  =====================
+``linf``    min_x max_i |b - A x|_i  (LP, paper 28-31)   proxsuite, highs
+``l1``      min_x sum_i |b - A x|_i  (LP)                proxsuite, highs
+``ls``      min_x sum_i (b - A x)_i^2                    lapack (SVD least
+                                                         squares; no LP needed)
+==========  ==========================================  =====================
+
+The L∞ LP in ``[x, y]``: minimise ``y`` subject to ``A x + y >= b`` and
+``A x - y <= b``. Before solving, columns of ``A`` are scaled to unit norm and
+``b`` to unit maximum, so that the solvers' tolerances act on relative
+residuals; the solution is scaled back. proxsuite runs with the settings that
+avoid false "primal infeasible" answers on these LPs (``eps_primal_inf =
+1e-12``, ``eps_abs = 1e-9``, ``eps_rel = 0``). If a backend fails, the other
+one is tried (the result says so); if both fail, :class:`SolverError` carries
+their statuses. A ``penalty`` adds ``sum_j penalty_j x_j^2`` (Tikhonov /
+Gaussian prior), which makes the LPs QPs (proxsuite only).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.exceptions import PincalWarning, SolverError, UsageError
+
+__all__ = ["METHODS", "SOLVERS", "Solution", "solve", "scale_problem"]
+
+Array = NDArray[np.float64]
+METHODS = ("linf", "l1", "ls")
+SOLVERS = ("proxsuite", "highs")
+_DENSE_LIMIT = 4e7  # matrix entries above which proxsuite's dense backend is not used
+
+
+@dataclass
+class Solution:
+    """A solved identification step.
+
+    ``objective`` is in the units of ``b``: the largest absolute residual
+    (``linf``), the sum of absolute residuals (``l1``) or the sum of squares
+    (``ls``), recomputed from ``x``; ``reported_objective`` is the solver's own
+    value (unscaled), so the two can be compared.
+    """
+
+    x: Array
+    method: str
+    solver: str
+    status: str
+    optimal: bool
+    objective: float
+    reported_objective: float
+    iterations: int
+    time: float
+    fallback_from: str | None = None
+    info: dict[str, float] = field(default_factory=dict)
+
+    def residual(self, A: Array, b: Array) -> Array:
+        return b - A @ self.x
+
+
+def scale_problem(A: Array, b: Array) -> tuple[Array, Array, Array, float]:
+    """``(A_s, b_s, col_scale, b_scale)`` with ``A = A_s * col_scale``, ``b = b_s * b_scale``."""
+    col = np.linalg.norm(A, axis=0)
+    col = np.where(col > 0, col, 1.0)
+    beta = float(np.max(np.abs(b))) if b.size else 1.0
+    if not beta > 0:
+        beta = 1.0
+    return A / col, b / beta, col, beta
+
+
+def _objective(method: str, r: Array) -> float:
+    if method == "linf":
+        return float(np.max(np.abs(r))) if r.size else 0.0
+    if method == "l1":
+        return float(np.sum(np.abs(r)))
+    return float(r @ r)
+
+
+def _proxsuite_settings(qp) -> None:  # noqa: ANN001
+    qp.settings.eps_abs = 1e-9
+    qp.settings.eps_rel = 0.0
+    qp.settings.eps_primal_inf = 1e-12
+    qp.settings.eps_dual_inf = 1e-12
+    qp.settings.max_iter = 1500
+    qp.settings.verbose = False
+
+
+def _lp_matrices(method: str, A: Array, b: Array) -> tuple[Array, Array, Array, Array]:
+    """``(c, C, l, u)`` of the LP in the variables ``[x, y]`` (linf) or ``[x, t]`` (l1)."""
+    m, P = A.shape
+    big = 1e20
+    if method == "linf":
+        ones = np.ones((m, 1))
+        C = np.block([[A, ones], [A, -ones]])
+        c = np.zeros(P + 1)
+        c[-1] = 1.0
+    else:
+        eye = np.eye(m)
+        C = np.block([[A, eye], [A, -eye]])
+        c = np.concatenate([np.zeros(P), np.ones(m)])
+    lo = np.concatenate([b, np.full(m, -big)])
+    hi = np.concatenate([np.full(m, big), b])
+    return c, C, lo, hi
+
+
+def _solve_proxsuite(method: str, A: Array, b: Array, penalty: Array | None,
+                     center: Array | None = None) -> tuple[Array, str, bool, float, int, dict]:
+    import proxsuite
+
+    m, P = A.shape
+    if method == "l1" and penalty is None:
+        # Dual of least absolute deviations: max b.l s.t. A^T l = 0, |l| <= 1; x = multipliers.
+        qp = proxsuite.proxqp.dense.QP(m, P, 0, True, proxsuite.proxqp.dense.HessianType.Zero)
+        _proxsuite_settings(qp)
+        qp.init(None, -b, A.T, np.zeros(P), None, None, None, -np.ones(m), np.ones(m))
+        qp.solve()
+        st = qp.results.info.status
+        info = {"pri_res": float(qp.results.info.pri_res), "dua_res": float(qp.results.info.dua_res)}
+        return np.array(qp.results.y), st.name, st == proxsuite.proxqp.PROXQP_SOLVED, \
+            -float(qp.results.info.objValue), int(qp.results.info.iter), info
+    c, C, lo, hi = _lp_matrices(method, A, b)
+    n = c.size
+    if C.size > _DENSE_LIMIT:
+        raise SolverError(f"{method} LP of {C.shape[0]} x {n} is too large for proxsuite's dense "
+                          "backend", solver="proxsuite", status="TOO_LARGE")
+    if penalty is None:
+        qp = proxsuite.proxqp.dense.QP(n, 0, C.shape[0], False, proxsuite.proxqp.dense.HessianType.Zero)
+        H = None
+    else:
+        qp = proxsuite.proxqp.dense.QP(n, 0, C.shape[0])
+        H = np.zeros((n, n))
+        H[np.arange(P), np.arange(P)] = 2.0 * penalty
+        if center is not None:
+            c = c.copy()
+            c[:P] -= 2.0 * penalty * center
+    _proxsuite_settings(qp)
+    qp.init(H, c, None, None, C, lo, hi)
+    qp.solve()
+    st = qp.results.info.status
+    z = np.array(qp.results.x)
+    info = {"pri_res": float(qp.results.info.pri_res), "dua_res": float(qp.results.info.dua_res),
+            "duality_gap": float(qp.results.info.duality_gap)}
+    return z[:P], st.name, st == proxsuite.proxqp.PROXQP_SOLVED, float(qp.results.info.objValue), \
+        int(qp.results.info.iter), info
+
+
+def _solve_highs(method: str, A: Array, b: Array, penalty: Array | None,
+                 center: Array | None = None) -> tuple[Array, str, bool, float, int, dict]:
+    from scipy.optimize import linprog
+    from scipy import sparse
+
+    if penalty is not None:
+        raise SolverError("HiGHS (through scipy) solves LPs only; a penalty makes this a QP: "
+                          "use solver='proxsuite'", solver="highs", status="UNSUPPORTED")
+    if method == "ls":
+        raise SolverError("least squares does not use HiGHS", solver="highs", status="UNSUPPORTED")
+    m, P = A.shape
+    As = sparse.csr_matrix(A)
+    if method == "linf":
+        ones = sparse.csr_matrix(np.ones((m, 1)))
+        A_ub = sparse.vstack([sparse.hstack([-As, -ones]), sparse.hstack([As, -ones])]).tocsr()
+        c = np.zeros(P + 1)
+        c[-1] = 1.0
+        bounds = [(None, None)] * P + [(0, None)]
+    else:
+        # Dual of least absolute deviations (much smaller for HiGHS than the primal):
+        # min -b.l s.t. A^T l = 0, -1 <= l <= 1; the primal x is minus the equality marginals.
+        res = linprog(-b, A_eq=A.T, b_eq=np.zeros(P), bounds=[(-1.0, 1.0)] * m, method="highs",
+                      options={"primal_feasibility_tolerance": 1e-10,
+                               "dual_feasibility_tolerance": 1e-10})
+        ok = res.status == 0 and res.eqlin is not None
+        x = -np.asarray(res.eqlin.marginals) if ok else np.full(P, np.nan)
+        return x, str(res.message), ok, -float(res.fun) if res.fun is not None else np.nan, \
+            int(getattr(res, "nit", 0) or 0), {}
+    b_ub = np.concatenate([-b, b])
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    ok = res.status == 0
+    x = res.x[:P] if res.x is not None else np.full(P, np.nan)
+    return x, str(res.message), ok, float(res.fun) if res.fun is not None else np.nan, \
+        int(getattr(res, "nit", 0) or 0), {}
+
+
+_BACKENDS = {"proxsuite": _solve_proxsuite, "highs": _solve_highs}
+
+
+def polish(method: str, A: Array, b: Array, x: Array) -> Array:
+    """Move an interior-point solution to the exact LP vertex it approximates.
+
+    L∞: the optimum is defined by the active rows ``A_i x + s_i y = b_i``
+    (``s_i`` the residual signs); L1: by rows with zero residual. Solve those
+    equations exactly and keep the result only if it is feasible and no worse.
+    Interior-point solvers (proxsuite) stop ~1e-9 from the vertex; polishing
+    makes backends agree to rounding.
+    """
+    r = b - A @ x
+    P = A.shape[1]
+    if method == "linf":
+        y = float(np.max(np.abs(r)))
+        if y == 0.0:
+            return x
+        best_x, best_y = x, y
+        for tol in (1e-6, 1e-7, 1e-8, 1e-9):
+            act = np.nonzero(np.abs(r) >= y * (1 - tol))[0]
+            if act.size < 2:
+                continue
+            M = np.column_stack([A[act], np.sign(r[act])])
+            sol, *_ = np.linalg.lstsq(M, b[act], rcond=None)
+            xn = sol[:P]
+            yn = float(np.max(np.abs(b - A @ xn)))
+            if yn <= best_y:
+                best_x, best_y = xn, yn
+        return best_x
+    if method == "l1":
+        order = np.argsort(np.abs(r))
+        base = order[:P]
+        try:
+            xn = np.linalg.solve(A[base], b[base])
+        except np.linalg.LinAlgError:
+            return x
+        if np.sum(np.abs(b - A @ xn)) <= np.sum(np.abs(r)):
+            return xn
+    return x
+
+
+def solve(
+    A: Array,
+    b: Array,
+    *,
+    method: str = "linf",
+    solver: str = "proxsuite",
+    penalty: Array | None = None,
+    penalty_center: Array | None = None,
+    fallback: bool = True,
+) -> Solution:
+    """Solve ``A x ≈ b`` (see module docstring).
+
+    ``penalty`` adds ``sum_j penalty_j (x_j - c_j)^2`` with ``c = penalty_center``
+    (default 0); penalty in SI (per parameter unit squared, times the objective's unit).
+    """
+    if method not in METHODS:
+        raise UsageError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
+    if solver not in SOLVERS and solver != "lapack":
+        raise UsageError(f"solver {solver!r}: valid solvers are {', '.join(SOLVERS)}")
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if A.ndim != 2 or b.shape != (A.shape[0],):
+        raise ValueError(f"A {A.shape} and b {b.shape} do not match")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+        raise SolverError("the identification problem contains NaN or infinite values",
+                          solver=solver, status="INVALID_INPUT")
+    t0 = time.perf_counter()
+    A_s, b_s, col, beta = scale_problem(A, b)
+    pen_s = None
+    center_s = None
+    if penalty is not None:
+        pen = np.asarray(penalty, dtype=float)
+        # x = z * beta / col  =>  pen x^2 = pen beta^2 / col^2 z^2, objective scaled by beta^2.
+        pen_s = pen / col**2
+        if method != "ls":
+            pen_s = pen_s * beta  # the LP objective scales with beta, the quadratic with beta^2
+        if penalty_center is not None:
+            center_s = np.asarray(penalty_center, dtype=float) * col / beta
+
+    def unscale(z: Array) -> Array:
+        return z * beta / col
+
+    if method == "ls":
+        # Least squares needs no LP/QP backend: LAPACK's SVD least squares on the scaled
+        # problem (augmented by the penalty) is more accurate than normal equations.
+        M, rhs = A_s, b_s
+        if pen_s is not None:
+            M = np.vstack([A_s, np.diag(np.sqrt(pen_s))])
+            c0 = np.zeros(A.shape[1]) if center_s is None else center_s
+            rhs = np.concatenate([b_s, np.sqrt(pen_s) * c0])
+        z, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+        x = unscale(z)
+        obj = _objective("ls", b - A @ x)
+        return Solution(x, "ls", "lapack", "solved", True, obj, obj, 1, time.perf_counter() - t0)
+
+    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
+    failures: list[str] = []
+    for k, name in enumerate(order):
+        try:
+            z, status, ok, rep, iters, info = _BACKENDS[name](method, A_s, b_s, pen_s, center_s)
+        except SolverError as err:
+            failures.append(f"{name}: {err.status} ({err})")
+            continue
+        if ok and np.all(np.isfinite(z)):
+            if pen_s is None:
+                z = polish(method, A_s, b_s, z)
+            x = unscale(z)
+            obj = _objective(method, b - A @ x)
+            scale = beta**2 if method == "ls" else beta
+            if k > 0:
+                warnings.warn(f"{solver} failed ({failures[-1]}); solved with {name} instead",
+                              PincalWarning, stacklevel=2)
+            return Solution(x, method, name, status, True, obj, rep * scale, iters,
+                            time.perf_counter() - t0, order[0] if k > 0 else None, info)
+        failures.append(f"{name}: {status}")
+    raise SolverError(
+        f"the {method} identification problem ({A.shape[0]} rows, {A.shape[1]} parameters) was not "
+        f"solved: {'; '.join(failures)}. An L∞/L1 fit is always feasible, so this is a solver "
+        "failure; check the data for extreme values or try the other solver.",
+        solver=solver,
+        status="; ".join(failures),
+    )

@@ -1,0 +1,180 @@
+"""Hexapod error models: ``physical`` (42 parameters) and ``seed60`` (paper eqs. 14-23).
+
+Both predict poses by the forward kinematics of the corrected geometry and
+differ in their Jacobian and in what their parameters mean.
+
+``physical``
+    Per leg ``δl0_i`` (1), ``δa_i`` (3, platform frame), ``δb_i`` (3, base
+    frame): 42 parameters, the minimal physical set for full-pose data.
+    Linearising the exact leg equation ``|R a_i + t - b_i| = l0_i + s_i`` at a
+    fixed reading gives ``u_i . (δt + δω x R a_i) = δl0_i - u_i . R δa_i +
+    u_i . δb_i``, i.e. ``J_leg δΩ = M δp`` with the leg Jacobian ``J_leg`` of
+    :func:`~pincal.mechanisms.hexapod.kinematics.leg_jacobian`; so
+    ``δΩ = J_leg^-1 M δp`` is the exact first-order pose change.
+
+``seed60``
+    The paper's model exactly as published: per leg ``δl_i`` (1), ``δu_i`` (3),
+    ``δa_i`` (3), ``δb_i`` (3) = 60 parameters (eq. 19), the 18 vector-chain
+    equations ``J_Ω δΩ = J_p δp`` (eqs. 14-21) solved in the least-squares
+    sense ``δΩ = (J_Ω^T J_Ω)^-1 J_Ω^T J_p δp`` (eq. 23). It treats the leg
+    direction deviation ``δu_i`` as a free parameter, although the passive
+    joints make it a function of the pose; see docs/seed60.md for what this
+    costs. ``δu_i`` has no geometric counterpart: a calibrated geometry keeps
+    ``δl_i``, ``δa_i``, ``δb_i`` and reports ``δu_i`` as left out.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.error_models.base import ErrorModel, Parameter
+from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+from pincal.rotations import rpy_to_matrix, skew
+
+__all__ = ["HexapodErrorModel", "PhysicalModel", "Seed60Model", "physical_parameters"]
+
+Array = NDArray[np.float64]
+_AXES = ("x", "y", "z")
+
+
+def physical_parameters() -> tuple[Parameter, ...]:
+    out: list[Parameter] = []
+    for i in range(1, N_LEGS + 1):
+        out.append(Parameter(f"l0_{i}", "m", "l0", f"leg {i} length offset l0 (reading zero)"))
+        out += [Parameter(f"a{i}_{c}", "m", "a", f"platform joint a_{i}, {c}, platform frame")
+                for c in _AXES]
+        out += [Parameter(f"b{i}_{c}", "m", "b", f"base joint b_{i}, {c}, base frame")
+                for c in _AXES]
+    return tuple(out)
+
+
+class HexapodErrorModel(ErrorModel):
+    """Common part: prediction by forward kinematics of the corrected geometry."""
+
+    def __init__(self, nominal: HexapodGeometry) -> None:
+        self.nominal = nominal
+
+    def geometry(self, delta: Array) -> HexapodGeometry:
+        """The geometry for correction ``delta`` (what a calibration writes out)."""
+        raise NotImplementedError
+
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        return forward_kinematics(self.geometry(delta), readings, initial_poses=initial).poses
+
+    @staticmethod
+    def _legs(geometry: HexapodGeometry, poses: Array) -> tuple[Array, Array, Array, Array]:
+        """R (N,3,3), R a_i (N,6,3), u_i (N,6,3), l_i (N,6) at ``poses``."""
+        R = rpy_to_matrix(poses[:, 3:])
+        aR = np.einsum("nij,kj->nki", R, geometry.a_platform)
+        v = aR + poses[:, None, :3] - geometry.b_base
+        lengths = np.linalg.norm(v, axis=-1)
+        return R, aR, v / lengths[..., None], lengths
+
+
+class PhysicalModel(HexapodErrorModel):
+    """42 physical parameters: per leg ``l0_i``, ``a_i`` (3), ``b_i`` (3)."""
+
+    name = "physical"
+    _PARAMS = physical_parameters()
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return self._PARAMS
+
+    def split(self, delta: Array) -> tuple[Array, Array, Array]:
+        d = np.asarray(delta, dtype=float).reshape(N_LEGS, 7)
+        return d[:, 1:4], d[:, 4:7], d[:, 0]
+
+    def geometry(self, delta: Array) -> HexapodGeometry:
+        da, db, dl0 = self.split(delta)
+        return self.nominal.perturbed(da, db, dl0)
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        g = self.geometry(delta)
+        R, aR, u, _ = self._legs(g, np.atleast_2d(poses))
+        n = R.shape[0]
+        J_leg = np.concatenate([u, np.cross(aR, u)], axis=-1)  # (N, 6, 6)
+        M = np.zeros((n, N_LEGS, N_LEGS, 7))
+        legs = np.arange(N_LEGS)
+        M[:, legs, legs, 0] = 1.0
+        M[:, legs, legs, 1:4] = -np.einsum("nki,nij->nkj", u, R)  # -u^T R
+        M[:, legs, legs, 4:7] = u
+        return np.linalg.solve(J_leg, M.reshape(n, N_LEGS, N_LEGS * 7))
+
+
+class Seed60Model(HexapodErrorModel):
+    """The paper's 60-parameter model (eqs. 14-23), as published."""
+
+    name = "seed60"
+
+    def __init__(self, nominal: HexapodGeometry) -> None:
+        super().__init__(nominal)
+        params: list[Parameter] = []
+        for i in range(1, N_LEGS + 1):
+            params.append(Parameter(f"dl_{i}", "m", "l0", f"leg {i} length error δl_{i}"))
+            params += [
+                Parameter(f"du{i}_{c}", "rad", "u", f"leg {i} direction deviation δu_{i}, {c} "
+                          "(eq. 8; no geometric counterpart)", geometric=False)
+                for c in _AXES
+            ]
+            params += [Parameter(f"a{i}_{c}", "m", "a", f"platform joint a_{i}, {c}") for c in _AXES]
+            params += [Parameter(f"b{i}_{c}", "m", "b", f"base joint b_{i}, {c}") for c in _AXES]
+        self._params = tuple(params)
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return self._params
+
+    def split(self, delta: Array) -> tuple[Array, Array, Array, Array]:
+        d = np.asarray(delta, dtype=float).reshape(N_LEGS, 10)
+        return d[:, 0], d[:, 1:4], d[:, 4:7], d[:, 7:10]
+
+    def geometry(self, delta: Array) -> HexapodGeometry:
+        dl, _du, da, db = self.split(delta)
+        return self.nominal.perturbed(da, db, dl)
+
+    def chain_matrices(self, delta: Array, poses: Array) -> tuple[Array, Array]:
+        """``J_Ω`` (N, 18, 6) and ``J_p`` (N, 18, 60) of eqs. 17-18, 20."""
+        g = self.geometry(delta)
+        R, aR, u, lengths = self._legs(g, np.atleast_2d(poses))
+        n = R.shape[0]
+        J_omega = np.zeros((n, N_LEGS, 3, 6))
+        J_omega[..., :3] = np.eye(3)
+        J_omega[..., 3:] = np.swapaxes(skew(aR), -1, -2)  # Δa'_i^T (eq. 17)
+        J_p = np.zeros((n, N_LEGS, 3, N_LEGS, 10))
+        legs = np.arange(N_LEGS)
+        J_p[:, legs, :, legs, 0] = np.swapaxes(u, 0, 1)  # u_i
+        J_p[:, legs, :, legs, 1:4] = np.swapaxes(
+            lengths[..., None, None] * np.swapaxes(skew(u), -1, -2), 0, 1)  # l_i Δu'_i^T
+        J_p[:, legs, :, legs, 4:7] = np.swapaxes(-np.broadcast_to(R[:, None], (n, N_LEGS, 3, 3)), 0, 1)
+        J_p[:, legs, :, legs, 7:10] = np.eye(3)
+        return J_omega.reshape(n, 18, 6), J_p.reshape(n, 18, 60)
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        J_omega, J_p = self.chain_matrices(delta, poses)
+        JtJ = np.swapaxes(J_omega, 1, 2) @ J_omega
+        return np.linalg.solve(JtJ, np.swapaxes(J_omega, 1, 2) @ J_p)  # eq. 23
+
+    def update(self, delta: Array, step: Array) -> Array:
+        # δl, δa, δb accumulate into the geometry; δu has no geometric counterpart,
+        # so each linearisation re-estimates it in full.
+        new = (np.asarray(delta) + step).reshape(N_LEGS, 10)
+        new[:, 1:4] = np.asarray(step).reshape(N_LEGS, 10)[:, 1:4]
+        return new.reshape(-1)
+
+    def describe(self, delta: Array) -> dict[str, Any]:
+        _, du, _, _ = self.split(delta)
+        return {
+            "left_out": {
+                f"du{i + 1}_{c}": float(du[i, k]) for i in range(N_LEGS) for k, c in enumerate(_AXES)
+            },
+            "left_out_reason": (
+                "δu_i (leg direction deviations, eq. 8) have no geometric counterpart: the "
+                "passive U and S joints set each leg's direction from the pose. The calibrated "
+                "geometry keeps δl_i (into leg_offsets), δa_i and δb_i only."
+            ),
+        }

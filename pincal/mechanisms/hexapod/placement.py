@@ -1,0 +1,80 @@
+"""The generic ``placement`` model on the hexapod's URDF, and back to a geometry.
+
+The hexapod's closure sidecar lists, under ``calibration_parameters``, the
+placement components that correspond to the physical parameters: the
+translation of each ``legi_u1`` joint (``b_i``, base frame), the ``tz`` of each
+``legi_prismatic`` joint (``l0_i``, along the leg) and the side-2 anchor of
+each ``legi_spherical`` closure (``a_i``, platform frame). On these the generic
+model equals ``physical`` (tests check 1e-9). Any other placement component can
+be added; only these map back to a :class:`HexapodGeometry`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.error_models.placement import PlacementModel, PlacementParameter, parameters_from_spec
+from pincal.mechanisms.hexapod.closed_chain import HexapodClosedChain
+from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
+
+__all__ = ["HexapodPlacementModel", "physical_equivalent_parameters", "PHYSICAL_NAME_OF"]
+
+Array = NDArray[np.float64]
+
+
+def physical_equivalent_parameters() -> list[dict[str, Any]]:
+    """The ``calibration_parameters`` sidecar entries equivalent to ``physical``."""
+    out: list[dict[str, Any]] = []
+    for i in range(1, N_LEGS + 1):
+        out.append({"joint": f"leg{i}_prismatic", "components": ["tz"]})
+        out.append({"anchor": f"leg{i}_spherical", "side": 2, "components": ["x", "y", "z"]})
+        out.append({"joint": f"leg{i}_u1", "components": ["tx", "ty", "tz"]})
+    return out
+
+
+#: Placement parameter name -> physical parameter name.
+PHYSICAL_NAME_OF = {
+    **{f"leg{i}_prismatic.tz": f"l0_{i}" for i in range(1, N_LEGS + 1)},
+    **{f"leg{i}_spherical.anchor2.{c}": f"a{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
+    **{f"leg{i}_u1.t{c}": f"b{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
+}
+
+
+class HexapodPlacementModel(PlacementModel):
+    """:class:`PlacementModel` of a hexapod geometry, mapping back to a geometry."""
+
+    def __init__(self, nominal: HexapodGeometry, select: list[PlacementParameter] | None = None,
+                 chain: HexapodClosedChain | None = None) -> None:
+        self.nominal = nominal
+        self.hexapod = chain or HexapodClosedChain(nominal)
+        if select is None:
+            entries = self.hexapod.chain.spec.extra.get("calibration_parameters",
+                                                          physical_equivalent_parameters())
+            select = parameters_from_spec(entries)
+        super().__init__(self.hexapod.chain, select)
+
+    def geometry(self, delta: Array) -> HexapodGeometry:
+        """The geometry of the parameters that have a hexapod counterpart (others are dropped)."""
+        da = np.zeros((N_LEGS, 3))
+        db = np.zeros((N_LEGS, 3))
+        dl0 = np.zeros(N_LEGS)
+        for p, d in zip(self.select, np.asarray(delta, dtype=float)):
+            phys = PHYSICAL_NAME_OF.get(p.name)
+            if phys is None:
+                continue
+            if phys.startswith("l0_"):
+                dl0[int(phys[3:]) - 1] += d
+            else:
+                leg, axis = int(phys[1]) - 1, "xyz".index(phys[-1])
+                (da if phys[0] == "a" else db)[leg, axis] += d
+        return self.nominal.perturbed(da, db, dl0)
+
+    def describe(self, delta: Array) -> dict[str, Any]:
+        left = {p.name: float(d) for p, d in zip(self.select, delta) if p.name not in PHYSICAL_NAME_OF}
+        if not left:
+            return {}
+        return {"left_out": left,
+                "left_out_reason": "placement components with no hexapod-geometry counterpart"}

@@ -1,0 +1,81 @@
+import json
+
+import numpy as np
+import pytest
+
+from pincal.io.geometry_file import load_geometry
+from pincal.io.measurement_file import read_measurements, write_measurements
+from pincal.measurements import Measurements
+from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+from pincal.rotations import pose_error
+from tests.conftest import random_poses
+
+
+@pytest.fixture()
+def meas_file(seed_geometry, tmp_path, rng):
+    actual = load_error_set("table5").actual(seed_geometry)
+    poses = random_poses(seed_geometry, 32, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    path = tmp_path / "meas.csv"
+    write_measurements(path, Measurements(s, forward_kinematics(actual, s).poses))
+    return path, actual
+
+
+@pytest.mark.parametrize("method", ["linf", "ls", "l1"])
+def test_calibrate_writes_a_loadable_geometry_and_report(meas_file, tmp_path, run_cli, method,
+                                                          seed_geometry, rng):
+    path, actual = meas_file
+    out = tmp_path / f"cal-{method}"
+    code, stdout, stderr = run_cli("calibrate", "seed-hexapod", path, "--method", method, "-o", out)
+    assert code == 0, stderr
+    assert "42 of 42" in stdout and "max position [mm]" in stdout
+    cal = load_geometry(out / "calibrated.yaml")
+    assert cal.equals(actual, atol=1e-9)
+    assert cal.metadata["calibration"]["method"] == method
+    report = json.loads((out / "report.json").read_text())
+    assert report["rank"] == 42 and report["method"] == method
+    assert report["provenance"]["inputs"]["measurements"]["sha256"]
+    assert report["fit"]["after"]["position"]["maximum"] < 1e-6  # mm
+    # The calibrated file is used by the other commands: ik with it compensates.
+    poses = random_poses(seed_geometry, 5, rng)
+    np.testing.assert_allclose(
+        pose_error(forward_kinematics(actual, inverse_kinematics(cal, poses)).poses, poses), 0.0,
+        rtol=0, atol=1e-9)
+
+
+def test_calibrate_seed60_reports_what_it_left_out(meas_file, tmp_path, run_cli):
+    path, _ = meas_file
+    code, stdout, stderr = run_cli("calibrate", "seed-hexapod", path, "--model", "seed60",
+                                   "-o", tmp_path / "s60")
+    assert code == 0, stderr
+    assert "36 of 60" in stdout and "left out of calibrated.yaml: du1_x" in stdout
+    assert "linear model fit" in stdout
+    cal = load_geometry(tmp_path / "s60" / "calibrated.yaml")  # still a valid geometry
+    assert "du3_y" in cal.metadata["calibration"]["left_out"]
+
+
+def test_calibrate_options_and_errors(meas_file, tmp_path, run_cli):
+    path, _ = meas_file
+    out = tmp_path / "c"
+    assert run_cli("calibrate", "seed-hexapod", path, "-o", out, "--rot-weight", "1400mm",
+                   "--axis-weights", "1,1,1,1,1,0.5", "--solver", "highs")[0] == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["rot_weight_m_per_rad"] == pytest.approx(1.4)
+    assert report["component_weights"][5] == pytest.approx(0.7)
+    code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", out)
+    assert code == 2 and "--force" in err
+    code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", out, "--force", "--rot-weight", "-1")
+    assert code == 2 and "--rot-weight" in err
+    code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", out, "--force",
+                           "--unknown-frames", "camera")
+    assert code == 2 and "instrument, target" in err
+    (tmp_path / "bad.csv").write_text("s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm,x_mm,y_mm\n0,0,0,0,0,0,1,2\n")
+    code, _, err = run_cli("calibrate", "seed-hexapod", tmp_path / "bad.csv", "-o", out, "--force")
+    assert code == 3 and "position columns incomplete: missing z_<unit>" in err
+
+
+def test_measurement_file_round_trip(meas_file):
+    path, _ = meas_file
+    m = read_measurements(path)
+    assert len(m) == 32 and m.ids[0] == "row 1" and not m.position_only

@@ -1,0 +1,136 @@
+"""Every error model's Jacobian against central finite differences, and model agreement."""
+
+import numpy as np
+import pytest
+
+from pincal.error_models.frames import WithMeasurementFrames
+from pincal.error_models.placement import PlacementModel, all_placement_parameters
+from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
+from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
+from pincal.mechanisms.hexapod.placement import PHYSICAL_NAME_OF, HexapodPlacementModel
+from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, so3_exp
+from tests.conftest import random_poses
+
+
+def fd_jacobian(model, delta, readings, h=1e-7, initial=None):
+    """Central differences of the predicted pose, along the model's own update rule."""
+    P = model.n_params
+    base = model.predict(delta, readings, initial=initial)
+    J = np.zeros((len(readings), 6, P))
+    for j in range(P):
+        e = np.zeros(P)
+        e[j] = h
+        plus = model.predict(model.update(delta, e), readings, initial=base)
+        minus = model.predict(model.update(delta, -e), readings, initial=base)
+        J[:, :, j] = pose_error(plus, minus) / (2 * h)
+    return J, base
+
+
+@pytest.fixture()
+def setup(seed_geometry, rng):
+    poses = random_poses(seed_geometry, 4, rng)
+    return seed_geometry, inverse_kinematics(seed_geometry, poses), rng
+
+
+def test_physical_jacobian_matches_finite_differences(setup):
+    g, s, rng = setup
+    m = PhysicalModel(g)
+    delta = rng.normal(0, 1e-3, m.n_params)
+    J_fd, poses = fd_jacobian(m, delta, s)
+    np.testing.assert_allclose(m.jacobian(delta, s, poses), J_fd, rtol=0, atol=2e-8)
+
+
+def test_placement_jacobian_matches_finite_differences_on_all_components(setup):
+    g, s, rng = setup
+    hp = HexapodPlacementModel(g)
+    # Every joint placement component (translations and rotations) and every anchor.
+    sel = all_placement_parameters(hp.chain)
+    sel = [sel[k] for k in sorted(rng.choice(len(sel), 40, replace=False))]
+    m = PlacementModel(hp.chain, sel)
+    delta = rng.normal(0, 1e-4, m.n_params)
+    J_fd, poses = fd_jacobian(m, delta, s[:2])
+    np.testing.assert_allclose(m.jacobian(delta, s[:2], poses), J_fd, rtol=0, atol=5e-8)
+
+
+def test_placement_equals_physical_on_corresponding_parameters(setup):
+    g, s, rng = setup
+    pm, lm = PhysicalModel(g), HexapodPlacementModel(g)
+    d_place = rng.normal(0, 1e-3, lm.n_params)
+    idx = pm.index([PHYSICAL_NAME_OF[n] for n in lm.parameter_names])
+    d_phys = np.zeros(pm.n_params)
+    d_phys[idx] = d_place
+    p_phys, p_place = pm.predict(d_phys, s), lm.predict(d_place, s)
+    np.testing.assert_allclose(pose_error(p_phys, p_place), 0.0, rtol=0, atol=1e-12)
+    J_phys = pm.jacobian(d_phys, s, p_phys)[:, :, idx]
+    np.testing.assert_allclose(lm.jacobian(d_place, s, p_place), J_phys, rtol=0, atol=1e-9)
+    assert lm.geometry(d_place).equals(pm.geometry(d_phys), atol=1e-15)
+
+
+def test_measurement_frames_jacobian_matches_finite_differences(setup):
+    g, s, rng = setup
+    m = WithMeasurementFrames(PhysicalModel(g), instrument_T_base=[1.0, -2.0, 0.5, 0.3, -0.2, 1.2],
+                              output_T_target=[0.05, 0.02, 0.1, 0.2, 0.1, -0.3])
+    delta = rng.normal(0, 1e-3, m.n_params)
+    J_fd, poses = fd_jacobian(m, delta, s)
+    np.testing.assert_allclose(m.jacobian(delta, s, poses), J_fd, rtol=0, atol=2e-8)
+
+
+def test_seed60_jacobian_is_the_least_squares_solution_of_the_vector_chains(setup):
+    """Eq. 23 is the derivative of argmin_Ω Σ_i |R a_i + t - b_i - l_i u_i|² (eqs. 3, 7-22)
+    with δl, δu, δa, δb as parameters; check it by solving that problem numerically."""
+    g, s, rng = setup
+    m = Seed60Model(g)
+    pose = m.predict(m.zero(), s[:1])[0]
+    R0 = rpy_to_matrix(pose[3:])
+    v0 = g.a_platform @ R0.T + pose[:3] - g.b_base
+    l0 = np.linalg.norm(v0, axis=1)
+    u0 = v0 / l0[:, None]
+
+    def chains(omega, p):
+        p = p.reshape(6, 10)
+        R = so3_exp(omega[3:]) @ R0
+        t = pose[:3] + omega[:3]
+        a = g.a_platform + p[:, 4:7]
+        b = g.b_base + p[:, 7:10]
+        u = np.einsum("nij,nj->ni", so3_exp(p[:, 1:4]), u0)
+        lu = (l0 + p[:, 0])[:, None] * u
+        return (a @ R.T + t - b - lu).ravel()
+
+    def solve(p):
+        # Gauss-Newton to the exact stationary point of the 18-equation least squares.
+        w = np.zeros(6)
+        for _ in range(30):
+            F = chains(w, p)
+            Jw = np.column_stack([(chains(w + e, p) - chains(w - e, p)) / 2e-7
+                                  for e in np.eye(6) * 1e-7])
+            dw = np.linalg.lstsq(Jw, -F, rcond=None)[0]
+            w = w + dw
+            if np.abs(dw).max() < 1e-16:
+                break
+        return w
+
+    J = m.jacobian(m.zero(), s[:1], pose[None])[0]
+    h = 1e-5
+    J_fd = np.zeros((6, 60))
+    for j in range(60):
+        p = np.zeros(60)
+        p[j] = h
+        plus = solve(p)
+        p[j] = -h
+        J_fd[:, j] = (plus - solve(p)) / (2 * h)
+    np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8)
+    assert np.abs(J).max() > 0.1  # not trivially zero
+
+
+def test_seed60_rank_is_36_of_60_on_random_pose_sets(seed_geometry, rng):
+    from pincal.identify.identifiability import analyse_identifiability
+    from pincal.identify.problem import build_problem, row_weights
+
+    for n in (32, 200):
+        poses = random_poses(seed_geometry, n, rng)
+        s = inverse_kinematics(seed_geometry, poses)
+        for model, rank in ((Seed60Model(seed_geometry), 36), (PhysicalModel(seed_geometry), 42)):
+            J = model.jacobian(model.zero(), s, poses)
+            prob = build_problem(np.zeros((n, 6)), J, weights=row_weights(1.4),
+                                 parameter_names=model.parameter_names)
+            assert analyse_identifiability(prob.A, model.parameter_names).rank == rank
