@@ -22,7 +22,15 @@ from pincal.exceptions import PincalError, PincalWarning
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: Subcommand modules (in pincal.cli), in the order ``pincal --help`` lists them.
-COMMANDS: tuple[str, ...] = ("calibrate", "urdf", "ik", "fk")
+COMMANDS: tuple[str, ...] = (
+    "calibrate",
+    "plan",
+    "simulate",
+    "perturb",
+    "urdf",
+    "ik",
+    "fk",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

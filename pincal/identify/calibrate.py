@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel
 from pincal.exceptions import InputError, NumericalError, PincalWarning
+from pincal.identify.minimax import least_squares_among_minimax
 from pincal.identify.identifiability import DEFAULT_RCOND, Identifiability, analyse_identifiability
 from pincal.identify.problem import build_problem, row_weights
 from pincal.identify.solvers import METHODS, Solution, solve
@@ -200,6 +201,7 @@ def calibrate(
     rcond: float = DEFAULT_RCOND,
     regularization: float = 0.0,
     prior_sigma: Array | None = None,
+    tiebreak: bool = True,
 ) -> CalibrationResult:
     """Identify ``model``'s parameters from ``measurements``.
 
@@ -227,6 +229,9 @@ def calibrate(
     prior_sigma:
         Optional Gaussian prior standard deviations per parameter [SI]; with
         ``regularization`` = the noise variance [m²] this is a MAP estimate.
+    tiebreak:
+        For ``linf``: take the least-squares point among the minimax solutions
+        (unique, so the iteration converges; see :mod:`pincal.identify.minimax`).
     """
     if method not in METHODS:
         raise InputError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
@@ -316,6 +321,8 @@ def calibrate(
             center = None if pen is None else -np.asarray(delta)[base]
             sol = solve(prob.A[:, base], prob.b, method=method, solver=solver, penalty=pen,
                         penalty_center=center)
+            if method == "linf" and pen is None and tiebreak:
+                sol.x = least_squares_among_minimax(prob.A[:, base], prob.b, sol.x)
         solve_time += sol.time
         step = np.zeros(len(names))
         step[base] = sol.x

@@ -1,0 +1,73 @@
+"""``pincal plan``: choose measurement poses."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from pincal.cli.common import add_geometry, add_output, geometry_arg, pose_columns
+from pincal.design import CRITERIA, DESIGNS, make_design
+from pincal.io.tables import write_table
+from pincal.mechanisms.hexapod.calibration import MODELS
+from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION, hexapod_design_space
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="design measurement poses (random, factorial, coordinate exchange)",
+        description=(
+            "Write N measurement poses inside the workspace of GEOMETRY. Every pose respects the "
+            "workspace box, the stroke and a margin from singularities (--max-condition). "
+            "coordinate-exchange optimises the criterion on the identification Jacobian of "
+            "--model: d = D-optimality (log det of the information matrix per parameter, "
+            "larger is better), cond = condition number (smaller is better)."
+        ),
+    )
+    add_geometry(p)
+    p.add_argument("--poses", type=int, required=True, metavar="N", help="number of poses")
+    p.add_argument("--design", choices=DESIGNS, default="coordinate-exchange")
+    p.add_argument("--criterion", choices=CRITERIA, default="d")
+    p.add_argument("--model", choices=MODELS, default="physical",
+                   help="error model whose Jacobian the criterion uses (default physical)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--max-condition", type=float, default=DEFAULT_MAX_CONDITION, metavar="C",
+                   help=f"largest allowed scaled leg-Jacobian condition number (default "
+                        f"{DEFAULT_MAX_CONDITION:g})")
+    p.add_argument("--position-only", action="store_true",
+                   help="design for position-only measurements (one target)")
+    add_output(p, "poses CSV")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pincal.exceptions import UsageError
+
+    if args.poses < 1:
+        raise UsageError(f"--poses {args.poses}: must be at least 1")
+    geometry = geometry_arg(args.geometry)
+    comps = (True, True, True, False, False, False) if args.position_only else (True,) * 6
+    space = hexapod_design_space(geometry, model=args.model, components=comps,
+                                 max_condition=args.max_condition)
+    rng = np.random.default_rng(args.seed)
+    design = make_design(space, args.design, args.poses, rng, args.criterion)
+    baseline = [make_design(space, "random", args.poses, np.random.default_rng([args.seed, k]),
+                            args.criterion) for k in range(20)]
+    units = geometry.metadata.get("units", {"length": "mm", "angle": "deg"})
+    cols = [("id", [f"P{k + 1:03d}" for k in range(len(design.poses))])]
+    cols += pose_columns(design.poses, units["length"], units["angle"])
+    write_table(args.output, cols, force=args.force, comments=(
+        f"pincal plan: {args.design}, criterion {args.criterion}, model {args.model}, "
+        f"seed {args.seed}, {len(design.poses)} poses",
+        f"log det(M)/P = {design.d_value:.6g}; condition number = {design.cond_value:.6g}",
+    ))
+    best_d = max(b.d_value for b in baseline)
+    best_c = min(b.cond_value for b in baseline)
+    print(f"pincal plan: {len(design.poses)} poses, design {args.design}, criterion "
+          f"{args.criterion}, model {args.model}")
+    print(f"{'':28s} {'log det(M)/P':>14s} {'condition':>12s}")
+    print(f"{'this design':28s} {design.d_value:14.5f} {design.cond_value:12.1f}")
+    print(f"{'best of 20 random designs':28s} {best_d:14.5f} {best_c:12.1f}")
+    print(f"wrote {args.output}")
+    return 0

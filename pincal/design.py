@@ -1,0 +1,282 @@
+"""Measurement-pose design: random, factorial and coordinate-exchange pose sets.
+
+A :class:`DesignSpace` says where poses may go (a box, a feasibility test)
+and how informative a pose is (the rows of the weighted identification
+Jacobian it contributes). The criteria act on the information matrix
+``M = Σ_n J_nᵀ J_n`` restricted to the identifiable parameters, with the
+columns scaled by fixed reference norms so values compare across designs:
+
+* ``d``    -- D-optimality: maximise ``log det(M) / P`` (the mean log
+  eigenvalue; higher is better);
+* ``cond`` -- minimise the condition number of the column-scaled Jacobian
+  (the paper's choice, Section 3: "its condition number will be used to
+  choose the optimal pose measurement configurations").
+
+:func:`coordinate_exchange` is the Meyer-Nachtsheim algorithm: starting from
+a random feasible design, it cycles through every pose and every coordinate,
+tries each of a grid of levels for that coordinate (keeping the others), and
+keeps the best feasible value; passes repeat until no change improves the
+criterion.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.exceptions import InputError, UsageError
+
+__all__ = [
+    "DesignSpace",
+    "Design",
+    "CRITERIA",
+    "DESIGNS",
+    "criterion_value",
+    "random_design",
+    "factorial_design",
+    "coordinate_exchange",
+    "make_design",
+]
+
+Array = NDArray[np.float64]
+CRITERIA = ("d", "cond")
+DESIGNS = ("random", "factorial", "coordinate-exchange")
+
+
+@dataclass
+class DesignSpace:
+    """Where poses may be placed and what they tell.
+
+    Attributes
+    ----------
+    bounds:
+        (6, 2) absolute limits of each pose coordinate [m, rad].
+    feasible:
+        Poses (N, 6) -> mask (N,): inside the workspace, readings in the
+        stroke, far enough from singularities.
+    jacobian:
+        Poses (N, 6) -> weighted identification Jacobian rows (N, r, P).
+    columns:
+        Identifiable parameter columns (indices) the criteria use.
+    column_scale:
+        Reference column norms per parameter (one pose's RMS contribution).
+    """
+
+    bounds: Array
+    feasible: Callable[[Array], NDArray[np.bool_]]
+    jacobian: Callable[[Array], Array]
+    columns: NDArray[np.int64] | None = None
+    column_scale: Array | None = None
+    names: list[str] = field(default_factory=list)
+
+    def calibrate_scaling(self, rng: np.random.Generator, n: int = 400) -> None:
+        """Fix the identifiable columns and their reference scaling from a random design."""
+        from pincal.identify.identifiability import analyse_identifiability
+
+        poses = _sample_feasible(self, n, rng)
+        J = self.jacobian(poses)
+        A = J.reshape(-1, J.shape[-1])
+        ident = analyse_identifiability(A, self.names or [f"p{k}" for k in range(A.shape[1])])
+        self.columns = ident.identifiable_index
+        self.column_scale = np.linalg.norm(A[:, self.columns], axis=0) / np.sqrt(n)
+
+
+@dataclass
+class Design:
+    """A pose set and its criterion values."""
+
+    poses: Array
+    kind: str
+    criterion: str
+    d_value: float
+    cond_value: float
+    passes: int = 0
+    evaluations: int = 0
+
+    def value(self, criterion: str | None = None) -> float:
+        c = criterion or self.criterion
+        return self.d_value if c == "d" else self.cond_value
+
+
+def _info(space: DesignSpace, J: Array) -> Array:
+    assert space.columns is not None and space.column_scale is not None
+    Js = J[..., space.columns] / space.column_scale
+    return np.einsum("...rp,...rq->...pq", Js, Js)
+
+
+def _crit_from_M(M: Array, criterion: str) -> Array:
+    """Criterion of information matrices (..., P, P), oriented so that smaller is better."""
+    if criterion == "d":
+        sign, logdet = np.linalg.slogdet(M)
+        P = M.shape[-1]
+        return np.where(sign > 0, -logdet / P, np.inf)
+    # cond of the column-scaled Jacobian = sqrt(cond of its normalised information matrix)
+    d = np.sqrt(np.clip(np.einsum("...ii->...i", M), 1e-300, None))
+    Mn = M / d[..., :, None] / d[..., None, :]
+    ev = np.linalg.eigvalsh(Mn)
+    return np.where(ev[..., 0] > 0, np.sqrt(ev[..., -1] / np.clip(ev[..., 0], 1e-300, None)), np.inf)
+
+
+def criterion_value(space: DesignSpace, poses: Array, criterion: str) -> float:
+    """``log det(M)/P`` (criterion ``d``, larger is better) or the condition number."""
+    M = _info(space, space.jacobian(np.atleast_2d(poses))).sum(axis=0)
+    v = float(_crit_from_M(M, criterion))
+    return -v if criterion == "d" else v
+
+
+def _sample_feasible(space: DesignSpace, n: int, rng: np.random.Generator,
+                     max_tries: int = 200) -> Array:
+    out = []
+    have = 0
+    for _ in range(max_tries):
+        cand = rng.uniform(space.bounds[:, 0], space.bounds[:, 1], size=(max(2 * n, 64), 6))
+        ok = cand[space.feasible(cand)]
+        out.append(ok)
+        have += len(ok)
+        if have >= n:
+            break
+    poses = np.vstack(out)[:n] if out else np.zeros((0, 6))
+    if len(poses) < n:
+        raise InputError(f"could not find {n} feasible poses in the workspace (found {len(poses)}); "
+                         "check the workspace, stroke and singularity limits")
+    return poses
+
+
+def _finish(space: DesignSpace, poses: Array, kind: str, criterion: str, **kw: int) -> Design:
+    return Design(poses, kind, criterion, criterion_value(space, poses, "d"),
+                  criterion_value(space, poses, "cond"), **kw)
+
+
+def random_design(space: DesignSpace, n: int, rng: np.random.Generator,
+                  criterion: str = "d") -> Design:
+    """``n`` feasible poses drawn uniformly in the workspace box."""
+    return _finish(space, _sample_feasible(space, n, rng), "random", criterion)
+
+
+def _shrink_to_feasible(space: DesignSpace, corners: Array, centre: Array) -> Array:
+    """Move infeasible corners towards the centre until they are feasible (bisection)."""
+    ok = space.feasible(corners)
+    out = corners.copy()
+    for k in np.nonzero(~ok)[0]:
+        lo, hi = 0.0, 1.0  # fraction of the way from centre to corner
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if space.feasible((centre + mid * (corners[k] - centre))[None])[0]:
+                lo = mid
+            else:
+                hi = mid
+        out[k] = centre + lo * (corners[k] - centre)
+    return out
+
+
+def factorial_design(space: DesignSpace, n: int | None, rng: np.random.Generator,
+                     criterion: str = "d") -> Design:
+    """Two-level full factorial on the six pose limits (64 corners).
+
+    Corners that are infeasible (stroke, singularity) are pulled towards the
+    workspace centre until feasible. With ``n`` below 64 the ``n`` corners that
+    are best together under ``criterion`` are kept (greedy selection then
+    pairwise exchange); with ``n`` above 64, random feasible poses are added.
+    """
+    centre = space.bounds.mean(axis=1)
+    corners = np.array(list(itertools.product(*space.bounds)), dtype=float)
+    corners = _shrink_to_feasible(space, corners, centre)
+    if n is None or n == len(corners):
+        return _finish(space, corners, "factorial", criterion)
+    if n > len(corners):
+        extra = _sample_feasible(space, n - len(corners), rng)
+        return _finish(space, np.vstack([corners, extra]), "factorial", criterion)
+    Jc = space.jacobian(corners)
+    Mi = _info(space, Jc)  # (64, P, P) per corner
+    P = Mi.shape[-1]
+    chosen: list[int] = []
+    M = 1e-9 * np.eye(P)
+    for _ in range(n):
+        rest = [k for k in range(len(corners)) if k not in chosen]
+        vals = _crit_from_M(M + Mi[rest], criterion if len(chosen) >= 1 else "d")
+        k = rest[int(np.argmin(vals))]
+        chosen.append(k)
+        M = M + Mi[k]
+    # Exchange: swap a chosen corner for an unchosen one while it improves.
+    improved = True
+    while improved:
+        improved = False
+        cur = float(_crit_from_M(M, criterion))
+        for i, k in enumerate(list(chosen)):
+            rest = [j for j in range(len(corners)) if j not in chosen]
+            vals = _crit_from_M(M - Mi[k] + Mi[rest], criterion)
+            j = int(np.argmin(vals))
+            if vals[j] < cur - 1e-12 * abs(cur):
+                M = M - Mi[k] + Mi[rest[j]]
+                chosen[i] = rest[j]
+                cur = float(vals[j])
+                improved = True
+    return _finish(space, corners[sorted(chosen)], "factorial", criterion)
+
+
+def coordinate_exchange(
+    space: DesignSpace,
+    n: int,
+    rng: np.random.Generator,
+    criterion: str = "d",
+    *,
+    levels: int = 9,
+    max_passes: int = 10,
+    start: Array | None = None,
+) -> Design:
+    """Meyer-Nachtsheim coordinate exchange (see module docstring)."""
+    if criterion not in CRITERIA:
+        raise UsageError(f"criterion {criterion!r}: valid: {', '.join(CRITERIA)}")
+    poses = _sample_feasible(space, n, rng) if start is None else np.array(start, dtype=float)
+    grid = [np.linspace(lo, hi, levels) for lo, hi in space.bounds]
+    Mi = _info(space, space.jacobian(poses))
+    M = Mi.sum(axis=0)
+    cur = float(_crit_from_M(M, criterion))
+    evaluations = 0
+    passes = 0
+    for passes in range(1, max_passes + 1):
+        changed = False
+        for k in range(n):
+            for c in range(6):
+                cand = np.repeat(poses[k][None], levels, axis=0)
+                cand[:, c] = grid[c]
+                ok = space.feasible(cand)
+                if not np.any(ok):
+                    continue
+                cand = cand[ok]
+                Mc = _info(space, space.jacobian(cand))
+                vals = _crit_from_M(M - Mi[k] + Mc, criterion)
+                evaluations += len(cand)
+                j = int(np.argmin(vals))
+                if vals[j] < cur - 1e-10 * abs(cur):
+                    M = M - Mi[k] + Mc[j]
+                    Mi[k] = Mc[j]
+                    poses[k] = cand[j]
+                    cur = float(vals[j])
+                    changed = True
+        if not changed:
+            break
+    return _finish(space, poses, "coordinate-exchange", criterion, passes=passes,
+                   evaluations=evaluations)
+
+
+def make_design(space: DesignSpace, kind: str, n: int, rng: np.random.Generator,
+                criterion: str = "d") -> Design:
+    """One entry point for the three designs."""
+    if criterion not in CRITERIA:
+        raise UsageError(f"criterion {criterion!r}: valid: {', '.join(CRITERIA)}")
+    if n < 1:
+        raise UsageError(f"number of poses must be positive, got {n}")
+    if space.columns is None:
+        space.calibrate_scaling(rng)
+    if kind == "random":
+        return random_design(space, n, rng, criterion)
+    if kind == "factorial":
+        return factorial_design(space, n, rng, criterion)
+    if kind == "coordinate-exchange":
+        return coordinate_exchange(space, n, rng, criterion)
+    raise UsageError(f"design {kind!r}: valid: {', '.join(DESIGNS)}")

@@ -1,0 +1,69 @@
+"""A unique L∞ estimate: the least-squares point among the minimax solutions.
+
+The minimax problem ``min_x max_i |b - A x|_i`` often has a whole face of
+optimal (or optimal to within rounding) solutions: with Gaussian-like noise
+the largest residual is pinned by a few rows while other directions of ``x``
+leave it unchanged. LP solvers return an arbitrary point of that face, and
+the point jumps discontinuously when ``b`` changes slightly -- which makes an
+iterated (re-linearised) L∞ calibration wander along the face instead of
+converging. pincal therefore defines its L∞ estimate lexicographically:
+among all ``x`` whose largest residual is within ``slack`` of the optimum
+``y*``, the one with the smallest sum of squared residuals::
+
+    min_x ½ |A x - b|²   subject to   b - y_cap <= A x <= b + y_cap,
+    y_cap = y* (1 + slack)
+
+a strictly convex QP (solved by proxsuite) whose solution is unique and
+continuous in ``b``. The minimax value is preserved up to ``slack``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["least_squares_among_minimax", "DEFAULT_SLACK"]
+
+Array = NDArray[np.float64]
+DEFAULT_SLACK = 1e-7
+
+
+def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
+                                slack: float = DEFAULT_SLACK) -> Array:
+    """The least-squares solution within ``(1 + slack)`` of the minimax optimum at ``x_minimax``.
+
+    Falls back to ``x_minimax`` if the QP is not solved or is not feasible.
+    """
+    import proxsuite
+
+    from pincal.identify.solvers import scale_problem
+
+    m, P = A.shape
+    if m == 0 or P == 0:
+        return x_minimax
+    y_star = float(np.max(np.abs(b - A @ x_minimax)))
+    if y_star == 0.0:
+        return x_minimax
+    A_s, b_s, col, beta = scale_problem(A, b)
+    y_cap = y_star * (1.0 + slack) / beta
+    H = A_s.T @ A_s
+    g = -A_s.T @ b_s
+    qp = proxsuite.proxqp.dense.QP(P, 0, m)
+    qp.settings.eps_abs = 1e-10
+    qp.settings.eps_rel = 0.0
+    qp.settings.eps_primal_inf = 1e-12
+    qp.settings.max_iter = 2000
+    qp.settings.verbose = False
+    # Start from the minimax point, which is feasible.
+    qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+    qp.init(H, g, None, None, A_s, b_s - y_cap, b_s + y_cap)
+    z0 = x_minimax * col / beta
+    qp.solve(z0, None, None)
+    if qp.results.info.status != proxsuite.proxqp.PROXQP_SOLVED:
+        return x_minimax
+    x = np.array(qp.results.x) * beta / col
+    y_new = float(np.max(np.abs(b - A @ x)))
+    # Accept only if the minimax value is kept (the QP's tolerance can overshoot slightly).
+    if y_new <= y_star * (1.0 + 10 * slack) + 1e-15:
+        return x
+    return x_minimax

@@ -1,0 +1,58 @@
+"""Simulated measurement campaigns on a hexapod.
+
+The controller believes the *nominal* geometry: to reach a desired pose it
+commands the readings of the nominal inverse kinematics. The real robot has
+the *actual* geometry, so it goes to the forward kinematics of those readings
+on the actual geometry. An instrument then measures that true pose with its
+own noise. The result is a :class:`~pincal.measurements.Measurements` that
+``pincal calibrate`` reads as it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.measure import Instrument, InstrumentReading
+from pincal.measurements import Measurements
+from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
+from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+
+__all__ = ["Simulation", "simulate_measurements"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class Simulation:
+    """A simulated campaign: what was commanded, where the robot went, what was measured."""
+
+    commanded_poses: Array
+    readings: Array
+    true_poses: Array
+    reading: InstrumentReading
+    measurements: Measurements
+
+
+def simulate_measurements(
+    nominal: HexapodGeometry,
+    actual: HexapodGeometry,
+    poses: Array,
+    instrument: Instrument,
+    rng: np.random.Generator,
+    *,
+    ids: tuple[str, ...] = (),
+    source: str = "<simulation>",
+) -> Simulation:
+    """Command ``poses`` with the nominal model, move the actual robot, measure it."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    readings = inverse_kinematics(nominal, poses)
+    check_readings_in_stroke(nominal, readings, source=source)
+    true = forward_kinematics(actual, readings, initial_poses=poses).poses
+    reading = instrument.measure(true, rng, commanded=poses)
+    meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,
+                        source=source)
+    return Simulation(poses, readings, true, reading, meas)
