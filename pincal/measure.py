@@ -11,6 +11,7 @@
 * Instruments turn true poses into measured ones with Gaussian noise:
   :class:`PointsInstrument` (≥3 targets, e.g. tracker/CMM points),
   :class:`PositionInstrument` (one target, position only),
+  :class:`PoseInstrument` (a 6-D tracker reporting the pose itself),
   :class:`DistanceInstrument` (CMM distances).
 
 Pose errors and covariances use the base-frame rotation vector convention of
@@ -33,9 +34,11 @@ __all__ = [
     "Instrument",
     "PointsInstrument",
     "PositionInstrument",
+    "PoseInstrument",
     "DistanceInstrument",
     "InstrumentReading",
     "default_targets",
+    "draw_noise",
 ]
 
 Array = NDArray[np.float64]
@@ -156,12 +159,26 @@ def default_targets(radius: float) -> Array:
     return np.vstack([pts, [0.0, 0.0, 0.5 * radius]])
 
 
+def draw_noise(rng: np.random.Generator, sigma: float, shape: tuple[int, ...],
+               distribution: str = "gaussian") -> Array:
+    """Noise of standard deviation ``sigma``: Gaussian, or uniform on ``±sqrt(3) sigma``
+    (a bounded instrument error with the same standard deviation)."""
+    if distribution == "gaussian":
+        return rng.normal(0.0, sigma, shape)
+    if distribution == "uniform":
+        h = np.sqrt(3.0) * sigma
+        return rng.uniform(-h, h, shape)
+    raise InputError(f"noise distribution {distribution!r}: valid: gaussian, uniform")
+
+
 @dataclass
 class PointsInstrument(Instrument):
-    """Targets on the platform measured as 3-D points with Gaussian noise σ per coordinate."""
+    """Targets on the platform measured as 3-D points with noise σ per coordinate
+    (Gaussian, or uniform with the same σ)."""
 
     targets_platform: Array
     sigma: float
+    distribution: str = "gaussian"
     name: str = field(default="points", init=False)
 
     def __post_init__(self) -> None:
@@ -176,12 +193,38 @@ class PointsInstrument(Instrument):
         R, t = pose_to_transform(true_poses)
         pts = np.einsum("nij,kj->nki", R, self.targets_platform) + t[:, None, :]
         if self.sigma > 0:
-            pts = pts + rng.normal(0.0, self.sigma, pts.shape)
+            pts = pts + draw_noise(rng, self.sigma, pts.shape, self.distribution)
         return InstrumentReading(fit_pose_to_points(self.targets_platform, pts), (True,) * 6)
 
     def describe(self) -> dict:
-        return {"instrument": self.name, "sigma_m": self.sigma,
+        return {"instrument": self.name, "sigma_m": self.sigma, "distribution": self.distribution,
                 "targets_platform_m": self.targets_platform.tolist()}
+
+
+@dataclass
+class PoseInstrument(Instrument):
+    """An instrument that reports the pose directly, each component with its own noise:
+    ``sigma`` [m] on positions, ``sigma / length`` [rad] on the rotation vector (a
+    6-D tracker). With ``distribution="uniform"`` every residual row has a bounded,
+    independent error -- the case the L∞ fit is made for."""
+
+    sigma: float
+    length: float
+    distribution: str = "gaussian"
+    name: str = field(default="pose", init=False)
+
+    def measure(self, true_poses: Array, rng: np.random.Generator,
+                commanded: Array | None = None) -> InstrumentReading:
+        if self.sigma <= 0:
+            return InstrumentReading(np.array(true_poses, dtype=float), (True,) * 6)
+        n = draw_noise(rng, self.sigma, true_poses.shape, self.distribution)
+        R, t = pose_to_transform(true_poses)
+        R = so3_exp(n[:, 3:] / self.length) @ R
+        return InstrumentReading(np.concatenate([t + n[:, :3], matrix_to_rpy(R)], axis=1), (True,) * 6)
+
+    def describe(self) -> dict:
+        return {"instrument": self.name, "sigma_m": self.sigma, "sigma_rad": self.sigma / self.length,
+                "distribution": self.distribution}
 
 
 @dataclass
@@ -190,6 +233,7 @@ class PositionInstrument(Instrument):
 
     target_platform: Array
     sigma: float
+    distribution: str = "gaussian"
     name: str = field(default="position", init=False)
     components: tuple[bool, ...] = field(default=(True, True, True, False, False, False), init=False)
 
@@ -198,7 +242,7 @@ class PositionInstrument(Instrument):
         R, t = pose_to_transform(true_poses)
         pt = np.einsum("nij,j->ni", R, np.asarray(self.target_platform, dtype=float)) + t
         if self.sigma > 0:
-            pt = pt + rng.normal(0.0, self.sigma, pt.shape)
+            pt = pt + draw_noise(rng, self.sigma, pt.shape, self.distribution)
         poses = np.zeros_like(true_poses)
         poses[:, :3] = pt
         return InstrumentReading(poses, self.components)
@@ -215,6 +259,7 @@ class DistanceInstrument(Instrument):
     spheres_platform: Array
     spheres_base: Array
     sigma: float
+    distribution: str = "gaussian"
     name: str = field(default="distances", init=False)
 
     def __post_init__(self) -> None:
@@ -230,7 +275,7 @@ class DistanceInstrument(Instrument):
         for k in range(n):
             d, _ = _distances(true_poses[k], self.spheres_platform, self.spheres_base)
             if self.sigma > 0:
-                d = d + rng.normal(0.0, self.sigma, d.shape)
+                d = d + draw_noise(rng, self.sigma, d.shape, self.distribution)
             poses[k], cov[k] = pose_from_distances(self.spheres_platform, self.spheres_base, d,
                                                    guesses[k], sigma=self.sigma)
         return InstrumentReading(poses, (True,) * 6, cov)

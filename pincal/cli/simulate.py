@@ -39,6 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="target positions on the platform [mm] (default: 3 at 120° on the "
                         "platform-joint radius plus one raised; for --instrument position the "
                         "first target)")
+    p.add_argument("--noise-distribution", choices=("gaussian", "uniform"), default="gaussian",
+                   help="gaussian (default) or uniform on +-sqrt(3) sigma (a bounded error)")
     p.add_argument("--seed", type=int, default=0)
     add_output(p, "measurement CSV")
     p.set_defaults(func=run)
@@ -71,11 +73,13 @@ def run(args: argparse.Namespace) -> int:
         T = default_targets(radius) if targets is None else targets
         if len(T) < 3:
             raise UsageError("--instrument points needs at least 3 targets")
-        instrument = PointsInstrument(T, sigma)
+        instrument = PointsInstrument(T, sigma, args.noise_distribution)
     elif args.instrument == "position":
-        instrument = PositionInstrument(np.zeros(3) if targets is None else targets[0], sigma)
+        instrument = PositionInstrument(np.zeros(3) if targets is None else targets[0], sigma,
+                                        args.noise_distribution)
     else:
         instrument = DistanceInstrument.default(radius, 0.5 * float(nominal.home_pose[2]), sigma)
+        instrument.distribution = args.noise_distribution
     rng = np.random.default_rng(args.seed)
     ids = tuple(table.passthrough.get("id", ())) or ()
     sim = simulate_measurements(nominal, actual, poses, instrument, rng, ids=ids, source=args.poses)

@@ -310,19 +310,29 @@ def calibrate(
             break
         pen = None if penalty_full is None else penalty_full[base]
         sol = None
+        Ab = prob.A[:, base]
         if pen is None and method != "ls":
-            # A (numerically) consistent system: every method's optimum is below the floor,
-            # and interior-point LP solvers struggle with such degenerate problems.
-            ls = solve(prob.A[:, base], prob.b, method="ls")
-            if float(np.max(np.abs(prob.b - prob.A[:, base] @ ls.x))) <= xtol:
+            ls = solve(Ab, prob.b, method="ls")
+            r_ls = prob.b - Ab @ ls.x
+            if float(np.max(np.abs(r_ls))) <= xtol:
+                # A (numerically) consistent system: every method's optimum is below the
+                # floor, and interior-point LP solvers struggle with such degenerate problems.
                 sol = ls
+            else:
+                # Solve for the correction to the least-squares point: the LP then sees
+                # residual-sized numbers, so solver tolerances are relative to the fit's
+                # residuals rather than to the (possibly much larger) initial errors.
+                sol = solve(Ab, r_ls, method=method, solver=solver)
+                sol.x = sol.x + ls.x
+                sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
+                    else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
+                if method == "linf" and tiebreak:
+                    sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
-            sol = solve(prob.A[:, base], prob.b, method=method, solver=solver, penalty=pen,
+            sol = solve(Ab, prob.b, method=method, solver=solver, penalty=pen,
                         penalty_center=center)
-            if method == "linf" and pen is None and tiebreak:
-                sol.x = least_squares_among_minimax(prob.A[:, base], prob.b, sol.x)
         solve_time += sol.time
         step = np.zeros(len(names))
         step[base] = sol.x

@@ -189,7 +189,7 @@ def analyse_identifiability(
 
     null_dirs: list[dict[str, float]] = []
     if rank < P:
-        _, _, Vt = np.linalg.svd(As, full_matrices=True)
+        _, _, Vt = np.linalg.svd(As, full_matrices=m < P)
         for v in Vt[rank:]:
             v = v / np.max(np.abs(v))
             order = np.argsort(-np.abs(v))

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 __all__ = ["least_squares_among_minimax", "DEFAULT_SLACK"]
 
 Array = NDArray[np.float64]
-DEFAULT_SLACK = 1e-7
+DEFAULT_SLACK = 1e-6
 
 
 def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
@@ -44,7 +44,9 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     y_star = float(np.max(np.abs(b - A @ x_minimax)))
     if y_star == 0.0:
         return x_minimax
-    A_s, b_s, col, beta = scale_problem(A, b)
+    # Centre on the minimax point so that the band, not the raw residual, sets the scale.
+    b_c = b - A @ x_minimax
+    A_s, b_s, col, beta = scale_problem(A, b_c)
     y_cap = y_star * (1.0 + slack) / beta
     H = A_s.T @ A_s
     g = -A_s.T @ b_s
@@ -52,16 +54,18 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     qp.settings.eps_abs = 1e-10
     qp.settings.eps_rel = 0.0
     qp.settings.eps_primal_inf = 1e-12
-    qp.settings.max_iter = 2000
+    # A thinner band (slack 1e-7) made proxsuite stall for seconds on some problems;
+    # 1e-6 solves in ~40 iterations. Cap the work either way: a failure keeps the LP point.
+    qp.settings.max_iter = 200
+    qp.settings.max_iter_in = 100
     qp.settings.verbose = False
-    # Start from the minimax point, which is feasible.
-    qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+    # A cold start: warm-starting on the band's boundary (where the minimax point lies)
+    # was seen to stall proxsuite's inner iterations for minutes.
     qp.init(H, g, None, None, A_s, b_s - y_cap, b_s + y_cap)
-    z0 = x_minimax * col / beta
-    qp.solve(z0, None, None)
+    qp.solve()
     if qp.results.info.status != proxsuite.proxqp.PROXQP_SOLVED:
         return x_minimax
-    x = np.array(qp.results.x) * beta / col
+    x = x_minimax + np.array(qp.results.x) * beta / col
     y_new = float(np.max(np.abs(b - A @ x)))
     # Accept only if the minimax value is kept (the QP's tolerance can overshoot slightly).
     if y_new <= y_star * (1.0 + 10 * slack) + 1e-15:

@@ -1,0 +1,172 @@
+"""``pincal study``: the paper's simulation study (Sections 5.1-5.2, Table 7)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pincal.cli.common import geometry_arg
+from pincal.exceptions import UsageError
+from pincal.io.atomic import atomic_write, check_writable
+from pincal.io.tables import write_table
+from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.provenance import provenance
+from pincal.study import (
+    DEFAULT_POSE_SETS,
+    StudyConfig,
+    findings,
+    model_verification,
+    summarise,
+    run_study,
+    table7,
+    verification_path,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "study",
+        help="reproduce the paper's simulation study (Figures 4-10, Table 7)",
+        description=(
+            "Monte-Carlo study of Section 5.2: error sets I-III (Tables 3-5), instrument noise, "
+            "pose sets 1-4 (32 random, 24 factorial, 32 and 64 coordinate exchange), L-infinity "
+            "vs least squares, physical vs seed60 models; plus the Section 5.1 model "
+            "verification and Table 7's indicators. Writes study.csv (tidy, one row per run), "
+            "summary.csv, table7.md, verification.csv and PNG figures to DIR. Runs in parallel "
+            "on all cores; results do not depend on the number of workers."
+        ),
+    )
+    p.add_argument("geometry", nargs="?", default="seed-hexapod", metavar="GEOMETRY",
+                   help="nominal geometry (default seed-hexapod)")
+    p.add_argument("-o", "--output", default="pincal-study", metavar="DIR")
+    p.add_argument("--repeats", type=int, default=5, help="Monte-Carlo repeats per cell (default 5)")
+    p.add_argument("--noise-mm", metavar="S,S,...", help="noise levels [mm] (default 0.0001,0.001,0.01,0.1)")
+    p.add_argument("--error-sets", metavar="T,T,...", help="error tables (default table3,table4,table5)")
+    p.add_argument("--random-errors", action="store_true",
+                   help="draw a fresh error set of each table's sigma per repeat")
+    p.add_argument("--noise-distribution", choices=("gaussian", "uniform"), default="gaussian",
+                   help="instrument noise: gaussian (default) or uniform (bounded) of the same sigma")
+    p.add_argument("--instrument", choices=("points", "pose"), default="points",
+                   help="points: CMM feature points fitted by SVD (the paper's, default); pose: a "
+                        "6-D tracker whose every pose component carries its own noise")
+    p.add_argument("--quick", action="store_true", help="a small grid (smoke test)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite DIR's files")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if not vals or any(not (v >= 0 and np.isfinite(v)) for v in vals):
+        raise UsageError(f"{what} {text!r}: expected comma-separated non-negative numbers")
+    return vals
+
+
+def config_from_args(args: argparse.Namespace) -> StudyConfig:
+    cfg = StudyConfig(repeats=args.repeats, seed=args.seed, random_errors=args.random_errors)
+    if args.quick:
+        cfg = StudyConfig(error_sets=("table4",), noise_mm=(0.001, 0.1),
+                          pose_sets=(DEFAULT_POSE_SETS[0], DEFAULT_POSE_SETS[2]), repeats=2,
+                          n_eval=50, seed=args.seed, random_errors=args.random_errors)
+    cfg.noise_distribution = args.noise_distribution
+    cfg.instrument = args.instrument
+    noise = _floats(args.noise_mm, "--noise-mm")
+    if noise:
+        cfg.noise_mm = noise
+    if args.error_sets:
+        cfg.error_sets = tuple(s.strip() for s in args.error_sets.split(",") if s.strip())
+        for s in cfg.error_sets:
+            load_error_set(s)  # validates the name early
+    if cfg.repeats < 1:
+        raise UsageError("--repeats must be at least 1")
+    return cfg
+
+
+def markdown_table7(t7: dict) -> str:
+    def fmt(ind, kind, key, scale):
+        return f"{getattr(ind, f'{kind}_{key}') * scale:.4f}"
+
+    lines = ["| indicator | before pos [mm] | before ori [deg] | L∞ pos [mm] | L∞ ori [deg] | LS pos [mm] | LS ori [deg] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for key, label in (("max", "Maximum error"), ("range", "Range of error"),
+                       ("mean", "Average error"), ("rms", "Root-mean-square error")):
+        row = [label]
+        for which in ("before", "linf", "ls"):
+            ind = t7[which]
+            row += [fmt(ind, "position", key, 1e3), fmt(ind, "orientation", key, np.degrees(1.0))]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pincal.report.plots import (
+        plot_identification_by_pose_set,
+        plot_reduction_vs_noise,
+        plot_verification,
+    )
+
+    cfg = config_from_args(args)
+    nominal = geometry_arg(args.geometry)
+    out = Path(args.output)
+    files = [out / n for n in ("study.csv", "summary.csv", "table7.md", "verification.csv", "study.json")]
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: exists and is not a folder")
+    for f in files:
+        check_writable(f, force=args.force)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rows = run_study(nominal, cfg, workers=args.workers, progress=not args.no_progress)
+    t_study = time.perf_counter() - t0
+    cols = list(rows[0].keys())
+    write_table(out / "study.csv", [(c, [r[c] for r in rows]) for c in cols], force=True)
+    summary = summarise(rows)
+    write_table(out / "summary.csv", [(c, [r[c] for r in summary]) for c in summary[0]], force=True)
+
+    # Section 5.1 verification with Table 2 errors.
+    path = verification_path(nominal)
+    ver = model_verification(nominal, load_error_set("table2"), path)
+    vcols = [("pose", [str(k + 1) for k in range(len(path))])]
+    for name, arr in ver.items():
+        vcols += [(f"{name}_{c}_mm", arr[:, k] * 1e3) for k, c in enumerate("xyz")]
+        vcols += [(f"{name}_w{c}_deg", np.degrees(arr[:, 3 + k])) for k, c in enumerate("xyz")]
+    write_table(out / "verification.csv", vcols, force=True)
+    figs = list(plot_verification(ver["true"], {"physical": ver["physical"], "seed60": ver["seed60"]},
+                                  out / "fig4_verification_position.png",
+                                  out / "fig5_verification_orientation.png"))
+    for es in sorted({r["error_set"] for r in rows}):
+        figs.append(plot_identification_by_pose_set(rows, es, out / f"fig6-8_identification_set_{es}.png"))
+    ps = "3" if any(r["pose_set"] == "3" for r in rows) else rows[0]["pose_set"]
+    figs.append(plot_reduction_vs_noise(rows, "pos_reduction_pct", "max position error reduction [%]",
+                                        out / "fig9_position_vs_noise.png", pose_set=ps))
+    figs.append(plot_reduction_vs_noise(rows, "rot_reduction_pct", "max orientation error reduction [%]",
+                                        out / "fig10_orientation_vs_noise.png", pose_set=ps))
+
+    t7 = table7(nominal, load_error_set("table2"), seed=args.seed)
+    md = ("# Table 7 (simulated): absolute pose errors at 24 verification poses\n\n"
+          "Robot with the paper's Table 2 errors, 32 fit poses (factorial + coordinate exchange), "
+          "CMM point noise 0.01 mm.\n\n" + markdown_table7(t7) + "\n")
+    atomic_write(out / "table7.md", md)
+    found = findings(summary)
+    meta = {"config": cfg.to_dict(), "cases": cfg.n_cases(), "runs": len(rows),
+            "wall_time_s": t_study, "findings": found,
+            "provenance": provenance({}, command="study", seed=args.seed),
+            "figures": [str(f.name) for f in figs]}
+    atomic_write(out / "study.json", json.dumps(meta, indent=2) + "\n")
+    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s")
+    for line in found:
+        print("  " + line)
+    print(md)
+    print(f"wrote {out}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
+          f"{len(figs)} figures")
+    return 0

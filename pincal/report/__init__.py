@@ -1,0 +1,1 @@
+"""Figures, the 3-D scene and HTML reports."""
