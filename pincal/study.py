@@ -17,12 +17,16 @@
 
 Cases are independent: they run through any
 :class:`concurrent.futures.Executor` (a process pool by default; a
-``dask.distributed`` client's executor works too). Every case draws its
+``dask.distributed`` client's executor works too). Prefer process-based
+executors: BLAS thread limits are process-wide, so cases sharing a process
+through threads may run with more BLAS threads than one. Every case draws its
 random numbers from ``SeedSequence([seed, case index])`` and runs with one
 BLAS thread, so results are identical run to run and whatever the number of
 workers (least squares bit for bit; the LP solvers' vectorised code can
 reorder sums depending on memory alignment, which moves L∞ results by about
-1e-10 relative).
+1e-10 relative; for the rank-deficient seed60 model such a last-bit difference
+can change which of several equivalent columns QR pivoting keeps, and so its
+written-out geometry).
 """
 
 from __future__ import annotations
