@@ -23,7 +23,11 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: Subcommand modules (in pincal.cli), in the order ``pincal --help`` lists them.
 COMMANDS: tuple[str, ...] = (
+    "demo",
     "calibrate",
+    "validate",
+    "report",
+    "export",
     "plan",
     "simulate",
     "perturb",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from pathlib import Path
 
@@ -12,10 +11,14 @@ import numpy as np
 from pincal.cli.common import add_geometry, geometry_arg
 from pincal.exceptions import UsageError
 from pincal.identify.solvers import METHODS, SOLVERS
-from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.geometry_file import write_geometry
+from pincal.io.atomic import check_writable
 from pincal.io.measurement_file import read_measurements
-from pincal.mechanisms.hexapod.calibration import FRAME_CHOICES, MODELS, calibrate_hexapod
+from pincal.mechanisms.hexapod.calibration import (
+    FRAME_CHOICES,
+    MODELS,
+    calibrate_hexapod,
+    write_calibration,
+)
 from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
 from pincal.provenance import provenance
 from pincal.units import LENGTH_UNITS, to_si
@@ -129,10 +132,7 @@ def run(args: argparse.Namespace) -> int:
     axis = _parse_axis_weights(args.axis_weights)
     frames = _parse_frames(args.unknown_frames)
     out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
-    targets = [out / "calibrated.yaml", out / "report.json"]
-    for t in targets:
+    for t in (out / "calibrated.yaml", out / "nominal.yaml", out / "report.json"):
         check_writable(t, force=args.force)
     geometry = geometry_arg(args.geometry)
     meas = read_measurements(args.measurements)
@@ -143,23 +143,19 @@ def run(args: argparse.Namespace) -> int:
     result = calibrate_hexapod(
         geometry, meas, model=args.model, method=args.method, solver=args.solver,
         rot_weight=rot, axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
-        regularization=args.regularization, **options,
+        regularization=args.regularization, nominal_spec=args.geometry, **options,
     )
-    out.mkdir(parents=True, exist_ok=True)
-    write_geometry(out / "calibrated.yaml", result.calibrated, force=True,
-                   header=f"Calibrated by pincal calibrate --model {args.model} --method "
-                          f"{args.method} from {args.measurements}")
-    report = result.to_dict()
-    report["provenance"] = provenance(
+    prov = provenance(
         {"geometry": args.geometry if Path(args.geometry).exists() else None,
          "measurements": args.measurements},
         geometry_spec=args.geometry, model=args.model, method=args.method, solver=args.solver,
         rot_weight=result.weights[3], unknown_frames=list(frames), iterations=args.iterations,
         regularization=args.regularization,
     )
-    report["calibrated_geometry"] = "calibrated.yaml"
-    atomic_write(out / "report.json", json.dumps(report, indent=2, default=float) + "\n")
-
+    write_calibration(result, out, nominal=geometry, provenance=prov, force=args.force,
+                      header=f"Calibrated by pincal calibrate --model {args.model} --method "
+                             f"{args.method} from {args.measurements}")
+    targets = [out / "calibrated.yaml", out / "report.json"]
     print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {result.solver} "
           f"({result.solver_status}), {result.iterations} iteration(s), "
           f"{'converged' if result.converged else 'NOT converged'}, "

@@ -136,7 +136,8 @@ def plot_error_bars(ids: Sequence[str], before: np.ndarray, after: dict[str, np.
     for j, (name, vals) in enumerate(after.items(), start=1):
         ax.bar(x - 0.4 + width / 2 + j * width, vals, width, label=f"after ({name})")
     ax.set_xticks(x, list(ids), rotation=90, fontsize=7)
-    ax.set_ylabel(f"absolute error [{unit}]")
+    ax.set_yscale("log")  # before and after differ by orders of magnitude
+    ax.set_ylabel(f"absolute error [{unit}] (log scale)")
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")

@@ -16,7 +16,7 @@ from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 
-__all__ = ["MODELS", "make_model", "calibrate_hexapod", "FRAME_CHOICES"]
+__all__ = ["MODELS", "make_model", "calibrate_hexapod", "FRAME_CHOICES", "write_calibration"]
 
 MODELS = ("physical", "seed60", "placement")
 FRAME_CHOICES = ("instrument", "target")
@@ -53,6 +53,7 @@ def calibrate_hexapod(
     rot_weight: float | None = None,
     unknown_frames: Sequence[str] = (),
     max_iter: int | None = None,
+    nominal_spec: str | None = None,
     **options: Any,
 ) -> CalibrationResult:
     """Calibrate ``nominal`` from ``measurements``; ``result.calibrated`` is the new geometry.
@@ -84,6 +85,7 @@ def calibrate_hexapod(
         "dropped_parameters": result.identifiability.dropped,
         "rot_weight_m_per_rad": L,
         "nominal": nominal.name,
+        "nominal_spec": nominal_spec or nominal.name,
         "fit_max_position_mm": result.after.position_max * 1e3,
         "fit_max_orientation_deg": float(np.degrees(result.after.orientation_max)),
     }
@@ -95,3 +97,37 @@ def calibrate_hexapod(
     meta["calibration"] = block
     result.calibrated = geometry.replace(metadata=meta)
     return result
+
+
+def write_calibration(result: CalibrationResult, out_dir: str | "os.PathLike[str]", *,
+                      nominal: HexapodGeometry, provenance: dict[str, Any],
+                      header: str = "", force: bool = False) -> dict[str, Any]:
+    """Write ``calibrated.yaml``, ``nominal.yaml`` and ``report.json`` into ``out_dir``.
+
+    Existing files are refused unless ``force``; each file is written atomically.
+    Returns the report dict.
+    """
+    import json
+    from pathlib import Path
+
+    from pincal.io.atomic import atomic_write, check_writable
+    from pincal.io.geometry_file import write_geometry
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        from pincal.exceptions import UsageError
+
+        raise UsageError(f"{out}: exists and is not a folder")
+    files = [out / "calibrated.yaml", out / "nominal.yaml", out / "report.json"]
+    for f in files:
+        check_writable(f, force=force)
+    out.mkdir(parents=True, exist_ok=True)
+    write_geometry(files[0], result.calibrated, force=True, header=header or None)
+    write_geometry(files[1], nominal, force=True,
+                   header="The nominal geometry this calibration started from")
+    report = result.to_dict()
+    report["provenance"] = provenance
+    report["calibrated_geometry"] = "calibrated.yaml"
+    report["nominal_geometry"] = "nominal.yaml"
+    atomic_write(files[2], json.dumps(report, indent=2, default=float) + "\n")
+    return report

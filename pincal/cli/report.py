@@ -1,0 +1,30 @@
+"""``pincal report``: the HTML report of a calibration result folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from pincal.report.html import build_report
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help="write a self-contained HTML report (and PNGs) of a calibration folder",
+        description=(
+            "Read RESULT_DIR (the folder of pincal calibrate, or a folder of such folders, e.g. "
+            "pincal demo's) and write RESULT_DIR/report.html with figures in RESULT_DIR/figures: "
+            "summary, validation indicators, per-pose error bars, histograms, singular values, "
+            "identified parameters, warnings, provenance and a 3-D view of the robot."
+        ),
+    )
+    p.add_argument("result_dir", metavar="RESULT_DIR")
+    p.add_argument("--title")
+    p.add_argument("--no-scene", action="store_true", help="leave out the 3-D view")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    path = build_report(args.result_dir, title=args.title, scene=not args.no_scene)
+    print(f"wrote {path}")
+    return 0
