@@ -271,12 +271,15 @@ def make_design(space: DesignSpace, kind: str, n: int, rng: np.random.Generator,
         raise UsageError(f"criterion {criterion!r}: valid: {', '.join(CRITERIA)}")
     if n < 1:
         raise UsageError(f"number of poses must be positive, got {n}")
-    if space.columns is None:
-        space.calibrate_scaling(rng)
-    if kind == "random":
-        return random_design(space, n, rng, criterion)
-    if kind == "factorial":
-        return factorial_design(space, n, rng, criterion)
-    if kind == "coordinate-exchange":
+    if kind not in DESIGNS:
+        raise UsageError(f"design {kind!r}: valid: {', '.join(DESIGNS)}")
+    from pincal._threads import single_threaded_blas
+
+    with single_threaded_blas():
+        if space.columns is None:
+            space.calibrate_scaling(rng)
+        if kind == "random":
+            return random_design(space, n, rng, criterion)
+        if kind == "factorial":
+            return factorial_design(space, n, rng, criterion)
         return coordinate_exchange(space, n, rng, criterion)
-    raise UsageError(f"design {kind!r}: valid: {', '.join(DESIGNS)}")

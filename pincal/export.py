@@ -39,7 +39,7 @@ __all__ = [
 CONTROL_SCHEMA = "pincal.control/1"
 POSE_CONVENTION = ("pose q = [x, y, z, roll, pitch, yaw] of the platform frame in the base frame; "
                    "R = Rz(yaw) Ry(pitch) Rx(roll); t = [x, y, z]")
-READING_CONVENTION = "s_i = |R a_i + t - b_i| - l0_i  (leg i = 1..6)"
+READING_CONVENTION = "s_i = (|R a_i + t - b_i| - l0_i) / k_i  (leg i = 1..6; k_i the actuator gain)"
 
 
 def _f(v: float) -> str:
@@ -63,11 +63,18 @@ def control_model(geometry: HexapodGeometry) -> dict[str, Any]:
         "platform_joints": geometry.a_platform.tolist(),
         "base_joints": geometry.b_base.tolist(),
         "leg_offsets": geometry.leg_offsets.tolist(),
+        "actuator_gains": geometry.gain_values.tolist(),
+        "reading_unit": geometry.reading_unit_si,
+        "gain_unit": "1" if geometry.readings_are_lengths else f"m/{geometry.reading_unit}",
         "home_pose": geometry.home_pose.tolist(),
         "stroke": None if geometry.stroke is None else list(geometry.stroke),
         "workspace": None if geometry.workspace is None else {
             k: geometry.workspace[i].tolist() for i, k in enumerate(POSE_NAMES)},
     }
+    frames = {k: getattr(geometry, k).tolist() for k in ("instrument_T_base", "platform_T_target")
+              if getattr(geometry, k) is not None}
+    if frames:
+        out["measurement_frames"] = frames
     cal = geometry.metadata.get("calibration")
     if cal:
         out["calibration"] = cal
@@ -95,6 +102,8 @@ def export_ros2_params(geometry: HexapodGeometry, path: str | os.PathLike[str], 
         "platform_joints": [float(v) for v in geometry.a_platform.reshape(-1)],
         "base_joints": [float(v) for v in geometry.b_base.reshape(-1)],
         "leg_offsets": [float(v) for v in geometry.leg_offsets],
+        "actuator_gains": [float(v) for v in geometry.gain_values],
+        "reading_unit": geometry.reading_unit_si,
         "home_pose": [float(v) for v in geometry.home_pose],
         "layout": "platform_joints and base_joints: 6 rows of [x, y, z], row-major",
     }
@@ -126,6 +135,9 @@ PLATFORM_JOINTS = {rows(geometry.a_platform)}
 BASE_JOINTS = {rows(geometry.b_base)}
 # l0_i: leg length at zero reading [m]
 LEG_OFFSETS = ({", ".join(_f(v) for v in geometry.leg_offsets)})
+# k_i: actuator gains, leg length per reading unit ({geometry.reading_unit_si} readings)
+GAINS = ({", ".join(_f(v) for v in geometry.gain_values)})
+READING_UNIT = {geometry.reading_unit_si!r}
 # actuator reading limits [m] or None
 STROKE = {stroke}
 
@@ -141,7 +153,7 @@ def rotation(roll, pitch, yaw):
 
 
 def inverse_kinematics(x, y, z, roll, pitch, yaw, check_stroke=True):
-    """Actuator readings s_1..s_6 [m] that put the platform at the pose [m, rad]."""
+    """Actuator readings s_1..s_6 (READING_UNIT) that put the platform at the pose [m, rad]."""
     R = rotation(roll, pitch, yaw)
     out = []
     for i in range(6):
@@ -149,9 +161,9 @@ def inverse_kinematics(x, y, z, roll, pitch, yaw, check_stroke=True):
         v0 = R[0][0] * a[0] + R[0][1] * a[1] + R[0][2] * a[2] + x - b[0]
         v1 = R[1][0] * a[0] + R[1][1] * a[1] + R[1][2] * a[2] + y - b[1]
         v2 = R[2][0] * a[0] + R[2][1] * a[1] + R[2][2] * a[2] + z - b[2]
-        s = sqrt(v0 * v0 + v1 * v1 + v2 * v2) - LEG_OFFSETS[i]
+        s = (sqrt(v0 * v0 + v1 * v1 + v2 * v2) - LEG_OFFSETS[i]) / GAINS[i]
         if check_stroke and STROKE is not None and not (STROKE[0] <= s <= STROKE[1]):
-            raise ValueError(f"leg {{i + 1}}: reading {{s!r}} m outside the stroke {{STROKE}}")
+            raise ValueError(f"leg {{i + 1}}: reading {{s!r}} {{READING_UNIT}} outside the stroke {{STROKE}}")
         out.append(s)
     return out
 '''
@@ -183,10 +195,12 @@ static const double pincal_base_joints[6][3] = {{
 {arr(geometry.b_base)}
 }};
 static const double pincal_leg_offsets[6] = {{{", ".join(_f(v) for v in geometry.leg_offsets)}}};
+/* actuator gains: leg length per reading unit ({geometry.reading_unit_si} readings) */
+static const double pincal_gains[6] = {{{", ".join(_f(v) for v in geometry.gain_values)}}};
 static const int pincal_has_stroke = {1 if has_stroke else 0};
 static const double pincal_stroke[2] = {{{_f(lo)}, {_f(hi)}}};
 
-/* pose = {{x, y, z, roll, pitch, yaw}} [m, rad] -> readings s[6] [m].
+/* pose = {{x, y, z, roll, pitch, yaw}} [m, rad] -> readings s[6] ({geometry.reading_unit_si}).
  * Returns 0, or i+1 if leg i's reading is outside the stroke (readings are still written). */
 static inline int pincal_inverse_kinematics(const double pose[6], double s[6])
 {{
@@ -203,7 +217,7 @@ static inline int pincal_inverse_kinematics(const double pose[6], double s[6])
         double v[3];
         for (int r = 0; r < 3; ++r)
             v[r] = R[r][0] * a[0] + R[r][1] * a[1] + R[r][2] * a[2] + pose[r] - b[r];
-        s[i] = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) - pincal_leg_offsets[i];
+        s[i] = (sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) - pincal_leg_offsets[i]) / pincal_gains[i];
         if (pincal_has_stroke && status == 0 && (s[i] < pincal_stroke[0] || s[i] > pincal_stroke[1]))
             status = i + 1;
     }}

@@ -184,7 +184,8 @@ def _run_case_inner(case: _Case) -> list[dict[str, Any]]:
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = calibrate_hexapod(nominal, sim.measurements, model=model, method=method)
+                res = calibrate_hexapod(nominal, sim.measurements, model=model, method=method,
+                                        outliers="off")
             elapsed = time.perf_counter() - t0
             err_rms = float(np.sqrt(np.mean((res.delta - true) ** 2)))
             after = pose_error(forward_kinematics(actual, inverse_kinematics(res.calibrated, ev),
@@ -421,7 +422,7 @@ def table7(
     for m in methods:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = calibrate_hexapod(nominal, sim.measurements, method=m)
+            res = calibrate_hexapod(nominal, sim.measurements, method=m, outliers="off")
         # Command the verification poses with the calibrated model, measure again.
         cal = res.calibrated
         again = simulate_measurements(cal, actual, verify, inst, rng)

@@ -80,7 +80,7 @@ def test_readings_outside_the_stroke_are_refused(tmp_path, run_cli):
     (tmp_path / "s.csv").write_text("s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm\n0,0,0,0,0,0\n0,0,950,0,0,0\n")
     code, _, err = run_cli("fk", "seed-hexapod", tmp_path / "s.csv", "-o", tmp_path / "p.csv")
     assert code == 3
-    assert "row 2" in err and "'s3'" in err and "stroke [-900.000, 900.000] mm" in err
+    assert "row 2" in err and "'s3'" in err and "stroke [-900.000, 900.000 mm]" in err
     assert not (tmp_path / "p.csv").exists()
 
 

@@ -41,6 +41,9 @@
                                        for r in python.range(3)] for i in python.range(6)]}"/>
   <xacro:property name="L" value="${[sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) for v in V]}"/>
   <xacro:property name="L0" value="${[v * lu for v in g['leg_offsets']] if g.get('leg_offsets') else L}"/>
+  <!-- Actuators: leg length = l0 + k * reading; the prismatic joint's value is k * reading [m]. -->
+  <xacro:property name="act" value="${g['actuators'] if 'actuators' in g else None}"/>
+  <xacro:property name="ru_len" value="${act is None or act['reading_unit'] in ['m', 'mm', 'um']}"/>
   <xacro:property name="plat_r" value="${max([sqrt(a[0] ** 2 + a[1] ** 2) for a in A])}"/>
   <xacro:property name="base_r" value="${max([sqrt(b[0] ** 2 + b[1] ** 2) for b in B])}"/>
   <xacro:property name="leg_r" value="${0.012 * (plat_r + base_r)}"/>
@@ -88,6 +91,8 @@
     <xacro:property name="alpha" value="${-asin(u[1])}"/>
     <xacro:property name="beta" value="${atan2(u[0], u[2])}"/>
     <xacro:property name="l0" value="${L0[i]}"/>
+    <xacro:property name="k" value="${(act['gains'][i] if act is not None and act.get('gains') else 1.0) * (1.0 if ru_len else lu)}"/>
+    <xacro:property name="su" value="${lu if ru_len else 1.0}"/>
 
     <link name="leg${n}_cross">
       <xacro:small_inertia/>
@@ -134,7 +139,8 @@
       <origin xyz="0 0 ${l0}" rpy="0 0 0"/>
       <axis xyz="0 0 1"/>
       <xacro:if value="${g.get('stroke')}">
-        <limit lower="${g['stroke'][0] * lu}" upper="${g['stroke'][1] * lu}" effort="1e6" velocity="1"/>
+        <limit lower="${min(g['stroke'][0] * su * k, g['stroke'][1] * su * k)}"
+               upper="${max(g['stroke'][0] * su * k, g['stroke'][1] * su * k)}" effort="1e6" velocity="1"/>
       </xacro:if>
       <xacro:unless value="${g.get('stroke')}">
         <limit lower="${-0.5 * l0}" upper="${0.5 * l0}" effort="1e6" velocity="1"/>

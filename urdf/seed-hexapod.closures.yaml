@@ -27,7 +27,9 @@ mechanism:
     pitch: [-0.13962634015954636, 0.13962634015954636]
     yaw: [-0.17453292519943295, 0.17453292519943295]
   pose_convention: q = [x, y, z, roll, pitch, yaw], R = Rz(yaw) Ry(pitch) Rx(roll)
-  reading_convention: s_i = |R a_i + t - b_i| - l0_i; prismatic joint value = s_i
+  reading_convention: s_i = (|R a_i + t - b_i| - l0_i) / k_i; prismatic joint value = k_i s_i
+  reading_unit: m
+  actuator_gains: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 calibration_parameters:
 - joint: leg1_prismatic
   components: [tz]

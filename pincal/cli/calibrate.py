@@ -16,6 +16,7 @@ from pincal.io.measurement_file import read_measurements
 from pincal.mechanisms.hexapod.calibration import (
     FRAME_CHOICES,
     MODELS,
+    RESIDUALS,
     calibrate_hexapod,
     write_calibration,
 )
@@ -60,7 +61,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--iterations", type=int, metavar="N",
                    help="maximum re-linearisations (default 20; 1 for seed60 as in the paper)")
     p.add_argument("--unknown-frames", metavar="instrument,target",
-                   help="identify the instrument-to-base and/or platform-to-target transforms too")
+                   help="identify the instrument-to-base and/or platform-to-target transforms too "
+                        "(a closed-form first estimate makes large offsets and rotations converge)")
+    p.add_argument("--gains", action="store_true",
+                   help="identify the six actuator gains k_i (leg length = l0_i + k_i * reading_i)")
+    p.add_argument("--residual", choices=RESIDUALS, default="pose",
+                   help="pose: measured pose vs forward kinematics of the readings (the paper's, "
+                        "default); leg: each leg's length from the measured pose vs its reading "
+                        "(inverse calibration; no forward kinematics; needs full poses)")
+    p.add_argument("--exclude-outliers", action="store_true",
+                   help="leave poses with gross errors out of the fit (they are always detected "
+                        "and named; without this option they stay in)")
+    p.add_argument("--outlier-threshold", type=float, default=None, metavar="SIGMAS",
+                   help="robust sigmas above which a pose is an outlier (default 6)")
+    p.add_argument("--no-outlier-check", action="store_true", help="skip the outlier screening")
+    p.add_argument("--validation", metavar="FILE.csv",
+                   help="measurements not used in the fit: report the four indicators on them and "
+                        "write DIR/validation.json")
     p.add_argument("--regularization", type=float, default=0.0, metavar="LAMBDA",
                    help="Tikhonov weight on column-scaled parameters (default 0)")
     p.add_argument("--rcond", type=float, default=None, metavar="R",
@@ -135,27 +152,48 @@ def run(args: argparse.Namespace) -> int:
     for t in (out / "calibrated.yaml", out / "nominal.yaml", out / "report.json"):
         check_writable(t, force=args.force)
     geometry = geometry_arg(args.geometry)
-    meas = read_measurements(args.measurements)
+    meas = read_measurements(args.measurements, geometry=geometry)
     check_readings_in_stroke(geometry, meas.readings, source=args.measurements)
     options = {}
     if args.rcond is not None:
         options["rcond"] = args.rcond
+    val_meas = None
+    if args.validation:
+        val_meas = read_measurements(args.validation, geometry=geometry)
+        check_writable(out / "validation.json", force=args.force)
+    if args.outlier_threshold is not None and not args.outlier_threshold > 0:
+        raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
+    mode = "off" if args.no_outlier_check else ("exclude" if args.exclude_outliers else "detect")
     result = calibrate_hexapod(
         geometry, meas, model=args.model, method=args.method, solver=args.solver,
         rot_weight=rot, axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
-        regularization=args.regularization, nominal_spec=args.geometry, **options,
+        regularization=args.regularization, nominal_spec=args.geometry, gains=args.gains,
+        residual=args.residual, outliers=mode, outlier_threshold=args.outlier_threshold, **options,
     )
     prov = provenance(
         {"geometry": args.geometry if Path(args.geometry).exists() else None,
          "measurements": args.measurements},
         geometry_spec=args.geometry, model=args.model, method=args.method, solver=args.solver,
         rot_weight=result.weights[3], unknown_frames=list(frames), iterations=args.iterations,
-        regularization=args.regularization,
+        regularization=args.regularization, gains=args.gains, residual=args.residual,
+        outliers=mode, validation=args.validation,
     )
     write_calibration(result, out, nominal=geometry, provenance=prov, force=args.force,
                       header=f"Calibrated by pincal calibrate --model {args.model} --method "
                              f"{args.method} from {args.measurements}")
     targets = [out / "calibrated.yaml", out / "report.json"]
+    validation = None
+    if val_meas is not None:
+        import json
+
+        from pincal.io.atomic import atomic_write
+        from pincal.mechanisms.hexapod.validation import validate
+
+        validation = validate(result.calibrated, geometry, val_meas)
+        vd = validation.to_dict()
+        vd["measurements"] = args.validation
+        atomic_write(out / "validation.json", json.dumps(vd, indent=2) + "\n")
+        targets.append(out / "validation.json")
     print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {result.solver} "
           f"({result.solver_status}), {result.iterations} iteration(s), "
           f"{'converged' if result.converged else 'NOT converged'}, "
@@ -167,10 +205,22 @@ def run(args: argparse.Namespace) -> int:
     if "left_out" in result.notes:
         print(f"left out of calibrated.yaml: {', '.join(result.notes['left_out'])} -- "
               f"{result.notes.get('left_out_reason', '')}")
+    print(f"residuals: {result.notes.get('residual', 'pose')} space"
+          + (f"; actuator gains identified" if args.gains else "")
+          + (f"; frames identified: {', '.join(frames)}" if frames else ""))
+    out_notes = result.notes.get("outliers")
+    if out_notes and out_notes["count"]:
+        print(f"outliers: {out_notes['count']} pose(s) {', '.join(out_notes['ids'][:12])} "
+              f"({'excluded' if out_notes['excluded'] else 'kept; --exclude-outliers drops them'})")
     print(summary_table(result))
+    if validation is not None:
+        from pincal.cli.validate import summary_text
+
+        print(f"validation at {len(val_meas)} poses not used in the fit ({args.validation}):")
+        print(summary_text(validation))
     if args.model == "seed60" and result.linear_fit is not None:
         lf = result.linear_fit
         print(f"seed60 linear model fit (the paper's evaluation, δu included): max position "
               f"{lf.position_max * 1e3:.4f} mm, max orientation {np.degrees(lf.orientation_max):.5f} deg")
-    print(f"wrote {targets[0]} and {targets[1]}")
+    print("wrote " + ", ".join(str(t) for t in targets))
     return 0

@@ -16,6 +16,8 @@ __all__ = [
     "add_geometry",
     "add_output",
     "add_units",
+    "add_frame",
+    "frames_or_error",
     "parse_units",
     "geometry_arg",
     "read_poses",
@@ -46,6 +48,25 @@ def add_units(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_frame(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--frame", choices=("base", "instrument"), default="base",
+        help=f"{what} are platform poses in the base frame (default), or instrument readings of "
+             "the target (the geometry's measurement_frames, e.g. from a calibration with "
+             "--unknown-frames)",
+    )
+
+
+def frames_or_error(geometry: HexapodGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The geometry's measurement frames (identity where absent), or a UsageError if none."""
+    if geometry.instrument_T_base is None and geometry.platform_T_target is None:
+        raise UsageError(f"--frame instrument: geometry {geometry.name!r} has no measurement_frames "
+                         "(calibrate with --unknown-frames to identify them)")
+    I = np.zeros(6) if geometry.instrument_T_base is None else geometry.instrument_T_base
+    T = np.zeros(6) if geometry.platform_T_target is None else geometry.platform_T_target
+    return I, T
+
+
 def parse_units(text: str | None) -> tuple[str | None, str | None]:
     if text is None:
         return None, None
@@ -66,8 +87,12 @@ def read_poses(path: str) -> Table:
     return read_table(path, required=[POSITION, ORIENTATION])
 
 
-def read_readings(path: str) -> Table:
-    return read_table(path, required=[READINGS])
+def read_readings(path: str, geometry: HexapodGeometry | None = None) -> Table:
+    """Readings in a length unit, or in the geometry's actuator unit (``s1_rev``)."""
+    from pincal.io.tables import readings_group
+
+    unit = "m" if geometry is None else geometry.reading_unit_si
+    return read_table(path, required=[readings_group(unit)])
 
 
 def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[tuple[str, np.ndarray]]:
@@ -79,7 +104,13 @@ def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[t
     return cols
 
 
-def reading_columns(readings: np.ndarray, length_unit: str) -> list[tuple[str, np.ndarray]]:
+def reading_columns(readings: np.ndarray, length_unit: str,
+                    geometry: HexapodGeometry | None = None) -> list[tuple[str, np.ndarray]]:
+    """Reading columns: in ``length_unit`` for length readings, else in the actuator unit."""
+    if geometry is not None and not geometry.readings_are_lengths:
+        u = geometry.reading_unit
+        return [(f"{c}_{u}", np.asarray(readings[:, k], dtype=float))
+                for k, c in enumerate(READINGS.columns)]
     return [
         (f"{c}_{length_unit}", from_si(readings[:, k], length_unit))
         for k, c in enumerate(READINGS.columns)

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from pincal.cli.common import (
+    add_frame,
     add_geometry,
+    frames_or_error,
     add_output,
     add_units,
     geometry_arg,
@@ -39,13 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="analytic",
         help="forward kinematics solver (default: analytic)",
     )
+    add_frame(p, "output poses")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     length_unit, angle_unit = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
-    table = read_readings(args.readings)
+    table = read_readings(args.readings, geometry)
     readings = table.values["readings"]
     check_readings_in_stroke(geometry, readings, source=args.readings)
     if args.solver == "pinocchio":
@@ -55,7 +60,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         poses = forward_kinematics(geometry, readings).poses
     check_poses_in_workspace(geometry, poses, source=args.readings)
-    lu = length_unit or table.units["readings"]
+    if args.frame == "instrument":
+        from pincal.error_models.frames import compose_poses
+
+        I, T = frames_or_error(geometry)
+        poses = compose_poses(compose_poses(np.broadcast_to(I, poses.shape), poses),
+                              np.broadcast_to(T, poses.shape))
+    lu = length_unit or (table.units["readings"] if geometry.readings_are_lengths
+                         else geometry.metadata.get("units", {}).get("length", "mm"))
     au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")
     cols = table.passthrough_columns() + pose_columns(poses, lu, au)
     write_table(args.output, cols, force=args.force)

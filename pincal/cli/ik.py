@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 
 from pincal.cli.common import (
+    add_frame,
     add_geometry,
+    frames_or_error,
     add_output,
     add_units,
     geometry_arg,
@@ -39,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("poses", metavar="POSES.csv", help="platform poses")
     add_output(p, "readings CSV")
     add_units(p)
+    add_frame(p, "POSES")
     p.set_defaults(func=run)
 
 
@@ -49,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
     poses = __import__("numpy").concatenate(
         [table.values["position"], table.values["orientation"]], axis=1
     )
+    if args.frame == "instrument":
+        from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
+
+        poses = base_poses_from_measured(poses, *frames_or_error(geometry))
     check_poses_in_workspace(geometry, poses, source=args.poses)
     cond = jacobian_condition(geometry, leg_jacobian(geometry, poses))
     bad = (cond > SINGULAR_CONDITION).nonzero()[0]
@@ -61,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     readings = inverse_kinematics(geometry, poses)
     check_readings_in_stroke(geometry, readings, source=args.poses)
     unit = length_unit or table.units["position"]
-    cols = table.passthrough_columns() + reading_columns(readings, unit)
+    cols = table.passthrough_columns() + reading_columns(readings, unit, geometry)
     write_table(args.output, cols, force=args.force)
     print(f"wrote {table.n_rows} readings to {args.output}")
     return 0

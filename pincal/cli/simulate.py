@@ -91,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
     if args.instrument == "position" and targets is not None and np.any(targets[0]):
         comments += (f"position of target at {targets[0].tolist()} m in the platform frame",)
     write_measurements(args.output, sim.measurements, length_unit=units["length"],
-                       angle_unit=units["angle"], force=args.force, comments=comments)
+                       angle_unit=units["angle"], reading_unit=nominal.reading_unit_si,
+                       force=args.force, comments=comments)
     print(f"wrote {len(sim.measurements)} simulated measurements ({args.instrument}, "
           f"noise {args.noise_mm} mm) to {args.output}")
     return 0

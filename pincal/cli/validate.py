@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         check_writable(args.output, force=args.force)
     calibrated = load_geometry(args.calibrated)
     nominal = nominal_for(args.calibrated, args.nominal)
-    meas = read_measurements(args.measurements)
+    meas = read_measurements(args.measurements, geometry=calibrated)
     res = validate(calibrated, nominal, meas)
     d = res.to_dict()
     d["calibrated"] = args.calibrated

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
 
-__all__ = ["WithMeasurementFrames", "compose_poses", "FRAME_COMPONENTS"]
+__all__ = ["WithMeasurementFrames", "compose_poses", "initial_frames", "FRAME_COMPONENTS"]
 
 Array = NDArray[np.float64]
 FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -185,3 +185,82 @@ def _right_delta(nominal: Array, pose: Array) -> Array:
 
     R = rpy_to_matrix(nominal[3:]).T @ rpy_to_matrix(pose[3:])
     return np.concatenate([pose[:3] - nominal[:3], so3_log(R)])
+
+
+def initial_frames(
+    measured: Array,
+    base_poses: Array,
+    *,
+    instrument: bool = True,
+    target: bool = True,
+    position_only: bool = False,
+    instrument_T_base: Array | None = None,
+    output_T_target: Array | None = None,
+    iterations: int = 20,
+) -> tuple[Array, Array]:
+    """Closed-form first estimates of ``instrument_T_base`` and ``output_T_target``.
+
+    ``measured`` (N, 6) are instrument readings of the target, ``base_poses``
+    (N, 6) the model's output poses for the same readings. With full poses:
+    the instrument rotation maps the rotation axes of pose-to-pose motions in
+    the base frame onto those seen by the instrument (``R_M,k R_M,0^T =
+    R_I (R_P,k R_P,0^T) R_I^T``), solved by an SVD fit of the rotation
+    vectors; the target rotation is the chordal mean of ``R_P^T R_I^T R_M``;
+    the translations follow by linear least squares. With positions only, a
+    rigid registration of the output positions onto the measured points,
+    alternated with a least-squares target offset. Frames that are known
+    (``instrument`` / ``target`` False) keep the given (or identity) values.
+    Needs poses that rotate about at least two different axes.
+    """
+    from pincal.measure import fit_pose_to_points
+    from pincal.rotations import pose_to_transform, so3_log
+
+    I0 = np.zeros(6) if instrument_T_base is None else np.asarray(instrument_T_base, float)
+    T0 = np.zeros(6) if output_T_target is None else np.asarray(output_T_target, float)
+    R_I, t_I = pose_to_transform(I0)
+    R_T, t_T = pose_to_transform(T0)
+    Rp, tp = pose_to_transform(np.asarray(base_poses, float))
+    Rm, tm = pose_to_transform(np.asarray(measured, float))
+    n = len(Rp)
+
+    def solve_translations(R_I: Array) -> tuple[Array, Array]:
+        # t_M = R_I R_P t_T + R_I t_P + t_I  (linear in t_T, t_I)
+        cols, rhs = [], (tm - np.einsum("ij,nj->ni", R_I, tp)).reshape(-1)
+        if target:
+            cols.append(np.einsum("ij,njk->nik", R_I, Rp).reshape(3 * n, 3))
+        if instrument:
+            cols.append(np.tile(np.eye(3), (n, 1)))
+        if not cols:
+            return t_T, t_I
+        A = np.hstack(cols)
+        x, *_ = np.linalg.lstsq(A, rhs - (0 if target else np.einsum("ij,njk,k->ni", R_I, Rp, t_T).reshape(-1))
+                                - (0 if instrument else np.tile(t_I, n)), rcond=None)
+        tt = x[:3] if target else t_T
+        ti = x[-3:] if instrument else t_I
+        return tt, ti
+
+    if position_only:
+        for _ in range(iterations):
+            pts = np.einsum("nij,j->ni", Rp, t_T) + tp  # target positions, base frame
+            if instrument:
+                reg = fit_pose_to_points(pts, tm[None])[0]
+                R_I, t_I = pose_to_transform(reg)
+            t_T, t_I = solve_translations(R_I)
+        return (np.concatenate([t_I, matrix_to_rpy(R_I)]), np.concatenate([t_T, matrix_to_rpy(R_T)]))
+
+    if instrument:
+        # Rotation axes of relative motions, seen in the base frame and by the instrument.
+        a = so3_log(Rp @ np.swapaxes(Rp[:1], 1, 2))
+        b = so3_log(Rm @ np.swapaxes(Rm[:1], 1, 2))
+        keep = np.linalg.norm(a, axis=1) > 1e-6
+        if np.count_nonzero(keep) >= 2:
+            H = a[keep].T @ b[keep]
+            U, _, Vt = np.linalg.svd(H)
+            d = np.sign(np.linalg.det(Vt.T @ U.T))
+            R_I = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    if target:
+        S = np.einsum("nji,kj,nkl->il", Rp, R_I, Rm)  # Σ R_P^T R_I^T R_M
+        U, _, Vt = np.linalg.svd(S)
+        R_T = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    t_T, t_I = solve_translations(R_I)
+    return (np.concatenate([t_I, matrix_to_rpy(R_I)]), np.concatenate([t_T, matrix_to_rpy(R_T)]))

@@ -237,9 +237,40 @@ def calibrate(
         raise InputError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
     if max_iter < 1:
         raise InputError(f"max_iter must be at least 1, got {max_iter}")
+    from pincal._threads import single_threaded_blas
+
+    with single_threaded_blas():
+        return _calibrate(model, measurements, method=method, solver=solver, rot_weight=rot_weight,
+                          axis_weights=axis_weights, max_iter=max_iter, xtol=xtol, rcond=rcond,
+                          regularization=regularization, prior_sigma=prior_sigma,
+                          tiebreak=tiebreak)
+
+
+def _calibrate(
+    model: ErrorModel,
+    measurements: Measurements,
+    *,
+    method: str,
+    solver: str,
+    rot_weight: float,
+    axis_weights: Array | None,
+    max_iter: int,
+    xtol: float,
+    rcond: float,
+    regularization: float,
+    prior_sigma: Array | None,
+    tiebreak: bool,
+) -> CalibrationResult:
     t_start = time.perf_counter()
     weights = row_weights(rot_weight, axis_weights)
     comps = measurements.components
+    if getattr(model, "residual_space", "pose") == "leg":
+        # Leg-space residuals are six leg lengths per pose [m]: no rotation weight applies.
+        if not all(comps):
+            raise InputError("leg-space residuals need full poses (position and orientation); "
+                             "these measurements are position-only: use the pose-space "
+                             "formulation", source=measurements.source)
+        weights = np.ones(6) if axis_weights is None else np.asarray(axis_weights, dtype=float)
     readings, measured = measurements.readings, measurements.poses
     names = model.parameter_names
     units = [p.unit for p in model.parameters]

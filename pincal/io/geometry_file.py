@@ -32,7 +32,7 @@ from pincal.exceptions import InputError
 from pincal.io.atomic import atomic_write, check_writable
 from pincal.io.yaml_safe import dump_yaml, load_yaml_file
 from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry, home_leg_lengths
-from pincal.units import angle_factor, from_si, length_factor, to_si
+from pincal.units import LENGTH_UNITS, angle_factor, from_si, length_factor, to_si
 
 __all__ = [
     "SCHEMA",
@@ -46,7 +46,9 @@ __all__ = [
 
 SCHEMA = "pincal.hexapod/1"
 _REQUIRED = ("schema", "name", "units", "platform_joints", "base_joints", "home_pose")
-_OPTIONAL = ("leg_offsets", "stroke", "workspace", "description", "calibration")
+_OPTIONAL = ("leg_offsets", "stroke", "workspace", "actuators", "measurement_frames", "description",
+             "calibration")
+_FRAME_KEYS = ("instrument_T_base", "platform_T_target")
 _POSE_KIND = ("length",) * 3 + ("angle",) * 3
 
 
@@ -139,12 +141,27 @@ def _geometry_from_dict(data: Any) -> HexapodGeometry:
             raise InputError(f"leg_offsets: leg lengths must be positive, got {raw_l0}")
     else:
         l0 = home_leg_lengths(a, b, home)
+    reading_unit, gains = lu, None
+    act = data.get("actuators")
+    if act is not None:
+        reading_unit, gains = _actuators(act, lu)
+    reads_length = reading_unit in LENGTH_UNITS
     stroke = None
     if data.get("stroke") is not None:
         st = _vector(data["stroke"], 2, "stroke")
         if not st[0] < st[1]:
             raise InputError(f"stroke: expected [s_min, s_max] with s_min < s_max, got {st}")
-        stroke = (to_si(st[0], lu), to_si(st[1], lu))
+        # The stroke is in the readings' unit: the length unit, or the actuators' own unit.
+        stroke = (to_si(st[0], lu), to_si(st[1], lu)) if reads_length else (st[0], st[1])
+    frames: dict[str, np.ndarray] = {}
+    mf = data.get("measurement_frames")
+    if mf is not None:
+        if not isinstance(mf, Mapping) or any(k not in _FRAME_KEYS for k in mf):
+            raise InputError("measurement_frames: expected a mapping with keys "
+                             f"{', '.join(_FRAME_KEYS)} (poses [x, y, z, roll, pitch, yaw])")
+        for k in _FRAME_KEYS:
+            if mf.get(k) is not None:
+                frames[k] = pose_si(_vector(mf[k], 6, f"measurement_frames.{k}"))
     workspace = None
     if data.get("workspace") is not None:
         ws = data["workspace"]
@@ -183,7 +200,36 @@ def _geometry_from_dict(data: Any) -> HexapodGeometry:
         stroke=stroke,
         workspace=workspace,
         metadata=metadata,
+        reading_unit=reading_unit if not reads_length else "m",
+        gains=gains,
+        instrument_T_base=frames.get("instrument_T_base"),
+        platform_T_target=frames.get("platform_T_target"),
     )
+
+
+_READING_UNIT = __import__("re").compile(r"^[a-z][a-z0-9]{0,15}$")
+
+
+def _actuators(act: Any, lu: str) -> tuple[str, np.ndarray | None]:
+    """``actuators: {reading_unit, gains}`` -> (unit, gains [m per reading unit] or None)."""
+    if not isinstance(act, Mapping) or any(k not in ("reading_unit", "gains") for k in act):
+        raise InputError("actuators: expected {reading_unit: rev|count|mm|..., gains: [k1, ..., k6]}")
+    unit = act.get("reading_unit", lu)
+    if not isinstance(unit, str) or not _READING_UNIT.match(unit):
+        raise InputError(f"actuators.reading_unit: expected a short lower-case unit name such as "
+                         f"rev, count or mm, got {unit!r}")
+    raw = act.get("gains")
+    if unit in LENGTH_UNITS:
+        # Length readings: the gain is a dimensionless scale (mm per mm).
+        gains = None if raw is None else np.array(_vector(raw, 6, "actuators.gains"))
+    else:
+        if raw is None:
+            raise InputError(f"actuators.gains: required when readings are in {unit!r}: give the "
+                             f"leg length change per {unit} in {lu}, one per leg")
+        gains = to_si(np.array(_vector(raw, 6, "actuators.gains")), lu)  # m per reading unit
+    if gains is not None and np.any(gains == 0):
+        raise InputError("actuators.gains: a gain of zero makes a leg unactuated")
+    return unit, gains
 
 
 def load_geometry(spec: str | os.PathLike[str]) -> HexapodGeometry:
@@ -248,13 +294,27 @@ def geometry_to_dict(
     out["base_joints"] = [[L(v) for v in row] for row in geometry.b_base]
     out["home_pose"] = [P(v, i) for i, v in enumerate(geometry.home_pose)]
     out["leg_offsets"] = [L(v) for v in geometry.leg_offsets]
+    if not geometry.readings_are_lengths or geometry.gains is not None:
+        act: dict[str, Any] = {"reading_unit": lu if geometry.readings_are_lengths
+                               else geometry.reading_unit}
+        if geometry.gains is not None:
+            act["gains"] = ([_round(float(v)) for v in geometry.gains] if geometry.readings_are_lengths
+                            else [L(v) for v in geometry.gains])
+        out["actuators"] = act
     if geometry.stroke is not None:
-        out["stroke"] = [L(geometry.stroke[0]), L(geometry.stroke[1])]
+        if geometry.readings_are_lengths:
+            out["stroke"] = [L(geometry.stroke[0]), L(geometry.stroke[1])]
+        else:
+            out["stroke"] = [_round(geometry.stroke[0]), _round(geometry.stroke[1])]
     if geometry.workspace is not None:
         out["workspace"] = {
             k: [P(geometry.workspace[i, 0], i), P(geometry.workspace[i, 1], i)]
             for i, k in enumerate(POSE_NAMES)
         }
+    frames = {k: [P(v, i) for i, v in enumerate(getattr(geometry, k))]
+              for k in _FRAME_KEYS if getattr(geometry, k) is not None}
+    if frames:
+        out["measurement_frames"] = frames
     if "calibration" in geometry.metadata:
         out["calibration"] = geometry.metadata["calibration"]
     if extra:

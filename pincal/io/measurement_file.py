@@ -1,43 +1,122 @@
 """The measurement file: readings and measured poses, one row per pose.
 
-Columns: the readings ``s1_mm … s6_mm`` and the measured pose
-``x_mm, y_mm, z_mm`` plus ``roll_deg, pitch_deg, yaw_deg`` (units by suffix).
-Without orientation columns the file holds position-only measurements (a laser
-tracker without orientation). An ``id`` column labels the rows in messages;
-other columns pass through.
+Columns:
+
+* the readings ``s1_<unit> … s6_<unit>``: a length unit (``s1_mm``), or the
+  unit the geometry's ``actuators:`` block declares (``s1_rev``, ``s1_count``);
+* the measured position ``x_<unit>, y_<unit>, z_<unit>``;
+* the measured orientation as one of
+  - RPY angles ``roll_<unit>, pitch_<unit>, yaw_<unit>`` (R = Rz Ry Rx),
+  - a unit quaternion ``qw, qx, qy, qz`` -- the column names say which
+    component is which, so scalar-first and scalar-last files both read
+    correctly and nothing is guessed; ``q`` and ``-q`` are the same rotation,
+  - a rotation matrix ``r11 … r33`` (row-major; ``R`` maps target coordinates
+    to instrument coordinates),
+  or no orientation columns at all (position-only data, e.g. a laser tracker
+  without orientation).
+
+An ``id`` column labels the rows in messages; other columns pass through.
+Quaternions must have unit norm to 1e-6 and matrices must be rotations to
+1e-6 (orthonormal, determinant +1): anything else is an error naming the row.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from pincal.io.tables import ORIENTATION, POSITION, READINGS, read_table, write_table
+from pincal.exceptions import InputError
+from pincal.io.tables import (
+    ORIENTATION,
+    POSITION,
+    QUATERNION,
+    ROTATION_MATRIX,
+    read_table,
+    readings_group,
+    write_table,
+)
 from pincal.measurements import FULL_POSE, POSITION_ONLY, Measurements
-from pincal.units import from_si
+from pincal.rotations import matrix_to_rpy
+from pincal.units import LENGTH_UNITS, from_si
 
-__all__ = ["read_measurements", "write_measurements"]
+__all__ = ["read_measurements", "write_measurements", "quaternion_to_matrix"]
+
+_UNIT_TOL = 1e-6
 
 
-def read_measurements(path: str | os.PathLike[str]) -> Measurements:
-    """Read a measurement CSV (see module docstring)."""
-    t = read_table(path, required=[READINGS, POSITION], optional=[ORIENTATION])
-    full = "orientation" in t.values
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) given as [w, x, y, z]."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def _orientation_from_quaternions(q: np.ndarray, source: str) -> np.ndarray:
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.nonzero(np.abs(norm - 1.0) > _UNIT_TOL)[0]
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"quaternion (qw, qx, qy, qz) = {q[k].tolist()} has norm {norm[k]:.9g}, "
+                         f"not 1 (within {_UNIT_TOL:g}); give unit quaternions", source=source,
+                         row=k + 1)
+    return matrix_to_rpy(quaternion_to_matrix(q / norm[:, None]))
+
+
+def _orientation_from_matrices(m: np.ndarray, source: str) -> np.ndarray:
+    R = m.reshape(-1, 3, 3)
+    err = np.max(np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)), axis=(1, 2))
+    det = np.linalg.det(R)
+    bad = np.nonzero((err > _UNIT_TOL) | (det < 0))[0]
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"r11..r33 is not a rotation matrix (orthonormality error {err[k]:.3g}, "
+                         f"determinant {det[k]:.6g}); give a proper rotation", source=source,
+                         row=k + 1)
+    return matrix_to_rpy(R)
+
+
+def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
+                      geometry: Any = None) -> Measurements:
+    """Read a measurement CSV (see module docstring).
+
+    ``reading_unit`` (or ``geometry.reading_unit``) says what the readings are:
+    a length (any length-unit suffix is accepted) or an actuator unit such as
+    ``rev``, which the columns must then carry.
+    """
+    if geometry is not None:
+        reading_unit = geometry.reading_unit_si
+    src = str(path)
+    t = read_table(path, required=[readings_group(reading_unit), POSITION],
+                   optional=[ORIENTATION, QUATERNION, ROTATION_MATRIX])
+    present = [g for g in ("orientation", "quaternion", "rotation_matrix") if g in t.values]
+    if len(present) > 1:
+        raise InputError(f"orientation given twice ({' and '.join(present)} columns); keep one",
+                         source=src)
     poses = np.zeros((t.n_rows, 6))
     poses[:, :3] = t.values["position"]
-    if full:
+    if present == ["orientation"]:
         poses[:, 3:] = t.values["orientation"]
+    elif present == ["quaternion"]:
+        poses[:, 3:] = _orientation_from_quaternions(t.values["quaternion"], src)
+    elif present == ["rotation_matrix"]:
+        poses[:, 3:] = _orientation_from_matrices(t.values["rotation_matrix"], src)
+    units = dict(t.units)
+    units["orientation_format"] = present[0] if present else "none"
     ids = t.passthrough.get("id")
     return Measurements(
         readings=t.values["readings"],
         poses=poses,
-        components=FULL_POSE if full else POSITION_ONLY,
+        components=FULL_POSE if present else POSITION_ONLY,
         ids=tuple(ids) if ids else (),
-        source=str(path),
+        source=src,
         passthrough=t.passthrough,
-        units=dict(t.units),
+        units=units,
     )
 
 
@@ -47,15 +126,25 @@ def write_measurements(
     *,
     length_unit: str = "mm",
     angle_unit: str = "deg",
+    reading_unit: str | None = None,
     force: bool = True,
     comments: tuple[str, ...] = (),
 ) -> Path:
-    """Write measurements in the format :func:`read_measurements` reads."""
+    """Write measurements in the format :func:`read_measurements` reads.
+
+    Readings are written in ``length_unit`` unless ``reading_unit`` names an
+    actuator unit (``rev``), in which case they are written as they are.
+    """
     cols: list[tuple[str, object]] = []
     if "id" not in m.passthrough:
         cols.append(("id", list(m.ids)))
     cols += list(m.passthrough.items())
-    cols += [(f"s{k + 1}_{length_unit}", from_si(m.readings[:, k], length_unit)) for k in range(6)]
+    if reading_unit is None or reading_unit in LENGTH_UNITS or reading_unit == "m":
+        ru = length_unit if reading_unit is None or reading_unit == "m" else reading_unit
+        cols += [(f"s{k + 1}_{ru}", from_si(m.readings[:, k], ru)) for k in range(6)]
+    else:
+        cols += [(f"s{k + 1}_{reading_unit}", np.asarray(m.readings[:, k], dtype=float))
+                 for k in range(6)]
     cols += [(f"{c}_{length_unit}", from_si(m.poses[:, k], length_unit))
              for k, c in enumerate(POSITION.columns)]
     if not m.position_only:

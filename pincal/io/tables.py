@@ -35,6 +35,9 @@ __all__ = [
     "POSITION",
     "ORIENTATION",
     "READINGS",
+    "QUATERNION",
+    "ROTATION_MATRIX",
+    "readings_group",
     "read_table",
     "write_table",
     "format_number",
@@ -65,17 +68,37 @@ class ColumnGroup:
     def unit_map(self) -> dict[str, float]:
         if self.units is not None:
             return self.units
+        if self.kind == "unitless":
+            return {}
         return dict(LENGTH_UNITS) if self.kind == "length" else dict(ANGLE_UNITS)
+
+    @property
+    def unitless(self) -> bool:
+        """Columns named without a unit suffix (quaternion, rotation matrix entries)."""
+        return self.kind == "unitless"
 
 
 POSITION = ColumnGroup("position", ("x", "y", "z"), "length")
 ORIENTATION = ColumnGroup("orientation", ("roll", "pitch", "yaw"), "angle")
 READINGS = ColumnGroup("readings", tuple(f"s{i}" for i in range(1, 7)), "length")
+#: Orientation as a unit quaternion; the column names say which is which, in any order.
+QUATERNION = ColumnGroup("quaternion", ("qw", "qx", "qy", "qz"), "unitless")
+#: Orientation as a rotation matrix, row-major entries r11 ... r33.
+ROTATION_MATRIX = ColumnGroup("rotation_matrix",
+                              tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)), "unitless")
+
+
+def readings_group(unit: str) -> ColumnGroup:
+    """The readings columns for readings in ``unit``: any length unit for length readings,
+    exactly ``unit`` for revolutions, counts and the like."""
+    if unit in LENGTH_UNITS or unit == "m":
+        return READINGS
+    return ColumnGroup("readings", READINGS.columns, "reading", {unit: 1.0})
 
 #: Every quantity name pincal knows, so that a near-miss is an error, not an extra column.
 _KNOWN_QUANTITIES = {"x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz"} | {
     f"s{i}" for i in range(1, 13)
-}
+} | {f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)}
 
 
 @dataclass
@@ -110,6 +133,10 @@ def _split_column(name: str) -> tuple[str, str] | None:
         return None
     base, unit = name.rsplit("_", 1)
     return base, unit
+
+
+def _colspec(g: ColumnGroup) -> list[str]:
+    return list(g.columns) if g.unitless else [f"{c}_<unit>" for c in g.columns]
 
 
 def _near_misses(missing: Sequence[str], header: Sequence[str]) -> str:
@@ -264,6 +291,10 @@ def read_table(
         for c in g.columns:
             matches = []
             for j, h in enumerate(header):
+                if g.unitless:
+                    if h == c:
+                        matches.append((j, ""))
+                    continue
                 parts = _split_column(h)
                 if parts is not None and parts[0] == c:
                     matches.append((j, parts[1]))
@@ -283,7 +314,7 @@ def read_table(
     def check_group(g: ColumnGroup, must: bool) -> bool:
         if g.name not in group_cols:
             if must:
-                missing = ", ".join(f"{c}_<unit>" for c in g.columns)
+                missing = ", ".join(_colspec(g))
                 raise InputError(
                     f"missing {g.name} columns {missing}; header has {', '.join(header)}"
                     + _near_misses(list(g.columns), header),
@@ -295,16 +326,22 @@ def read_table(
         if missing:
             raise InputError(
                 f"{g.name} columns incomplete: missing "
-                + ", ".join(f"{c}_<unit>" for c in missing)
+                + ", ".join(c if g.unitless else f"{c}_<unit>" for c in missing)
                 + _near_misses(missing, header),
                 source=source,
             )
         umap = g.unit_map()
         unit_set = {u for _, u in found.values()}
+        if g.unitless:
+            return True
         for c, (_, u) in found.items():
             if u not in umap:
+                hint = ""
+                if g.kind == "reading":
+                    hint = (" (the geometry's actuators report readings in "
+                            f"{', '.join(umap)}; see its 'actuators:' block)")
                 raise InputError(
-                    f"column {c}_{u}: unknown {g.kind} unit {u!r}; valid: {', '.join(umap)}",
+                    f"column {c}_{u}: unknown {g.kind} unit {u!r}; valid: {', '.join(umap)}{hint}",
                     source=source,
                 )
         if len(unit_set) > 1:
@@ -325,9 +362,7 @@ def read_table(
     for alt in alternatives:
         got = [g for g in alt if g.name in group_cols]
         if len(got) == 0:
-            options = " or ".join(
-                "(" + ", ".join(f"{c}_<unit>" for c in g.columns) + ")" for g in alt
-            )
+            options = " or ".join("(" + ", ".join(_colspec(g)) + ")" for g in alt)
             raise InputError(f"missing columns: expected {options}", source=source)
         if len(got) > 1:
             raise InputError(
@@ -339,7 +374,7 @@ def read_table(
         present.append(got[0])
 
     # Anything that looks like a quantity but was not claimed is an error.
-    expected_names = {f"{c}_<unit>" for g in groups_all for c in g.columns}
+    expected_names = {name for g in groups_all for name in _colspec(g)}
     for j, h in enumerate(header):
         if j in claimed:
             continue
@@ -380,7 +415,10 @@ def read_table(
             col_name = header[j]
             for i, r in enumerate(data_rows):
                 arr[i, k] = _parse_float(r[j], source=source, row=i + 1, column=col_name)
-        values[g.name] = to_si(arr, unit) if g.units is None else arr * g.unit_map()[unit]
+        if g.unitless:
+            values[g.name] = arr
+        else:
+            values[g.name] = to_si(arr, unit) if g.units is None else arr * g.unit_map()[unit]
         units[g.name] = unit
 
     for j, h in enumerate(header):

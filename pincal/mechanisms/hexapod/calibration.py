@@ -12,18 +12,53 @@ from pincal.error_models.base import ErrorModel
 from pincal.error_models.frames import WithMeasurementFrames
 from pincal.exceptions import UsageError
 from pincal.identify.calibrate import CalibrationResult, calibrate
+from pincal.identify.problem import row_weights
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 
-__all__ = ["MODELS", "make_model", "calibrate_hexapod", "FRAME_CHOICES", "write_calibration"]
+__all__ = ["MODELS", "RESIDUALS", "OUTLIER_MODES", "make_model", "calibrate_hexapod",
+           "FRAME_CHOICES", "write_calibration"]
 
 MODELS = ("physical", "seed60", "placement")
 FRAME_CHOICES = ("instrument", "target")
+RESIDUALS = ("pose", "leg")
+OUTLIER_MODES = ("detect", "exclude", "off")
 
 
-def make_model(nominal: HexapodGeometry, name: str, unknown_frames: Sequence[str] = ()) -> ErrorModel:
-    """The error model ``name`` of ``nominal``, with unknown measurement frames if asked."""
+def make_model(
+    nominal: HexapodGeometry,
+    name: str,
+    unknown_frames: Sequence[str] = (),
+    *,
+    gains: bool = False,
+    residual: str = "pose",
+    instrument_T_base: np.ndarray | None = None,
+    output_T_target: np.ndarray | None = None,
+) -> ErrorModel:
+    """The error model ``name`` of ``nominal``.
+
+    ``unknown_frames`` adds the instrument and/or target frames as parameters;
+    frames not declared unknown stay at the given (or the geometry's) values.
+    ``gains`` adds the six actuator gains; ``residual`` chooses pose-space or
+    leg-space residuals (leg space: physical model only).
+    """
+    frames = set(unknown_frames)
+    bad = frames - set(FRAME_CHOICES)
+    if bad:
+        raise UsageError(f"unknown frame(s) {sorted(bad)}; valid: {', '.join(FRAME_CHOICES)}")
+    if residual not in RESIDUALS:
+        raise UsageError(f"residual {residual!r}: valid: {', '.join(RESIDUALS)}")
+    I = instrument_T_base if instrument_T_base is not None else nominal.instrument_T_base
+    T = output_T_target if output_T_target is not None else nominal.platform_T_target
+    has_frames = bool(frames) or I is not None or T is not None
+    if residual == "leg":
+        if name != "physical":
+            raise UsageError(f"--residual leg works with --model physical, not {name!r}")
+        from pincal.mechanisms.hexapod.leg_space import LegSpaceModel
+
+        return LegSpaceModel(nominal, gains=gains, instrument="instrument" in frames,
+                             target="target" in frames, instrument_T_base=I, output_T_target=T)
     if name == "physical":
         model: ErrorModel = PhysicalModel(nominal)
     elif name == "seed60":
@@ -34,13 +69,107 @@ def make_model(nominal: HexapodGeometry, name: str, unknown_frames: Sequence[str
         model = HexapodPlacementModel(nominal)
     else:
         raise UsageError(f"model {name!r}: valid models are {', '.join(MODELS)}")
-    frames = set(unknown_frames)
-    bad = frames - set(FRAME_CHOICES)
-    if bad:
-        raise UsageError(f"unknown frame(s) {sorted(bad)}; valid: {', '.join(FRAME_CHOICES)}")
-    if frames:
-        model = WithMeasurementFrames(model, instrument="instrument" in frames, target="target" in frames)
+    if gains:
+        if name == "placement":
+            raise UsageError("actuator gains are available with --model physical or seed60")
+        from pincal.mechanisms.hexapod.actuators import WithGains
+
+        model = WithGains(model)
+    if has_frames:
+        model = WithMeasurementFrames(model, instrument="instrument" in frames,
+                                      target="target" in frames, instrument_T_base=I,
+                                      output_T_target=T)
     return model
+
+
+def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray | None,
+              T: np.ndarray | None, *, base: bool, platform: bool
+              ) -> tuple[HexapodGeometry, np.ndarray | None, np.ndarray | None]:
+    """Re-express a calibration whose frames were unknown in canonical frames.
+
+    When the instrument frame is identified, a rigid motion of the base frame is
+    unobservable: moving every base joint and the instrument frame together
+    changes no measurement. pincal fixes it by choosing the base frame in which
+    the calibrated base joints best match the nominal ones (least squares, an
+    SVD fit); likewise the platform frame against the nominal platform joints
+    when the target frame is identified. Leg lengths, readings and every
+    predicted measurement are unchanged: ``instrument_T_base . FK .
+    platform_T_target`` is invariant.
+    """
+    from pincal.error_models.frames import compose_poses
+    from pincal.measure import fit_pose_to_points
+    from pincal.rotations import pose_to_transform
+
+    def inverse(P: np.ndarray) -> np.ndarray:
+        R, t = pose_to_transform(P)
+        from pincal.rotations import matrix_to_rpy
+
+        return np.concatenate([-R.T @ t, matrix_to_rpy(R.T)])
+
+    a, b = geometry.a_platform.copy(), geometry.b_base.copy()
+    if base and I is not None:
+        G = fit_pose_to_points(b, nominal.b_base[None])[0]  # b_nominal ~ G b
+        R, t = pose_to_transform(G)
+        b = b @ R.T + t
+        I = compose_poses(I, inverse(G))
+    if platform and T is not None:
+        H = fit_pose_to_points(a, nominal.a_platform[None])[0]
+        R, t = pose_to_transform(H)
+        a = a @ R.T + t
+        T = compose_poses(H, T)
+    return geometry.replace(a_platform=a, b_base=b), I, T
+
+
+def _frames_of(model: ErrorModel, delta: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    frames = getattr(model, "frames", None)
+    if frames is None:
+        return None, None
+    I, T = frames(delta)
+    return I, T
+
+
+def _pose_residuals(geometry: HexapodGeometry, measurements: Measurements, I: np.ndarray | None,
+                    T: np.ndarray | None) -> np.ndarray:
+    """Measured minus predicted instrument pose, through the frames (pose space)."""
+    from pincal.error_models.frames import compose_poses
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+    from pincal.rotations import pose_error
+
+    P = forward_kinematics(geometry, measurements.readings).poses
+    if I is not None:
+        P = compose_poses(np.broadcast_to(I, P.shape), P)
+    if T is not None:
+        P = compose_poses(P, np.broadcast_to(T, P.shape))
+    e = pose_error(measurements.poses, P)
+    e[:, ~np.asarray(measurements.components)] = 0.0
+    return e
+
+
+def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_iter: int,
+                     threshold: float, options: dict[str, Any], rounds: int = 3):  # noqa: ANN202
+    """Least-squares fits on the poses believed clean, every pose re-scored each round."""
+    import warnings
+
+    from pincal.identify.outliers import detect_outliers
+
+    comps = np.asarray(measurements.components)
+    keep = np.ones(len(measurements), dtype=bool)
+    report = None
+    fit_opts = {k: v for k, v in options.items() if k in ("axis_weights", "rcond")}
+    for _ in range(rounds):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fit = calibrate(em, measurements.subset(keep), method="ls", rot_weight=L,
+                            max_iter=min(max_iter, 4), **fit_opts)
+        r, _ = em.residuals(fit.delta, measurements.readings, measurements.poses)
+        w = fit.weights if getattr(em, "residual_space", "pose") == "pose" else np.ones(6)
+        report = detect_outliers(r[:, comps] * w[comps], measurements.ids, threshold, clean=keep)
+        new_keep = np.ones(len(measurements), dtype=bool)
+        new_keep[report.rows] = False
+        if np.array_equal(new_keep, keep) or new_keep.sum() < 2:
+            break
+        keep = new_keep
+    return report
 
 
 def calibrate_hexapod(
@@ -52,6 +181,10 @@ def calibrate_hexapod(
     solver: str = "proxsuite",
     rot_weight: float | None = None,
     unknown_frames: Sequence[str] = (),
+    gains: bool = False,
+    residual: str = "pose",
+    outliers: str = "detect",
+    outlier_threshold: float | None = None,
     max_iter: int | None = None,
     nominal_spec: str | None = None,
     **options: Any,
@@ -61,25 +194,98 @@ def calibrate_hexapod(
     ``rot_weight`` defaults to the mean distance of the platform joints from
     the platform's z axis [m/rad]. ``max_iter`` defaults to 20 (1 for
     ``seed60``, whose Jacobian is not the derivative of the forward
-    kinematics: the paper solves it once).
+    kinematics: the paper solves it once). Unknown frames start from a
+    closed-form estimate (:func:`pincal.error_models.frames.initial_frames`).
+    ``outliers``: ``detect`` flags poses with gross errors after a robust L1
+    fit and warns, naming them; ``exclude`` also leaves them out of the fit
+    (reporting the fit with them too); ``off`` skips the check.
     """
-    em = make_model(nominal, model, unknown_frames)
+    import warnings
+
+    from pincal.exceptions import PincalWarning
+    from pincal.identify.outliers import DEFAULT_THRESHOLD, detect_outliers
+
+    if outliers not in OUTLIER_MODES:
+        raise UsageError(f"outliers {outliers!r}: valid: {', '.join(OUTLIER_MODES)}")
+    frames = tuple(unknown_frames)
+    I0 = T0 = None
+    if frames:
+        from pincal.error_models.frames import initial_frames
+        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+        base = forward_kinematics(nominal, measurements.readings).poses
+        I0, T0 = initial_frames(
+            measurements.poses, base, instrument="instrument" in frames, target="target" in frames,
+            position_only=measurements.position_only, instrument_T_base=nominal.instrument_T_base,
+            output_T_target=nominal.platform_T_target)
+    em = make_model(nominal, model, frames, gains=gains, residual=residual,
+                    instrument_T_base=I0, output_T_target=T0)
     L = nominal.characteristic_length() if rot_weight is None else float(rot_weight)
     if max_iter is None:
         max_iter = 1 if model == "seed60" else 20
-    result = calibrate(em, measurements, method=method, solver=solver, rot_weight=L,
+
+    fit_meas = measurements
+    report = None
+    if outliers != "off" and len(measurements) > 1:
+        report = _screen_outliers(em, measurements, L, max_iter, outlier_threshold or DEFAULT_THRESHOLD,
+                                  options)
+        if report.count:
+            if outliers == "exclude":
+                msg = report.message() + " -- excluded from the fit (--exclude-outliers)"
+            else:
+                msg = report.message() + " -- kept in the fit; pass --exclude-outliers to drop them"
+            warnings.warn(msg, PincalWarning, stacklevel=2)
+        if outliers == "exclude" and report.count:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                with_all = calibrate(em, measurements, method=method, solver=solver, rot_weight=L,
+                                     max_iter=max_iter, **options)
+            report.excluded = True
+            report.fit_with_outliers = with_all.to_dict()["fit"]["after"]
+            keep = np.ones(len(measurements), dtype=bool)
+            keep[report.rows] = False
+            fit_meas = measurements.subset(keep)
+
+    result = calibrate(em, fit_meas, method=method, solver=solver, rot_weight=L,
                        max_iter=max_iter, **options)
-    geometry = em.geometry(result.delta)
+    if report is not None:
+        result.notes["outliers"] = report.to_dict()
+        if report.count:
+            result.warnings.append(report.message())
+    geometry = em.geometry(result.delta)  # type: ignore[attr-defined]
+    I, T = _frames_of(em, result.delta)
+    if frames:
+        geometry, I, T = fix_gauge(geometry, nominal, I, T, base="instrument" in frames,
+                                   platform="target" in frames)
+        result.notes["gauge"] = (
+            "unknown frames: the base frame (and/or platform frame) is the one in which the "
+            "calibrated joints best match the nominal ones; measurements are unaffected")
+    if I is not None or T is not None:
+        geometry = geometry.replace(instrument_T_base=I, platform_T_target=T)
+    result.notes["residual"] = residual
+    if residual == "leg":
+        # Report pose accuracy too: leg residuals are not pose errors.
+        leg = {"before_max_mm": float(np.max(np.abs(result.residuals_before)) * 1e3),
+               "after_max_mm": float(np.max(np.abs(result.residuals_after)) * 1e3),
+               "after_rms_mm": float(np.sqrt(np.mean(result.residuals_after ** 2)) * 1e3)}
+        result.notes["leg_residuals"] = leg
+        I_nom, T_nom = _frames_of(em, em.zero())
+        result.residuals_before = _pose_residuals(nominal, fit_meas, I_nom, T_nom)
+        result.residuals_after = _pose_residuals(geometry, fit_meas, I, T)
+        result.weights = row_weights(L, options.get("axis_weights"))
     meta = dict(nominal.metadata)
     meta.pop("calibration", None)
     block: dict[str, Any] = {
         "model": model,
         "method": method,
+        "residual": residual,
+        "gains": bool(gains),
+        "unknown_frames": list(frames),
         "solver": result.solver,
         "solver_status": result.solver_status,
         "iterations": result.iterations,
         "converged": result.converged,
-        "n_poses": len(measurements),
+        "n_poses": len(fit_meas),
         "rank": result.rank,
         "n_parameters": len(result.parameters),
         "dropped_parameters": result.identifiability.dropped,
@@ -89,11 +295,11 @@ def calibrate_hexapod(
         "fit_max_position_mm": result.after.position_max * 1e3,
         "fit_max_orientation_deg": float(np.degrees(result.after.orientation_max)),
     }
+    if report is not None and report.count:
+        block["outliers"] = {"ids": report.ids, "excluded": report.excluded}
     if "left_out" in result.notes:
         block["left_out"] = result.notes["left_out"]
         block["left_out_reason"] = result.notes.get("left_out_reason", "")
-    if "measurement_frames" in result.notes:
-        block["measurement_frames"] = result.notes["measurement_frames"]
     meta["calibration"] = block
     result.calibrated = geometry.replace(metadata=meta)
     return result

@@ -78,14 +78,15 @@ def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -
             k = bad[0]
             raise InputError(
                 f"leg {k + 1} cannot reach the home pose: it needs a reading of "
-                f"{s_home[k] * 1e3:.3f} mm, outside the stroke [{lo * 1e3:.3f}, {hi * 1e3:.3f}] mm "
+                f"{format_reading(geometry, s_home[k])}, outside the stroke "
+                f"[{format_reading(geometry, lo, False)}, {format_reading(geometry, hi)}] "
                 "(check leg_offsets, stroke and home_pose)",
                 source=src,
             )
         # Even the full stroke cannot span the distance between a_i and b_i: the platform
         # is larger than the legs allow.
-        reach_max = geometry.leg_offsets + hi
-        reach_min = geometry.leg_offsets + lo
+        ends = geometry.lengths_from_readings(np.array([[lo] * 6, [hi] * 6]))
+        reach_min, reach_max = ends.min(axis=0), ends.max(axis=0)
         if np.any(reach_max <= 0):
             raise InputError("stroke and leg_offsets give a non-positive maximum leg length",
                              source=src)
@@ -94,6 +95,13 @@ def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -
             raise InputError(
                 f"legs {legs}: leg_offsets + stroke minimum is not a positive length", source=src
             )
+
+
+def format_reading(geometry: HexapodGeometry, value: float, unit: bool = True) -> str:
+    """A reading in its natural unit: mm for length readings, else the actuator unit."""
+    if geometry.readings_are_lengths:
+        return f"{value * 1e3:.3f}" + (" mm" if unit else "")
+    return f"{value:.6g}" + (f" {geometry.reading_unit}" if unit else "")
 
 
 def check_readings_in_stroke(
@@ -109,9 +117,10 @@ def check_readings_in_stroke(
         r, leg = bad_rows[0], bad_legs[0]
         rows = sorted(set(_rows(bad_rows)))
         raise InputError(
-            f"readings outside the stroke [{lo * 1e3:.3f}, {hi * 1e3:.3f}] mm in rows "
+            f"readings outside the stroke [{format_reading(geometry, lo, False)}, "
+            f"{format_reading(geometry, hi)}] in rows "
             f"{rows[:10]}{'...' if len(rows) > 10 else ''} (first: row {r + 1}, leg {leg + 1}: "
-            f"{s[r, leg] * 1e3:.3f} mm)",
+            f"{format_reading(geometry, s[r, leg])})",
             source=source,
             row=int(r + 1),
             column=f"s{leg + 1}",

@@ -4,7 +4,8 @@ A thin adapter over the generic :class:`pincal.model.ClosedChainModel`: it
 renders the geometry's URDF, and converts between hexapod poses
 ``[x, y, z, roll, pitch, yaw]`` / readings ``s_i`` and Pinocchio
 configurations. The prismatic joint value *is* the reading ``s_i`` (the leg
-offset ``l0_i`` lives in the prismatic joint's placement).
+offset ``l0_i`` lives in the prismatic joint's placement) times the actuator
+gain ``k_i`` (1 for length readings without a gain).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ class HexapodClosedChain:
 
     def forward_kinematics(self, readings: ArrayLike, *, tol: float = 1e-12) -> tuple[Array, Array]:
         """Poses (N, 6) and the closure residuals (N,) [m] for readings (N, 6) [m]."""
-        s = np.atleast_2d(np.asarray(readings, dtype=float))
+        s = np.atleast_2d(np.asarray(readings, dtype=float)) * self.geometry.gain_values
         sols = self.chain.forward_batch(s, tol=tol)
         poses = np.array([self.pose_of(sol.q) for sol in sols])
         return poses, np.array([sol.residual for sol in sols])
@@ -63,7 +64,7 @@ class HexapodClosedChain:
             sol = self.chain.inverse(oM, tol=tol)
             if not sol.converged:
                 bad.append(k + 1)
-            out[k] = self.chain.actuated(sol.q)
+            out[k] = self.chain.actuated(sol.q) / self.geometry.gain_values
         if bad:
             raise ConvergenceError(f"closed-chain inverse kinematics did not converge for rows {bad[:10]}",
                                    rows=bad)

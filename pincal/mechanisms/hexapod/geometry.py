@@ -63,6 +63,19 @@ class HexapodGeometry:
     metadata:
         Free-form information carried through files (e.g. a ``calibration``
         block); never used in computations.
+    reading_unit:
+        Unit of the actuator readings: a length unit (``m``, ``mm``, ``um``:
+        readings are lengths, held in metres) or another label (``rev``,
+        ``count``: readings are held in that unit).
+    gains:
+        (6,) actuator gains ``k_i``: leg length ``l_i = l0_i + k_i s_i``, in
+        metres per reading unit (dimensionless for length readings), or
+        ``None`` for 1. ``stroke`` is in reading units.
+    instrument_T_base:
+        Pose ``[x, y, z, roll, pitch, yaw]`` [m, rad] of the base frame in the
+        measuring instrument's frame, or ``None`` (identity).
+    platform_T_target:
+        Pose of the measured target frame in the platform frame, or ``None``.
     """
 
     name: str
@@ -73,6 +86,10 @@ class HexapodGeometry:
     stroke: tuple[float, float] | None = None
     workspace: NDArray[np.float64] | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    reading_unit: str = "m"
+    gains: NDArray[np.float64] | None = None
+    instrument_T_base: NDArray[np.float64] | None = None
+    platform_T_target: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -92,6 +109,16 @@ class HexapodGeometry:
                 raise InputError(f"workspace: lower limit above upper limit for {', '.join(bad)}")
             set_(self, "workspace", w)
         set_(self, "metadata", dict(self.metadata))
+        if self.gains is not None:
+            k = _frozen(self.gains, (N_LEGS,), "actuators.gains")
+            if np.any(k == 0):
+                raise InputError("actuators.gains: a gain of zero makes the leg unactuated")
+            set_(self, "gains", k)
+        for key in ("instrument_T_base", "platform_T_target"):
+            if getattr(self, key) is not None:
+                set_(self, key, _frozen(getattr(self, key), (6,), f"measurement_frames.{key}"))
+        if not isinstance(self.reading_unit, str) or not self.reading_unit:
+            raise InputError(f"actuators.reading_unit: expected a unit name, got {self.reading_unit!r}")
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -122,9 +149,14 @@ class HexapodGeometry:
         delta_b_base: ArrayLike | None = None,
         delta_leg_offsets: ArrayLike | None = None,
         name: str | None = None,
+        delta_gains: ArrayLike | None = None,
     ) -> HexapodGeometry:
-        """This geometry plus errors ``δa_i`` [m], ``δb_i`` [m], ``δl0_i`` [m]."""
+        """This geometry plus errors ``δa_i`` [m], ``δb_i`` [m], ``δl0_i`` [m], ``δk_i``."""
+        extra: dict[str, Any] = {}
+        if delta_gains is not None:
+            extra["gains"] = self.gain_values + np.asarray(delta_gains, dtype=float)
         return self.replace(
+            **extra,
             name=name or self.name,
             a_platform=self.a_platform + (0 if delta_a_platform is None else np.asarray(delta_a_platform)),
             b_base=self.b_base + (0 if delta_b_base is None else np.asarray(delta_b_base)),
@@ -143,13 +175,32 @@ class HexapodGeometry:
         v = self.home_leg_vectors()
         return v / np.linalg.norm(v, axis=1, keepdims=True)
 
+    @property
+    def readings_are_lengths(self) -> bool:
+        """Whether readings are lengths (held in metres) rather than revolutions, counts, ..."""
+        from pincal.units import LENGTH_UNITS
+
+        return self.reading_unit in LENGTH_UNITS
+
+    @property
+    def reading_unit_si(self) -> str:
+        """The unit readings are held in: ``m`` for length readings, else ``reading_unit``."""
+        return "m" if self.readings_are_lengths else self.reading_unit
+
+    @property
+    def gain_values(self) -> NDArray[np.float64]:
+        """(6,) gains ``k_i`` (ones when none are set)."""
+        return np.ones(N_LEGS) if self.gains is None else self.gains
+
     def lengths_from_readings(self, readings: ArrayLike) -> NDArray[np.float64]:
-        """Leg lengths ``l_i = l0_i + s_i`` [m] for actuator readings (..., 6) [m] (eq. 5)."""
-        return self.leg_offsets + np.asarray(readings, dtype=float)
+        """Leg lengths ``l_i = l0_i + k_i s_i`` [m] for readings (..., 6) (eq. 5 with a gain)."""
+        s = np.asarray(readings, dtype=float)
+        return self.leg_offsets + (s if self.gains is None else self.gains * s)
 
     def readings_from_lengths(self, lengths: ArrayLike) -> NDArray[np.float64]:
-        """Actuator readings ``s_i = l_i - l0_i`` [m] for leg lengths (..., 6) [m] (eq. 5)."""
-        return np.asarray(lengths, dtype=float) - self.leg_offsets
+        """Readings ``s_i = (l_i - l0_i) / k_i`` for leg lengths (..., 6) [m] (eq. 5)."""
+        d = np.asarray(lengths, dtype=float) - self.leg_offsets
+        return d if self.gains is None else d / self.gains
 
     def characteristic_length(self) -> float:
         """Mean distance of the platform joints from the platform z axis [m].
@@ -171,6 +222,7 @@ class HexapodGeometry:
             (self.b_base, other.b_base),
             (self.home_pose, other.home_pose),
             (self.leg_offsets, other.leg_offsets),
+            (self.gain_values, other.gain_values),
         ]
         return all(np.allclose(x, y, rtol=0.0, atol=atol) for x, y in pairs)
 

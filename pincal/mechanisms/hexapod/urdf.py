@@ -107,8 +107,13 @@ def closure_spec(geometry: HexapodGeometry, urdf_name: str) -> ClosureSpec:
         if geometry.workspace is None
         else {k: [float(v) for v in geometry.workspace[i]] for i, k in enumerate(POSE_NAMES)},
         "pose_convention": "q = [x, y, z, roll, pitch, yaw], R = Rz(yaw) Ry(pitch) Rx(roll)",
-        "reading_convention": "s_i = |R a_i + t - b_i| - l0_i; prismatic joint value = s_i",
+        "reading_convention": "s_i = (|R a_i + t - b_i| - l0_i) / k_i; prismatic joint value = k_i s_i",
+        "reading_unit": geometry.reading_unit_si,
+        "actuator_gains": [float(v) for v in geometry.gain_values],
     }
+    for key in ("instrument_T_base", "platform_T_target"):
+        if getattr(geometry, key) is not None:
+            mech[key] = [float(v) for v in getattr(geometry, key)]
     return ClosureSpec(
         robot=geometry.name,
         urdf=urdf_name,
@@ -165,7 +170,16 @@ def geometry_from_urdf(
         raise InputError("sidecar has no 'mechanism: {type: hexapod}' block",
                          source=str(sidecar or sidecar_path_for(urdf_path)))
     ws = mech.get("workspace")
+    gains = mech.get("actuator_gains")
+    unit = mech.get("reading_unit", "m")
     return HexapodGeometry(
+        reading_unit=unit,
+        gains=None if gains is None or (unit == "m" and all(g == 1.0 for g in gains))
+        else np.array(gains, dtype=float),
+        instrument_T_base=None if mech.get("instrument_T_base") is None
+        else np.array(mech["instrument_T_base"], dtype=float),
+        platform_T_target=None if mech.get("platform_T_target") is None
+        else np.array(mech["platform_T_target"], dtype=float),
         name=str(mech.get("name", spec.robot)),
         a_platform=a,
         b_base=b,

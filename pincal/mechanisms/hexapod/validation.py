@@ -6,6 +6,12 @@ minus where the model says the readings put it. Computed for the nominal
 geometry ("before") and the calibrated one ("after"); to first order it is
 also the error the model makes when it commands a pose. Indicators follow
 the paper's Table 7 (:mod:`pincal.metrics`).
+
+When the calibrated geometry carries measurement frames (an instrument frame,
+a target offset), the predicted *measurement* is ``instrument_T_base . FK .
+platform_T_target`` for both models: the frames describe the measuring
+set-up, not the robot, so "before" isolates what calibrating the robot's
+geometry changed.
 """
 
 from __future__ import annotations
@@ -70,10 +76,17 @@ class ValidationResult:
 def validate(calibrated: HexapodGeometry, nominal: HexapodGeometry,
              measurements: Measurements) -> ValidationResult:
     """Prediction errors of ``nominal`` and ``calibrated`` on ``measurements``."""
+    from pincal.error_models.frames import compose_poses
+
     comps = np.asarray(measurements.components)
+    I, T = calibrated.instrument_T_base, calibrated.platform_T_target
     errs = []
     for g in (nominal, calibrated):
         fk = forward_kinematics(g, measurements.readings, initial_poses=None).poses
+        if I is not None:
+            fk = compose_poses(np.broadcast_to(I, fk.shape), fk)
+        if T is not None:
+            fk = compose_poses(fk, np.broadcast_to(T, fk.shape))
         e = pose_error(measurements.poses, fk)
         if not np.all(comps):
             # Position-only data: the measured point is the platform origin.
