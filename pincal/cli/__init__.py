@@ -35,6 +35,7 @@ COMMANDS: tuple[str, ...] = (
     "urdf",
     "ik",
     "fk",
+    "check",
 )
 
 

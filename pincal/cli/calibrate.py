@@ -20,7 +20,7 @@ from pincal.mechanisms.hexapod.calibration import (
     calibrate_hexapod,
     write_calibration,
 )
-from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
+from pincal.mechanisms.hexapod.checks import check_measurements, check_readings_in_stroke
 from pincal.provenance import provenance
 from pincal.units import LENGTH_UNITS, to_si
 
@@ -154,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
     geometry = geometry_arg(args.geometry)
     meas = read_measurements(args.measurements, geometry=geometry)
     check_readings_in_stroke(geometry, meas.readings, source=args.measurements)
+    check_measurements(geometry, meas, source=args.measurements)
     options = {}
     if args.rcond is not None:
         options["rcond"] = args.rcond

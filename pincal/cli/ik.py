@@ -16,7 +16,13 @@ from pincal.cli.common import (
     reading_columns,
 )
 from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.checks import check_poses_in_workspace, check_readings_in_stroke
+import numpy as np
+
+from pincal.mechanisms.hexapod.checks import (
+    check_poses_in_workspace,
+    check_readings_in_stroke,
+    same_branch_as_home,
+)
 from pincal.mechanisms.hexapod.kinematics import (
     SINGULAR_CONDITION,
     inverse_kinematics,
@@ -49,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     length_unit, _ = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
     table = read_poses(args.poses)
-    poses = __import__("numpy").concatenate(
+    poses = np.concatenate(
         [table.values["position"], table.values["orientation"]], axis=1
     )
     if args.frame == "instrument":
@@ -65,6 +71,17 @@ def run(args: argparse.Namespace) -> int:
             f"numbers {[f'{c:.3g}' for c in cond[bad][:10]]} above {SINGULAR_CONDITION:.0e})",
             rows=(bad + 1).tolist(),
         )
+    branch = same_branch_as_home(geometry, poses)
+    if not np.all(branch):
+        import warnings
+
+        from pincal.exceptions import PincalWarning
+
+        rows = (np.nonzero(~branch)[0] + 1).tolist()
+        warnings.warn(f"{args.poses}: {len(rows)} pose(s) can only be reached from home through a "
+                      f"singularity (rows {rows[:10]}{'...' if len(rows) > 10 else ''}): their "
+                      "readings are computed, but the robot cannot move there safely",
+                      PincalWarning, stacklevel=2)
     readings = inverse_kinematics(geometry, poses)
     check_readings_in_stroke(geometry, readings, source=args.poses)
     unit = length_unit or table.units["position"]

@@ -322,6 +322,14 @@ def _calibrate(
                        f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
                 warn_list.append(msg)
                 warnings.warn(msg, PincalWarning, stacklevel=2)
+            if prob.A.shape[0] <= ident.rank:
+                per_pose = max(1, prob.A.shape[0] // max(len(measurements), 1))
+                need = ident.rank // per_pose + 1
+                raise InputError(
+                    f"{len(measurements)} poses give {prob.A.shape[0]} residual rows for "
+                    f"{ident.rank} identifiable parameters: the fit would be exact and could not "
+                    f"reveal any error; measure at least {need} poses (3 or more times that is "
+                    "advisable)", source=measurements.source)
             if prob.A.shape[0] < len(names):
                 msg = (f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
                        f"({len(measurements)} poses); measure more poses")

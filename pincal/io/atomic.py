@@ -30,12 +30,31 @@ def check_writable(path: str | os.PathLike[str], *, force: bool) -> Path:
     return p
 
 
+def _block_sigint() -> object | None:
+    """Defer SIGINT while a temporary file is created (so its name is never lost)."""
+    import signal
+    import threading
+
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+
+def _restore(mask: object | None) -> None:
+    if mask is not None:
+        import signal
+
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a deferred SIGINT is raised here
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iterator[IO]:
     """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success.
 
     On any exception (including ``KeyboardInterrupt``) the temporary file is
-    removed and ``path`` is left as it was.
+    removed and ``path`` is left as it was. SIGINT is deferred for the instant
+    the temporary file is being created, so an interrupt can never leave a
+    temporary file behind whose name is unknown.
     """
     if "w" not in mode:
         raise ValueError("atomic_open is for writing; mode must contain 'w'")
@@ -43,10 +62,17 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iter
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{target}: folder {folder} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    tmp = Path(tmp_name)
+    tmp: Path | None = None
+    fd: int | None = None
+    mask = _block_sigint()
     try:
-        with os.fdopen(fd, mode, **kwargs) as fh:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+        tmp = Path(tmp_name)
+        _restore(mask)
+        mask = None
+        fh = os.fdopen(fd, mode, **kwargs)
+        fd = None  # owned by fh now
+        with fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
@@ -55,10 +81,17 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iter
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, target)
+        tmp = None
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
         raise
+    finally:
+        _restore(mask)
 
 
 def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:

@@ -120,6 +120,9 @@ def _geometry_from_dict(data: Any) -> HexapodGeometry:
     name = data["name"]
     if not isinstance(name, str) or not name.strip():
         raise InputError(f"name: expected a non-empty string, got {name!r}")
+    if len(name) > 200 or any(not ch.isprintable() for ch in name):
+        raise InputError("name: expected at most 200 printable characters (no control characters "
+                         "or line breaks)")
     units = data["units"]
     if not isinstance(units, Mapping) or set(units) != {"length", "angle"}:
         raise InputError(f"units: expected {{length: mm|m|um, angle: deg|rad|mrad}}, got {units!r}")

@@ -123,6 +123,29 @@ def _float_repr(dumper: yaml.SafeDumper, value: float) -> yaml.ScalarNode:
 
 
 _Dumper.add_representer(float, _float_repr)
+
+
+def _numpy_scalar(dumper: yaml.SafeDumper, value: Any) -> yaml.Node:
+    import numpy as np
+
+    if isinstance(value, np.floating):
+        return _float_repr(dumper, float(value))
+    if isinstance(value, np.integer):
+        return dumper.represent_int(int(value))
+    if isinstance(value, np.bool_):
+        return dumper.represent_bool(bool(value))
+    return dumper.represent_list(value.tolist())
+
+
+def _register_numpy() -> None:
+    import numpy as np
+
+    for t in (np.float64, np.float32, np.int64, np.int32, np.bool_):
+        _Dumper.add_representer(t, _numpy_scalar)
+    _Dumper.add_representer(np.ndarray, _numpy_scalar)
+
+
+_register_numpy()
 _Dumper.ignore_aliases = lambda self, data: True  # type: ignore[method-assign]
 
 

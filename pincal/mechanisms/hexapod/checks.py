@@ -7,6 +7,7 @@ warnings) before any computation silently produces a wrong number.
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,6 +24,8 @@ __all__ = [
     "validate_geometry",
     "check_readings_in_stroke",
     "check_poses_in_workspace",
+    "check_measurements",
+    "same_branch_as_home",
     "MIN_JOINT_SEPARATION",
 ]
 
@@ -155,3 +158,67 @@ def check_poses_in_workspace(
             raise InputError(msg, source=source, row=r + 1, column=POSE_NAMES[c])
         warnings.warn(f"{source}: {msg}" if source else msg, PincalWarning, stacklevel=2)
     return mask
+
+
+def same_branch_as_home(geometry: HexapodGeometry, poses: ArrayLike, *, samples: int = 16,
+                        max_condition: float = 1e4) -> NDArray[np.bool_]:
+    """Whether each pose is reached from home without crossing a singularity.
+
+    Along the straight line in pose space from the home pose, the leg
+    Jacobian's determinant must keep its sign (a sign change means a singular
+    surface was crossed) and its condition number stay below ``max_condition``.
+    A pose on another branch has valid inverse kinematics, but the robot
+    cannot get there without losing control, and forward kinematics started
+    from home finds a different pose with the same leg lengths.
+    """
+    q = np.atleast_2d(np.asarray(poses, dtype=float))
+    t = np.linspace(0.0, 1.0, samples + 1)[1:]
+    path = geometry.home_pose + t[None, :, None] * (q - geometry.home_pose)[:, None, :]
+    J = leg_jacobian(geometry, path.reshape(-1, 6))
+    det = np.linalg.det(J).reshape(len(q), samples)
+    det0 = np.linalg.det(leg_jacobian(geometry, geometry.home_pose))[0]
+    cond = jacobian_condition(geometry, J).reshape(len(q), samples)
+    return np.all(np.sign(det) == np.sign(det0), axis=1) & np.all(cond <= max_condition, axis=1)
+
+
+def check_measurements(geometry: HexapodGeometry, measurements: Any, *, source: str | None = None,
+                       max_condition: float = 50.0) -> list[str]:
+    """Warnings about a measurement set; returns the messages it warned.
+
+    * duplicated poses (identical readings rows): they add no information and
+      bias the fit towards that pose;
+    * poses near a singularity (scaled leg-Jacobian condition number above
+      ``max_condition``): their forward kinematics amplifies noise;
+    * poses outside the workspace box (when the measurements are in the base frame).
+    """
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+    src = source or getattr(measurements, "source", None)
+    msgs: list[str] = []
+    s = np.asarray(measurements.readings)
+    ids = list(measurements.ids)
+    _, first, inverse, counts = np.unique(np.round(s, 12), axis=0, return_index=True,
+                                          return_inverse=True, return_counts=True)
+    dup_groups = [np.nonzero(inverse.ravel() == g)[0] for g in np.nonzero(counts > 1)[0]]
+    if dup_groups:
+        text = "; ".join(" = ".join(ids[k] for k in grp) for grp in dup_groups[:8])
+        msgs.append(f"{sum(len(g) for g in dup_groups)} poses repeat the same readings ({text}): "
+                    "they add no information and weigh that pose more; remove the copies or "
+                    "measure other poses")
+    fk = forward_kinematics(geometry, s, raise_on_failure=False)
+    bad = np.nonzero(fk.condition > max_condition)[0]
+    if bad.size:
+        msgs.append(f"{bad.size} pose(s) near a singularity (leg Jacobian condition number above "
+                    f"{max_condition:g}): {', '.join(ids[k] for k in bad[:10])}; their errors are "
+                    "amplified, consider replacing them")
+    if geometry.workspace is not None and geometry.instrument_T_base is None \
+            and geometry.platform_T_target is None:
+        lim = geometry.workspace_absolute()
+        out = np.any((fk.poses < lim[:, 0] - 1e-9) | (fk.poses > lim[:, 1] + 1e-9), axis=1)
+        if np.any(out):
+            rows = np.nonzero(out)[0]
+            msgs.append(f"{rows.size} pose(s) outside the workspace box: "
+                        f"{', '.join(ids[k] for k in rows[:10])}{' ...' if rows.size > 10 else ''}")
+    for m in msgs:
+        warnings.warn(f"{src}: {m}" if src else m, PincalWarning, stacklevel=2)
+    return msgs

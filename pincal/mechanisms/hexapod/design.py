@@ -10,6 +10,7 @@ from pincal.design import DesignSpace
 from pincal.exceptions import InputError
 from pincal.identify.problem import row_weights
 from pincal.mechanisms.hexapod.calibration import make_model
+from pincal.mechanisms.hexapod.checks import same_branch_as_home
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import (
     inverse_kinematics,
@@ -51,7 +52,12 @@ def hexapod_design_space(
             lo, hi = geometry.stroke
             ok &= np.all((s >= lo + stroke_margin) & (s <= hi - stroke_margin), axis=1)
         cond = jacobian_condition(geometry, leg_jacobian(geometry, poses))
-        return ok & (cond <= max_condition)
+        ok &= cond <= max_condition
+        if np.any(ok):
+            # Reachable from home without crossing a singularity.
+            idx = np.nonzero(ok)[0]
+            ok[idx] = same_branch_as_home(geometry, poses[idx], max_condition=max_condition)
+        return ok
 
     def jacobian(poses: NDArray[np.float64]) -> NDArray[np.float64]:
         poses = np.atleast_2d(poses)

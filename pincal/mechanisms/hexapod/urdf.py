@@ -65,13 +65,16 @@ def render_urdf(geometry: HexapodGeometry) -> str:
         # xacro prints deprecation notes on stderr; keep the user's terminal clean.
         with contextlib.redirect_stderr(io.StringIO()):
             try:
+                # The robot name is set on the expanded document below, never passed to
+                # xacro: its substitution args ($(env ...), $(find ...)) would be evaluated.
                 doc = xacro.process_file(
                     str(xacro_path()),
-                    mappings={"geometry": str(params), "robot_name": geometry.name},
+                    mappings={"geometry": str(params), "robot_name": "hexapod"},
                 )
             except Exception as err:  # xacro raises its own exception types
                 raise InputError(f"xacro could not expand the URDF: {err}",
                                  source=str(xacro_path())) from None
+    doc.documentElement.setAttribute("name", geometry.name)
     # Replace xacro's banner (it names the absolute input path, which differs from
     # machine to machine) with a reproducible one.
     while doc.firstChild is not None and doc.firstChild.nodeType == doc.COMMENT_NODE and (

@@ -1,0 +1,108 @@
+"""``pincal check``: does pincal accept this file, and what is in it?"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pincal.exceptions import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="validate a geometry, URDF, closure sidecar or CSV file and summarise it",
+        description=(
+            "Read FILE as pincal would and report what it holds, or the first problem (naming "
+            "the key, row or column). Geometry and closure files are YAML (.yaml/.yml); URDFs "
+            "are read with their .closures.yaml sidecar; CSV files are recognised by their "
+            "columns (poses, readings, measurements). --geometry gives the geometry whose "
+            "actuator unit readings use."
+        ),
+    )
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--geometry", metavar="GEOMETRY", help="geometry for reading units (CSV files)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    if not path.is_file():
+        raise InputError("file not found", source=str(path))
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        from pincal.io.yaml_safe import load_yaml_file
+
+        data = load_yaml_file(path)
+        schema = data.get("schema") if isinstance(data, dict) else None
+        if schema == "pincal.closures/1":
+            from pincal.model.closed_chain import read_closure_spec
+
+            spec = read_closure_spec(path)
+            print(f"{path}: closure sidecar for {spec.robot!r}: {len(spec.closures)} closures, "
+                  f"{len(spec.actuated_joints)} actuated joints, output joint {spec.output_joint}")
+            return 0
+        from pincal.io.geometry_file import load_geometry
+
+        g = load_geometry(path)
+        unit = g.reading_unit_si if not g.readings_are_lengths else "length"
+        print(f"{path}: geometry {g.name!r}, readings in {unit}, stroke {g.stroke}, "
+              f"workspace {'set' if g.workspace is not None else 'not set'}, "
+              f"frames {'set' if g.instrument_T_base is not None or g.platform_T_target is not None else 'none'}")
+        return 0
+    if suffix == ".urdf":
+        from pincal.model.closed_chain import ClosedChainModel
+
+        chain = ClosedChainModel.from_urdf(path)
+        d = chain.describe()
+        print(f"{path}: closed chain, nq {d['nq']}, nv {d['nv']}, {d['closures']} closures, "
+              f"actuated {', '.join(d['actuated'])}, output {d['output_joint']}")
+        try:
+            from pincal.mechanisms.hexapod.urdf import geometry_from_urdf
+
+            g = geometry_from_urdf(path)
+            print(f"  hexapod geometry {g.name!r} recovered from the URDF")
+        except InputError:
+            pass
+        sol = chain.home_configuration()
+        print(f"  assembles at the sidecar's home pose (closure residual "
+              f"{max(abs(chain.closure_residual(sol))):.2e} m)")
+        return 0
+    if suffix == ".csv":
+        from pincal.io.tables import ORIENTATION, POSITION, readings_group, read_table
+
+        unit = "m"
+        if args.geometry:
+            from pincal.cli.common import geometry_arg
+
+            unit = geometry_arg(args.geometry).reading_unit_si
+        header = ""
+        for line in path.read_text(encoding="utf-8-sig", errors="replace").splitlines():
+            if line.strip() and not line.lstrip().startswith("#"):
+                header = line
+                break
+        names = [h.strip() for h in header.split(",")]
+        has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
+        if has("s1") and has("x"):
+            from pincal.io.measurement_file import read_measurements
+
+            m = read_measurements(path, reading_unit=unit)
+            kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
+            print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}")
+        elif has("s1"):
+            t = read_table(path, required=[readings_group(unit)])
+            print(f"{path}: {t.n_rows} readings in {t.units['readings']}")
+        elif has("x"):
+            t = read_table(path, required=[POSITION, ORIENTATION])
+            print(f"{path}: {t.n_rows} poses in {t.units['position']}, {t.units['orientation']}")
+        elif has("da_x"):
+            from pincal.mechanisms.hexapod.errors import read_error_set
+
+            e = read_error_set(path)
+            print(f"{path}: error set {e.name!r}, RMS {e.rms() * 1e3:.4f} mm")
+        else:
+            raise InputError("not a pincal table: expected readings (s1_<unit> ...), poses "
+                             "(x_<unit> ...) or both", source=str(path))
+        return 0
+    raise InputError(f"unknown file type {suffix!r}; pincal reads .yaml/.yml, .urdf and .csv files",
+                     source=str(path))

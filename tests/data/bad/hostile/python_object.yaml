@@ -1,0 +1,1 @@
+schema: !!python/object/apply:os.system ["echo pwned > /tmp/pincal-pwned"]

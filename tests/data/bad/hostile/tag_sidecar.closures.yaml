@@ -1,0 +1,1 @@
+schema: !!python/name:os.system

@@ -1,0 +1,80 @@
+# Malformed and hostile inputs, each with the error it must produce.
+# cmd placeholders: {file} = the entry's file, {out} = a fresh output path,
+# {good} = tests/data/good. exit: expected exit code; match: regex the error must contain.
+csv:
+  - {file: csv/empty.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "file is empty"}
+  - {file: csv/comments_only.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "file is empty"}
+  - {file: csv/header_only.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "no data rows"}
+  - {file: csv/truncated.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: has 4 fields but the header has 7"}
+  - {file: csv/semicolons.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "separated by semicolons; pincal tables are comma-separated"}
+  - {file: csv/tabs.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "separated by tabs"}
+  - {file: csv/duplicate_column.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "'yaw_deg' appears twice in the header \\(columns 7 and 8\\)"}
+  - {file: csv/duplicate_quantity.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "quantity 'x' is given twice \\(x_mm, x_m\\)"}
+  - {file: csv/unknown_unit.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "column x_in: unknown length unit 'in'; valid: m, mm, um"}
+  - {file: csv/mixed_units.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "position columns mix units \\(x_mm, y_m, z_mm\\)"}
+  - {file: csv/nan.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 'y_mm': value 'NaN' is not finite"}
+  - {file: csv/inf.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 'roll_deg': value 'inf' is not finite"}
+  - {file: csv/overflow.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 'roll_deg': value '1e400' overflows a double"}
+  - {file: csv/text_in_number.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 'roll_deg': value 'one' is not a number"}
+  - {file: csv/short_row.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: has 4 fields but the header has 7"}
+  - {file: csv/long_row.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: has 8 fields but the header has 7"}
+  - {file: csv/empty_row.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: row is empty \\(line 3\\)"}
+  - {file: csv/blank_fields_row.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: row is empty"}
+  - {file: csv/empty_value.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 'y_mm': empty value"}
+  - {file: csv/capitalised.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "found 'X_mm' \\(quantity names are lower case"}
+  - {file: csv/no_unit.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "found 'x' \\(the unit is missing"}
+  - {file: csv/decimal_comma.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "value '10,5' is not a number \\(use '.' as decimal point"}
+  - {file: csv/underscore_number.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "value '1_000' is not a number"}
+  - {file: csv/empty_header_column.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "header column 2 is empty"}
+  - {file: csv/missing_orientation.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "missing orientation columns roll_<unit>"}
+  - {file: csv/latin1.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "not UTF-8 text"}
+  - {file: csv/nul_bytes.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "contains NUL bytes"}
+  - {file: csv/bom_crlf_valid.csv, cmd: [ik, seed-hexapod, "{file}", -o, "{out}"], exit: 0, match: ""}
+  - {file: csv/readings_outside_stroke.csv, cmd: [fk, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2, column 's3': readings outside the stroke"}
+  - {file: csv/readings_outside_stroke.csv, cmd: [fk, "{good}/rev-geometry.yaml", "{file}", -o, "{out}"], exit: 3, match: "unknown reading unit 'mm'; valid: rev"}
+  - {file: csv/meas_orientation_twice.csv, cmd: [calibrate, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "orientation given twice"}
+  - {file: csv/meas_quaternion_not_unit.csv, cmd: [calibrate, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 2: quaternion .* has norm 0.9055"}
+  - {file: csv/meas_matrix_not_rotation.csv, cmd: [calibrate, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "row 1: r11..r33 is not a rotation matrix"}
+  - {file: csv/meas_partial_quaternion.csv, cmd: [calibrate, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "quaternion columns incomplete: missing qz"}
+  - {file: csv/meas_too_few_poses.csv, cmd: [calibrate, seed-hexapod, "{file}", -o, "{out}"], exit: 3, match: "3 poses give 18 residual rows .* measure at least"}
+  - {file: csv/meas_too_few_poses.csv, cmd: [validate, "{good}/../../../pincal/presets/seed-hexapod.yaml", "{file}", --nominal, seed-hexapod], exit: 0, match: ""}
+geometry:
+  - {file: geometry/rows5.yaml, exit: 3, match: "platform_joints: expected 6 rows \\(one per leg\\), got 5"}
+  - {file: geometry/row_len4.yaml, exit: 3, match: "base_joints row 1: expected 3 numbers, got 4"}
+  - {file: geometry/unit_inch.yaml, exit: 3, match: "units.length: unknown length unit 'inch'; valid: m, mm, um"}
+  - {file: geometry/unit_grad.yaml, exit: 3, match: "units.angle: unknown angle unit 'grad'; valid: rad, deg, mrad"}
+  - {file: geometry/text_number.yaml, exit: 3, match: "home_pose\\[2\\]: expected a number, got 'high'"}
+  - {file: geometry/bool_number.yaml, exit: 3, match: "home_pose\\[2\\]: expected a number, got True"}
+  - {file: geometry/unknown_key.yaml, exit: 3, match: "unknown key\\(s\\) 'legs'; valid keys: schema"}
+  - {file: geometry/missing_key.yaml, exit: 3, match: "missing key\\(s\\) home_pose"}
+  - {file: geometry/wrong_schema.yaml, exit: 3, match: "schema: expected 'pincal.hexapod/1', got 'pincal.hexapod/2'"}
+  - {file: geometry/coincident_base.yaml, exit: 3, match: "base_joints: rows 3 and 4 coincide"}
+  - {file: geometry/collinear_platform.yaml, exit: 3, match: "platform_joints: all six joints are collinear"}
+  - {file: geometry/unreachable_home.yaml, exit: 3, match: "leg 1 cannot reach the home pose: it needs a reading of 2000.000 mm"}
+  - {file: geometry/platform_too_large.yaml, exit: 3, match: "cannot reach the home pose"}
+  - {file: geometry/negative_offset.yaml, exit: 3, match: "leg_offsets: leg lengths must be positive"}
+  - {file: geometry/stroke_reversed.yaml, exit: 3, match: "stroke: expected \\[s_min, s_max\\] with s_min < s_max"}
+  - {file: geometry/workspace_reversed.yaml, exit: 3, match: "workspace.z: lower limit 250.0 above upper limit -250.0"}
+  - {file: geometry/workspace_missing_axis.yaml, exit: 3, match: "workspace: missing coordinate\\(s\\) roll"}
+  - {file: geometry/zero_gain.yaml, exit: 3, match: "actuators.gains: a gain of zero makes a leg unactuated"}
+  - {file: geometry/rev_without_gains.yaml, exit: 3, match: "actuators.gains: required when readings are in 'rev'"}
+  - {file: geometry/control_char_name.yaml, exit: 3, match: "name: expected at most 200 printable characters"}
+  - {file: geometry/singular_home.yaml, exit: 3, match: "the home pose is singular \\(leg Jacobian condition number"}
+  - {file: geometry/duplicate_key.yaml, exit: 3, match: "duplicated key 'name'"}
+  - {file: geometry/tabs.yaml, exit: 3, match: "invalid YAML \\(line 24, column 1\\)"}
+  - {file: geometry/truncated.yaml, exit: 3, match: "invalid YAML \\(line 11"}
+  - {file: geometry/list.yaml, exit: 3, match: "expected a YAML mapping"}
+  - {file: geometry/empty.yaml, exit: 3, match: "expected a YAML mapping"}
+  - {file: geometry/latin1.yaml, exit: 3, match: "not UTF-8 text"}
+hostile:
+  - {file: hostile/billion_laughs.yaml, exit: 3, match: "anchors \\(&name\\) are not allowed"}
+  - {file: hostile/python_object.yaml, exit: 3, match: "could not determine a constructor for the tag 'tag:yaml.org,2002:python/object/apply:os.system'"}
+  - {file: hostile/xacro_degrees_tag.yaml, exit: 3, match: "could not determine a constructor for the tag '!degrees'"}
+  - {file: hostile/deep_nesting.yaml, exit: 3, match: "YAML nesting is too deep"}
+  - {file: hostile/billion_laughs.urdf, exit: 3, match: "refused: the XML contains a <!DOCTYPE> declaration"}
+  - {file: hostile/xxe.urdf, exit: 3, match: "refused: the XML contains a <!DOCTYPE> declaration"}
+  - {file: hostile/xxe_parameter.urdf, exit: 3, match: "refused: the XML contains a <!DOCTYPE> declaration"}
+  - {file: hostile/not_xml.urdf, exit: 3, match: "not well-formed XML: mismatched tag"}
+  - {file: hostile/tag_sidecar.urdf, exit: 3, match: "tag_sidecar.closures.yaml: invalid YAML .*python/name:os.system"}
+  - {file: hostile/no_sidecar.urdf, exit: 3, match: "closure sidecar not found \\(expected no_sidecar.closures.yaml"}
+  - {file: hostile/script_name.yaml, exit: 0, match: ""}
