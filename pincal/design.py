@@ -238,7 +238,7 @@ def coordinate_exchange(
     cur = float(_crit_from_M(M, criterion))
     evaluations = 0
     passes = 0
-    for passes in range(1, max_passes + 1):
+    for passes in range(1, max_passes + 1):  # noqa: B007 - the count is returned
         changed = False
         for k in range(n):
             for c in range(6):

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pincal.exceptions import ConvergenceError, InputError
-from pincal.rotations import matrix_to_rpy, pose_to_transform, rpy_to_matrix, skew, so3_exp
+from pincal.rotations import matrix_to_rpy, pose_to_transform, so3_exp
 
 __all__ = [
     "fit_pose_to_points",

@@ -37,7 +37,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -336,7 +336,7 @@ def findings(summary: Sequence[dict[str, Any]]) -> list[str]:
         for metric, label in (("mean_pos_max_after_mm", "max position error at held-out poses"),
                               ("mean_rot_max_after_deg", "max orientation error at held-out poses")):
             for noise in sorted({k[1] for k in by}):
-                w, n = count(lambda k: by[k][metric] < by[(k[0], k[1], k[2], k[3], "ls")][metric],
+                w, n = count(lambda k, metric=metric: by[k][metric] < by[(k[0], k[1], k[2], k[3], "ls")][metric],
                              lambda k, noise=noise, model=model: k[3] == model and k[1] == noise
                              and k[4] == "linf" and (k[0], k[1], k[2], k[3], "ls") in by)
                 if n:

@@ -62,7 +62,6 @@ def test_fk_that_cannot_converge_is_a_numerical_error(tmp_path, run_cli):
 
 
 def test_warnings_for_duplicated_and_outside_poses(tmp_path, run_cli, seed_geometry, rng):
-    import numpy as np
 
     from pincal.io.measurement_file import write_measurements
     from pincal.measurements import Measurements

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from pincal.exceptions import PincalWarning
-from pincal.identify.calibrate import calibrate
 from pincal.identify.identifiability import analyse_identifiability
 from pincal.identify.problem import build_problem, row_weights
 from pincal.measurements import POSITION_ONLY, Measurements
@@ -98,7 +97,6 @@ def test_proxsuite_and_highs_reach_the_same_linf_optimum(seed_geometry, rng):
 
 
 def test_identifiable_set_generic_and_degenerate(seed_geometry, rng):
-    model = PhysicalModel(seed_geometry)
     actual = load_error_set("table2").actual(seed_geometry)
     meas = simulate(seed_geometry, actual, random_poses(seed_geometry, 32, rng))
     res = calibrate_hexapod(seed_geometry, meas)
@@ -138,7 +136,7 @@ def test_relations_name_what_trades_off(seed_geometry, rng):
 
 
 def test_unknown_frames_are_identified_jointly(seed_geometry, rng):
-    from pincal.error_models.frames import WithMeasurementFrames, compose_poses
+    from pincal.error_models.frames import compose_poses
 
     actual = load_error_set("table3").actual(seed_geometry)
     poses = random_poses(seed_geometry, 40, rng)

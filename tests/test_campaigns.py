@@ -229,7 +229,6 @@ def test_cli_campaign_with_revolutions_quaternions_frames_outliers(seed_geometry
     rng = np.random.default_rng(12)
     actual, meas = campaign(nominal, rng, n=60, noise=1e-4, outlier_rows=(3,), outlier_size=6e-3)
     _write_quaternion_measurements(tmp_path / "meas.csv", meas)
-    check = Measurements(meas.readings[:20], meas.poses[:20], ids=meas.ids[:20])
     _, val = campaign(nominal, np.random.default_rng(13), n=20, noise=1e-4)
     true = forward_kinematics(actual, val.readings).poses
     seen = compose_poses(compose_poses(np.broadcast_to(INSTRUMENT, true.shape), true),

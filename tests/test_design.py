@@ -3,7 +3,11 @@ import pytest
 
 from pincal.design import criterion_value, make_design
 from pincal.mechanisms.hexapod.design import hexapod_design_space
-from pincal.mechanisms.hexapod.kinematics import inverse_kinematics, jacobian_condition, leg_jacobian
+from pincal.mechanisms.hexapod.kinematics import (
+    inverse_kinematics,
+    jacobian_condition,
+    leg_jacobian,
+)
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from pincal.error_models.placement import PlacementModel, all_placement_paramete
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
 from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
 from pincal.mechanisms.hexapod.placement import PHYSICAL_NAME_OF, HexapodPlacementModel
-from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, so3_exp
+from pincal.rotations import pose_error, rpy_to_matrix, so3_exp
 from tests.conftest import random_poses
 
 

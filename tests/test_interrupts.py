@@ -1,7 +1,6 @@
 """Killing a run mid-write leaves the old output or the new one, never a partial file;
 no command opens a network listener."""
 
-import os
 import signal
 import socket
 import subprocess

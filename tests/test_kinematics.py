@@ -10,7 +10,7 @@ from pincal.mechanisms.hexapod.kinematics import (
     leg_jacobian,
     leg_lengths,
 )
-from pincal.rotations import pose_error, rpy_to_matrix, so3_exp, matrix_to_rpy
+from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, so3_exp
 from tests.conftest import random_poses
 
 

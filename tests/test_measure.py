@@ -11,8 +11,8 @@ from pincal.measure import (
     pose_from_distances,
 )
 from pincal.mechanisms.hexapod.errors import load_error_set
-from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.rotations import pose_error, pose_to_transform
 from tests.conftest import random_poses
 

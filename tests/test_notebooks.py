@@ -1,6 +1,5 @@
 """The notebooks run headless on small data (PINCAL_NOTEBOOK_QUICK=1)."""
 
-import os
 from pathlib import Path
 
 import pytest

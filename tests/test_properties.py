@@ -17,7 +17,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from pincal.exceptions import ConvergenceError, InputError, PincalWarning, SingularityError  # noqa: E402
 from pincal.io.geometry_file import geometry_from_dict  # noqa: E402
-from pincal.io.tables import ORIENTATION, POSITION, READINGS, read_table  # noqa: E402
+from pincal.io.tables import ORIENTATION, POSITION, read_table  # noqa: E402
 from pincal.io.yaml_safe import load_yaml_text  # noqa: E402
 from pincal.mechanisms.hexapod.checks import same_branch_as_home, validate_geometry  # noqa: E402
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry  # noqa: E402

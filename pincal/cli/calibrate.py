@@ -207,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"left out of calibrated.yaml: {', '.join(result.notes['left_out'])} -- "
               f"{result.notes.get('left_out_reason', '')}")
     print(f"residuals: {result.notes.get('residual', 'pose')} space"
-          + (f"; actuator gains identified" if args.gains else "")
+          + ("; actuator gains identified" if args.gains else "")
           + (f"; frames identified: {', '.join(frames)}" if frames else ""))
     out_notes = result.notes.get("outliers")
     if out_notes and out_notes["count"]:

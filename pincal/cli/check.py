@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
               f"{max(abs(chain.closure_residual(sol))):.2e} m)")
         return 0
     if suffix == ".csv":
-        from pincal.io.tables import ORIENTATION, POSITION, readings_group, read_table
+        from pincal.io.tables import ORIENTATION, POSITION, read_table, readings_group
 
         unit = "m"
         if args.geometry:

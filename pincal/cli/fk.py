@@ -9,9 +9,9 @@ import numpy as np
 from pincal.cli.common import (
     add_frame,
     add_geometry,
-    frames_or_error,
     add_output,
     add_units,
+    frames_or_error,
     geometry_arg,
     parse_units,
     pose_columns,

@@ -4,20 +4,21 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from pincal.cli.common import (
     add_frame,
     add_geometry,
-    frames_or_error,
     add_output,
     add_units,
+    frames_or_error,
     geometry_arg,
     parse_units,
     read_poses,
     reading_columns,
 )
+from pincal.exceptions import SingularityError
 from pincal.io.tables import write_table
-import numpy as np
-
 from pincal.mechanisms.hexapod.checks import (
     check_poses_in_workspace,
     check_readings_in_stroke,
@@ -29,7 +30,6 @@ from pincal.mechanisms.hexapod.kinematics import (
     jacobian_condition,
     leg_jacobian,
 )
-from pincal.exceptions import SingularityError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -10,7 +10,12 @@ from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
 from pincal.io.atomic import check_writable
 from pincal.io.geometry_file import write_geometry
-from pincal.mechanisms.hexapod.errors import PAPER_TABLES, load_error_set, random_error_set, write_error_set
+from pincal.mechanisms.hexapod.errors import (
+    PAPER_TABLES,
+    load_error_set,
+    random_error_set,
+    write_error_set,
+)
 from pincal.units import to_si
 
 

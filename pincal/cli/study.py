@@ -20,8 +20,8 @@ from pincal.study import (
     StudyConfig,
     findings,
     model_verification,
-    summarise,
     run_study,
+    summarise,
     table7,
     verification_path,
 )

@@ -28,10 +28,22 @@ from numpy.typing import NDArray
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
 
-__all__ = ["WithMeasurementFrames", "compose_poses", "initial_frames", "FRAME_COMPONENTS"]
+__all__ = ["WithMeasurementFrames", "compose_poses", "initial_frames", "frame_parameters",
+           "FRAME_COMPONENTS"]
 
 Array = NDArray[np.float64]
 FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+def frame_parameters(instrument: bool, target: bool) -> list[Parameter]:
+    """The 6 + 6 parameters of the instrument and target frame perturbations."""
+    out: list[Parameter] = []
+    for flag, group, what in ((instrument, "instrument", "instrument_T_base"),
+                              (target, "target", "output_T_target")):
+        if flag:
+            out += [Parameter(f"{group}.{c}", "rad" if c[0] == "r" else "m", group,
+                              f"{what} perturbation {c}") for c in FRAME_COMPONENTS]
+    return out
 
 
 def compose_poses(A: Array, B: Array) -> Array:
@@ -69,14 +81,7 @@ class WithMeasurementFrames(ErrorModel):
         self.estimate_target = target
         self.instrument_T_base = np.zeros(6) if instrument_T_base is None else np.array(instrument_T_base, float)
         self.output_T_target = np.zeros(6) if output_T_target is None else np.array(output_T_target, float)
-        extra: list[Parameter] = []
-        if instrument:
-            extra += [Parameter(f"instrument.{c}", "rad" if c[0] == "r" else "m", "instrument",
-                                f"instrument_T_base perturbation {c}") for c in FRAME_COMPONENTS]
-        if target:
-            extra += [Parameter(f"target.{c}", "rad" if c[0] == "r" else "m", "target",
-                                f"output_T_target perturbation {c}") for c in FRAME_COMPONENTS]
-        self._params = tuple(inner.parameters) + tuple(extra)
+        self._params = tuple(inner.parameters) + tuple(frame_parameters(instrument, target))
         self._n_inner = inner.n_params
 
     @property

@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel
 from pincal.exceptions import InputError, NumericalError, PincalWarning
-from pincal.identify.minimax import least_squares_among_minimax
 from pincal.identify.identifiability import DEFAULT_RCOND, Identifiability, analyse_identifiability
+from pincal.identify.minimax import least_squares_among_minimax
 from pincal.identify.problem import build_problem, row_weights
 from pincal.identify.solvers import METHODS, Solution, solve
 from pincal.measurements import Measurements

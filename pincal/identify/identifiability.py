@@ -112,7 +112,6 @@ class Identifiability:
 
 def _pivot_columns(As: Array, rank: int, tol: float, prefer: NDArray[np.bool_] | None) -> NDArray[np.int64]:
     """``rank`` well-conditioned columns by QR with column pivoting (preferred ones first)."""
-    P = As.shape[1]
     if rank == 0:
         return np.zeros(0, dtype=np.int64)
     if prefer is None or not np.any(prefer) or np.all(prefer):

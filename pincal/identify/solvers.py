@@ -153,8 +153,8 @@ def _solve_proxsuite(method: str, A: Array, b: Array, penalty: Array | None,
 
 def _solve_highs(method: str, A: Array, b: Array, penalty: Array | None,
                  center: Array | None = None) -> tuple[Array, str, bool, float, int, dict]:
-    from scipy.optimize import linprog
     from scipy import sparse
+    from scipy.optimize import linprog
 
     if penalty is not None:
         raise SolverError("HiGHS (through scipy) solves LPs only; a penalty makes this a QP: "

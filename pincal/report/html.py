@@ -98,7 +98,13 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
                  scene: bool = True, scene_poses: np.ndarray | None = None) -> Path:
     """Write ``DIR/report.html`` and ``DIR/figures/*.png``; return the HTML path."""
     from pincal.io.geometry_file import load_geometry
-    from pincal.report.plots import plot_error_bars, plot_histograms, plot_singular_values, save_figure, _plt
+    from pincal.report.plots import (
+        _plt,
+        plot_error_bars,
+        plot_histograms,
+        plot_singular_values,
+        save_figure,
+    )
 
     out = Path(result_dir)
     runs = find_runs(out)
@@ -133,7 +139,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
 
     # ---------------------------------------------------------------- summary
     rows = []
-    for r, label, rep, val in data:
+    for _, label, rep, val in data:
         fb, fa = rep["fit"]["before"], rep["fit"]["after"]
         row = [label, rep["model"], rep["method"], rep["solver"], rep["iterations"],
                f"{rep['rank']}/{rep['n_parameters']}", _fmt(rep["condition_number"], 1),
@@ -214,7 +220,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
                  + _img(fv, "fit vs validation") + "</section>")
 
     # ---------------------------------------------------------------- per run details
-    for r, label, rep, val in data:
+    for _, label, rep, _ in data:
         ident = rep["identifiability"]
         sv = np.asarray(ident["singular_values_scaled"], dtype=float)
         fsv = plot_singular_values(sv, int(ident["rank"]), figdir / f"singular_values_{label}.png")

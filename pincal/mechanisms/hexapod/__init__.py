@@ -1,6 +1,6 @@
 """The 6-UPS Gough-Stewart platform: geometry, analytic kinematics, URDF, error models."""
 
-from pincal.mechanisms.hexapod.geometry import HexapodGeometry, POSE_NAMES
+from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import (
     FKResult,
     forward_kinematics,

@@ -3,6 +3,7 @@ and turn the result into a calibrated geometry with its provenance."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -203,7 +204,7 @@ def calibrate_hexapod(
     import warnings
 
     from pincal.exceptions import PincalWarning
-    from pincal.identify.outliers import DEFAULT_THRESHOLD, detect_outliers
+    from pincal.identify.outliers import DEFAULT_THRESHOLD
 
     if outliers not in OUTLIER_MODES:
         raise UsageError(f"outliers {outliers!r}: valid: {', '.join(OUTLIER_MODES)}")
@@ -305,7 +306,7 @@ def calibrate_hexapod(
     return result
 
 
-def write_calibration(result: CalibrationResult, out_dir: str | "os.PathLike[str]", *,
+def write_calibration(result: CalibrationResult, out_dir: str | os.PathLike[str], *,
                       nominal: HexapodGeometry, provenance: dict[str, Any],
                       header: str = "", force: bool = False) -> dict[str, Any]:
     """Write ``calibrated.yaml``, ``nominal.yaml`` and ``report.json`` into ``out_dir``.

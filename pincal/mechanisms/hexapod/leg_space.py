@@ -26,12 +26,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel, Parameter
-from pincal.error_models.frames import FRAME_COMPONENTS, _left_delta, _perturb_left, _perturb_right, _right_delta
+from pincal.error_models.frames import (
+    _left_delta,
+    _perturb_left,
+    _perturb_right,
+    _right_delta,
+    frame_parameters,
+)
 from pincal.mechanisms.hexapod.actuators import gain_parameters
 from pincal.mechanisms.hexapod.error_models import physical_parameters
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics
-from pincal.rotations import matrix_to_rpy, pose_to_transform, rpy_to_matrix, skew
+from pincal.rotations import matrix_to_rpy, pose_to_transform, skew
 
 __all__ = ["LegSpaceModel", "base_poses_from_measured"]
 
@@ -66,12 +72,7 @@ class LegSpaceModel(ErrorModel):
         params = list(physical_parameters())
         if gains:
             params += list(gain_parameters(nominal))
-        if instrument:
-            params += [Parameter(f"instrument.{c}", "rad" if c[0] == "r" else "m", "instrument",
-                                 f"instrument_T_base perturbation {c}") for c in FRAME_COMPONENTS]
-        if target:
-            params += [Parameter(f"target.{c}", "rad" if c[0] == "r" else "m", "target",
-                                 f"output_T_target perturbation {c}") for c in FRAME_COMPONENTS]
+        params += frame_parameters(instrument, target)
         self._params = tuple(params)
 
     @property
