@@ -18,6 +18,18 @@ avoid false "primal infeasible" answers on these LPs (``eps_primal_inf =
 one is tried (the result says so); if both fail, :class:`SolverError` carries
 their statuses. A ``penalty`` adds ``sum_j penalty_j x_j^2`` (Tikhonov /
 Gaussian prior), which makes the LPs QPs (proxsuite only).
+
+Large L∞ problems are solved by *constraint generation* (``strategy=
+"exchange"``, the default above :data:`EXCHANGE_MIN_ROWS` rows): a minimax fit
+has at most ``P + 1`` active rows at the optimum, so the LP is solved on a
+small working set of rows (the largest residuals, a spread sample and the
+rows that pin the least-squares fit), every row is checked at the solution,
+the most violated rows join the working set, and the LP is solved again,
+until no row exceeds the working set's optimum. The working-set optimum is a
+lower bound of the full optimum and the largest residual over all rows an
+upper bound, so when the loop stops the two agree and the solution is the full
+LP's (the final check is over every row; ``Solution.info`` reports the gap).
+``strategy="full"`` always solves the whole LP.
 """
 
 from __future__ import annotations
@@ -30,13 +42,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.exceptions import PincalWarning, SolverError, UsageError
+from pincal.identify.exchange import ExchangeError, _initial_rows, chebyshev_exchange
 
-__all__ = ["METHODS", "SOLVERS", "Solution", "solve", "scale_problem"]
+__all__ = ["METHODS", "SOLVERS", "STRATEGIES", "EXCHANGE_MIN_ROWS", "Solution", "solve",
+           "scale_problem"]
 
 Array = NDArray[np.float64]
 METHODS = ("linf", "l1", "ls")
 SOLVERS = ("proxsuite", "highs")
+STRATEGIES = ("auto", "full", "exchange")
+#: ``strategy="auto"`` solves L∞ problems with at least this many rows by constraint generation.
+EXCHANGE_MIN_ROWS = 1200
 _DENSE_LIMIT = 4e7  # matrix entries above which proxsuite's dense backend is not used
+# proxsuite 0.8 dense aborts the whole process ("terminate called without an active
+# exception") above about 28,000 inequality rows (seen from 28,089 rows with 43 variables,
+# independent of the data); refuse well below that so the other backend is used instead.
+_PROXSUITE_MAX_CONSTRAINTS = 24000
+#: Largest relative gap between the exchange's bounds accepted as optimal (plus 1e-12 of
+#: max |b|, the rounding floor).
+_EXCHANGE_MAX_GAP = 1e-9
 
 
 @dataclass
@@ -60,6 +84,8 @@ class Solution:
     time: float
     fallback_from: str | None = None
     info: dict[str, float] = field(default_factory=dict)
+    #: ``"full"`` (one LP over all rows) or ``"exchange"`` (constraint generation).
+    strategy: str = "full"
 
     def residual(self, A: Array, b: Array) -> Array:
         return b - A @ self.x
@@ -116,6 +142,9 @@ def _solve_proxsuite(method: str, A: Array, b: Array, penalty: Array | None,
 
     m, P = A.shape
     if method == "l1" and penalty is None:
+        if m > _PROXSUITE_MAX_CONSTRAINTS:
+            raise SolverError(f"l1 dual of {m} rows is too large for proxsuite's dense backend",
+                              solver="proxsuite", status="TOO_LARGE")
         # Dual of least absolute deviations: max b.l s.t. A^T l = 0, |l| <= 1; x = multipliers.
         qp = proxsuite.proxqp.dense.QP(m, P, 0, True, proxsuite.proxqp.dense.HessianType.Zero)
         _proxsuite_settings(qp)
@@ -127,7 +156,7 @@ def _solve_proxsuite(method: str, A: Array, b: Array, penalty: Array | None,
             -float(qp.results.info.objValue), int(qp.results.info.iter), info
     c, C, lo, hi = _lp_matrices(method, A, b)
     n = c.size
-    if C.size > _DENSE_LIMIT:
+    if C.size > _DENSE_LIMIT or C.shape[0] > _PROXSUITE_MAX_CONSTRAINTS:
         raise SolverError(f"{method} LP of {C.shape[0]} x {n} is too large for proxsuite's dense "
                           "backend", solver="proxsuite", status="TOO_LARGE")
     if penalty is None:
@@ -230,6 +259,76 @@ def polish(method: str, A: Array, b: Array, x: Array) -> Array:
     return x
 
 
+def _run_backends(method: str, A_s: Array, b_s: Array, pen_s: Array | None,
+                  center_s: Array | None, order: list[str],
+                  failures: list[str]) -> tuple[Array, str, bool, float, int, dict, int] | None:
+    """Try the backends in ``order``; the first success (polished), or None (``failures`` filled)."""
+    for k, name in enumerate(order):
+        try:
+            z, status, ok, rep, iters, info = _BACKENDS[name](method, A_s, b_s, pen_s, center_s)
+        except SolverError as err:
+            failures.append(f"{name}: {err.status} ({err})")
+            continue
+        if ok and np.all(np.isfinite(z)):
+            if pen_s is None:
+                z = polish(method, A_s, b_s, z)
+            return z, status, ok, rep, iters, info, k
+        failures.append(f"{name}: {status}")
+    return None
+
+
+def _linf_cutting_plane(A_s: Array, b_s: Array, order: list[str], failures: list[str],
+                        max_rounds: int = 200) -> tuple | None:
+    """Constraint generation with the LP backends (the fallback of the exchange algorithm).
+
+    Solves the L∞ LP on a working set of rows by the backends in ``order``, adds the most
+    violated rows and repeats until no row exceeds the working set's optimum. Returns
+    ``(z, status, rep, iters, info, k)`` (``k``: index in ``order`` of the backend of the
+    last round) or None if a working-set LP failed on every backend.
+    """
+    m, P = A_s.shape
+    W = _initial_rows(A_s, b_s, 2 * (P + 1))
+    in_W = np.zeros(m, dtype=bool)
+    in_W[W] = True
+    iters_total = 0
+    t_lp = t_check = 0.0
+    z = np.zeros(P)
+    y_W = 0.0
+    status, rep, info = "", 0.0, {}
+    for rnd in range(1, max_rounds + 1):
+        t0 = time.perf_counter()
+        out = _run_backends("linf", A_s[W], b_s[W], None, None, order, failures)
+        t1 = time.perf_counter()
+        t_lp += t1 - t0
+        if out is None:
+            return None
+        z, status, _ok, rep, iters, info, k = out
+        iters_total += iters
+        absr = np.abs(b_s - A_s @ z)
+        y_W = float(np.max(absr[W]))
+        tol = 1e-12 + 1e-11 * y_W
+        viol = absr - y_W
+        viol[in_W] = -np.inf  # rows of W are within y_W by construction
+        n_viol = int(np.count_nonzero(viol > tol))
+        t_check += time.perf_counter() - t1
+        if n_viol == 0:
+            break
+        # The most violated rows join; batches grow with the working set so that the
+        # number of rounds stays logarithmic even for an adversarial row order.
+        n_add = min(n_viol, max(2 * (P + 1), W.size // 4))
+        cand = np.argpartition(viol, m - n_add)[m - n_add:]
+        W = np.concatenate([W, cand])
+        in_W[cand] = True
+    else:
+        failures.append(f"constraint generation: no convergence in {max_rounds} rounds")
+        return None
+    y_all = float(np.max(absr))
+    info = dict(info)
+    info.update({"rounds": rnd, "working_set": int(W.size), "working_set_objective": y_W,
+                 "max_residual": y_all, "lp_time": t_lp, "check_time": t_check})
+    return z, status, rep, iters_total, info, k
+
+
 def solve(
     A: Array,
     b: Array,
@@ -239,16 +338,24 @@ def solve(
     penalty: Array | None = None,
     penalty_center: Array | None = None,
     fallback: bool = True,
+    strategy: str = "auto",
 ) -> Solution:
     """Solve ``A x ≈ b`` (see module docstring).
 
     ``penalty`` adds ``sum_j penalty_j (x_j - c_j)^2`` with ``c = penalty_center``
     (default 0); penalty in SI (per parameter unit squared, times the objective's unit).
+    ``strategy`` (L∞ only): ``"full"`` solves one LP over all rows, ``"exchange"`` by
+    constraint generation on a working set of rows (same optimum, far faster on many
+    rows), ``"auto"`` picks exchange from :data:`EXCHANGE_MIN_ROWS` rows on (unpenalised).
     """
     if method not in METHODS:
         raise UsageError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
     if solver not in SOLVERS and solver != "lapack":
         raise UsageError(f"solver {solver!r}: valid solvers are {', '.join(SOLVERS)}")
+    if strategy not in STRATEGIES:
+        raise UsageError(f"strategy {strategy!r}: valid strategies are {', '.join(STRATEGIES)}")
+    if strategy == "exchange" and (method != "linf" or penalty is not None):
+        raise UsageError("strategy='exchange' applies to method='linf' without a penalty")
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     if A.ndim != 2 or b.shape != (A.shape[0],):
@@ -285,30 +392,58 @@ def solve(
         obj = _objective("ls", b - A @ x)
         return Solution(x, "ls", "lapack", "solved", True, obj, obj, 1, time.perf_counter() - t0)
 
+    m, P = A.shape
+    exchange = strategy == "exchange" or (
+        strategy == "auto" and method == "linf" and pen_s is None and m >= EXCHANGE_MIN_ROWS
+    )
     order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
     failures: list[str] = []
-    for k, name in enumerate(order):
+    if exchange:
         try:
-            z, status, ok, rep, iters, info = _BACKENDS[name](method, A_s, b_s, pen_s, center_s)
-        except SolverError as err:
-            failures.append(f"{name}: {err.status} ({err})")
-            continue
-        if ok and np.all(np.isfinite(z)):
-            if pen_s is None:
-                z = polish(method, A_s, b_s, z)
+            ex = chebyshev_exchange(A_s, b_s)
+            # Optimal when the bounds agree, relatively or at the rounding floor (|b_s| <= 1).
+            gap_ok = ex.upper - ex.lower <= _EXCHANGE_MAX_GAP * ex.upper + 1e-12
+            if gap_ok and np.all(np.isfinite(ex.x)):
+                x = unscale(ex.x)
+                obj = _objective(method, b - A @ x)
+                info = {"rounds": ex.rounds, "working_set": ex.working_set, "rank": ex.rank,
+                        "lower_bound": ex.lower * beta, "upper_bound": ex.upper * beta,
+                        "gap": ex.gap, **ex.info}
+                return Solution(x, method, "exchange", "optimal", True, obj, ex.lower * beta,
+                                ex.iterations, time.perf_counter() - t0, None, info,
+                                strategy="exchange")
+            failures.append(f"exchange: stopped with bounds [{ex.lower:.6g}, {ex.upper:.6g}] "
+                            "that do not agree")
+        except ExchangeError as err:
+            failures.append(f"exchange: {err}")
+        cp = _linf_cutting_plane(A_s, b_s, order, failures)
+        if cp is not None:
+            z, status, rep, iters, info, k = cp
+            x = unscale(z)
+            obj = _objective(method, b - A @ x)
+            for key in ("working_set_objective", "max_residual"):
+                info[key] *= beta
+            warnings.warn(f"the exchange algorithm failed ({failures[0]}); solved by constraint "
+                          f"generation with {order[k]} instead", PincalWarning, stacklevel=2)
+            return Solution(x, method, order[k], status, True, obj, rep * beta, iters,
+                            time.perf_counter() - t0, "exchange", info, strategy="exchange")
+    else:
+        out = _run_backends(method, A_s, b_s, pen_s, center_s, order, failures)
+        if out is not None:
+            z, status, _ok, rep, iters, info, k = out
             x = unscale(z)
             obj = _objective(method, b - A @ x)
             scale = beta**2 if method == "ls" else beta
             if k > 0:
-                warnings.warn(f"{solver} failed ({failures[-1]}); solved with {name} instead",
+                warnings.warn(f"{solver} failed ({failures[-1]}); solved with {order[k]} instead",
                               PincalWarning, stacklevel=2)
-            return Solution(x, method, name, status, True, obj, rep * scale, iters,
+            return Solution(x, method, order[k], status, True, obj, rep * scale, iters,
                             time.perf_counter() - t0, order[0] if k > 0 else None, info)
-        failures.append(f"{name}: {status}")
     raise SolverError(
         f"the {method} identification problem ({A.shape[0]} rows, {A.shape[1]} parameters) was not "
-        f"solved: {'; '.join(failures)}. An L∞/L1 fit is always feasible, so this is a solver "
-        "failure; check the data for extreme values or try the other solver.",
+        f"solved{' by constraint generation' if exchange else ''}: {'; '.join(failures)}. An L∞/L1 "
+        "fit is always feasible, so this is a solver failure; check the data for extreme values "
+        "or try the other solver.",
         solver=solver,
         status="; ".join(failures),
     )

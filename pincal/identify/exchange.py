@@ -1,0 +1,292 @@
+"""The discrete Chebyshev (L∞) fit by row exchange: a dense dual simplex on a working set.
+
+``min_x max_i |b_i - A_i x|`` is the LP ``min y`` subject to ``s (b_i - A_i x) <= y``
+for every row ``i`` and sign ``s = ±1``. Its dual has only ``P + 1`` equality
+rows (``sum_k mu_k s_k A_k = 0``, ``sum_k mu_k = 1``, ``mu >= 0``), so a basis
+is a *reference* of ``P + 1`` signed rows, and the simplex method on the dual
+is the classical exchange algorithm (Stiefel; Barrodale and Phillips): at the
+vertex levelled on the reference, the most violated row enters and the ratio
+test on ``mu`` says which reference row leaves. The levelled value ``y``
+never decreases and is, at every step, a lower bound of the optimum (a dual
+feasible point); the largest residual over all rows is an upper bound.
+
+Dense calibration data (thousands of poses, tens of thousands of rows) is
+handled by constraint generation: the exchange runs on a working set of rows
+(the largest residuals at ``x = 0`` and of the least-squares fit, the extreme
+rows of every column), and whenever the working set is solved every row is
+checked; the most violated rows join and the exchange continues from the
+current reference (adding rows keeps it dual feasible, so nothing restarts).
+It stops when no row of the whole problem exceeds the levelled value by more
+than ``rtol``: the two bounds then agree and the point is the full LP's optimum.
+
+Numerics: the inverse of the ``(P+1) x (P+1)`` reference matrix is updated by
+rank-one (eta) updates and refactored every :data:`REFACTOR_EVERY` steps;
+degenerate steps switch to Bland's rule (no cycling); a run of steps that no
+longer raises the levelled value (rounding noise near the optimum) ends the
+exchange on the working set. A rank-deficient ``A`` is first reduced to a
+basis of its row space (the optimum value is unchanged; ``x`` is then the
+solution in that subspace). Anything unexpected raises :class:`ExchangeError`
+so that the caller can fall back to a general LP solver.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+__all__ = ["ExchangeError", "ExchangeResult", "chebyshev_exchange", "REFACTOR_EVERY"]
+
+Array = NDArray[np.float64]
+#: Steps between refactorisations of the reference matrix.
+REFACTOR_EVERY = 64
+_RANK_RTOL = 1e-10
+
+
+class ExchangeError(RuntimeError):
+    """The exchange could not finish (numerical trouble); use a general LP solver."""
+
+
+@dataclass
+class ExchangeResult:
+    """Result of :func:`chebyshev_exchange`.
+
+    ``lower`` is the levelled value (dual objective) of the final reference,
+    ``upper`` the largest absolute residual of ``x`` over all rows; the optimum
+    lies between them.
+    """
+
+    x: Array
+    lower: float
+    upper: float
+    iterations: int
+    rounds: int
+    working_set: int
+    rank: int
+    reference: NDArray[np.int64]
+    signs: Array
+    info: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def gap(self) -> float:
+        """``(upper - lower) / upper`` (0 for a zero optimum)."""
+        return (self.upper - self.lower) / self.upper if self.upper > 0 else 0.0
+
+
+def _initial_rows(A: Array, b: Array, k: int) -> NDArray[np.int64]:
+    """Rows likely to be active at the optimum: the ``k`` largest residuals at ``x = 0``
+    and of the least-squares fit, the extreme rows of every column, a spread sample."""
+    m, P = A.shape
+    k = min(m, k)
+    picks = [np.argmax(A, axis=0), np.argmin(A, axis=0),
+             np.linspace(0, m - 1, min(m, k)).astype(np.int64)]
+    G = A.T @ A
+    G[np.diag_indices_from(G)] += 1e-10 * max(float(np.trace(G)) / P, 1e-300)
+    try:
+        x_ls = np.linalg.solve(G, A.T @ b)
+    except np.linalg.LinAlgError:
+        x_ls = np.zeros(P)
+    for r in (b, b - A @ x_ls):
+        a = np.abs(r)
+        picks.append(np.argpartition(a, m - k)[m - k:] if k < m else np.arange(m))
+    return np.unique(np.concatenate(picks))
+
+
+def _independent_rows(A: Array, rows: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
+    """Up to ``P`` linearly independent rows among ``rows`` (pivoted QR) and their number."""
+    if rows.size == 0:
+        return rows, 0
+    _, R, piv = sla.qr(A[rows].T, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rank = int(np.count_nonzero(d > _RANK_RTOL * d[0])) if d.size and d[0] > 0 else 0
+    return rows[piv[:rank]], rank
+
+
+def chebyshev_exchange(
+    A: Array,
+    b: Array,
+    *,
+    rtol: float = 1e-12,
+    batch: int | None = None,
+    max_iter: int | None = None,
+) -> ExchangeResult:
+    """``argmin_x max_i |b_i - A_i x|`` by the exchange algorithm (see module docstring).
+
+    Parameters
+    ----------
+    A, b:
+        The problem, best column-scaled (unit columns) and with ``max |b| = 1`` as
+        :func:`pincal.identify.solvers.solve` passes it.
+    rtol:
+        A row counts as violated when it exceeds the levelled value by more than
+        ``rtol`` times that value (plus ``rtol * max|b| / 100``).
+    batch:
+        Violated rows added to the working set per full check (default ``2 (P + 1)``,
+        growing with the working set).
+    max_iter:
+        Exchange steps at most (default ``max(5000, 200 (P + 1))``).
+    """
+    t_start = time.perf_counter()
+    A = np.ascontiguousarray(A, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    m, P = A.shape
+    beta = float(np.max(np.abs(b))) if m else 0.0
+    if m == 0 or beta == 0.0:
+        return ExchangeResult(np.zeros(P), 0.0, beta, 0, 0, 0, 0, np.zeros(0, np.int64),
+                              np.zeros(0))
+    atol = 1e-2 * rtol * beta
+
+    W = _initial_rows(A, b, 2 * (P + 1))
+    S, rank = _independent_rows(A, W)
+    V: Array | None = None
+    if rank < P:
+        # The sample may miss directions: take the rank from all rows, and reduce the
+        # columns to a basis of the row space if A itself is rank-deficient.
+        S, rank = _independent_rows(A, np.arange(m))
+        if rank < P:
+            if rank == 0:
+                return ExchangeResult(np.zeros(P), beta, beta, 0, 0, 0, 0,
+                                      np.zeros(0, np.int64), np.zeros(0))
+            _, _, Vt = np.linalg.svd(A[S], full_matrices=False)
+            V = Vt[:rank].T  # (P, rank), orthonormal
+            A = np.ascontiguousarray(A @ V)
+        W = np.unique(np.concatenate([W, S]))
+    Pr = A.shape[1]
+    n = Pr + 1
+    if m <= Pr:
+        # No more rows than unknowns: an exact fit.
+        z = np.linalg.lstsq(A, b, rcond=None)[0]
+        x = z if V is None else V @ z
+        up = float(np.max(np.abs(b - A @ z)))
+        return ExchangeResult(x, 0.0, up, 0, 0, m, rank, np.zeros(0, np.int64), np.zeros(0))
+    if max_iter is None:
+        max_iter = max(5000, 200 * n)
+    in_W = np.zeros(m, dtype=bool)
+    in_W[W] = True
+
+    # Initial reference: the independent rows S plus the row the fit through S misses most;
+    # the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).
+    AS = A[S]
+    x0 = np.linalg.solve(AS, b[S])
+    r0 = np.abs(b[W] - A[W] @ x0)
+    r0[np.isin(W, S)] = -1.0
+    j = int(W[np.argmax(r0)])
+    lam = np.empty(n)
+    lam[:Pr] = -np.linalg.solve(AS.T, A[j])
+    lam[Pr] = 1.0
+    ref = np.concatenate([S, [j]]).astype(np.int64)
+    if lam @ b[ref] < 0:
+        lam = -lam
+    sgn = np.where(lam >= 0, 1.0, -1.0)
+
+    def reference_matrix() -> Array:
+        B = np.empty((n, n))
+        B[:Pr] = (sgn[:, None] * A[ref]).T
+        B[Pr] = 1.0
+        return B
+
+    Binv = np.linalg.inv(reference_matrix())
+    mu = Binv[:, Pr].copy()
+    AW, bW = A[W], b[W]
+    iters = rounds = stalls = refactors = 0
+    degenerate = 0
+    bland = False
+    y_best, it_best = -np.inf, 0
+    t_check = 0.0
+    batch0 = batch or 2 * n
+    while True:
+        iters += 1
+        if iters > max_iter:
+            raise ExchangeError(f"no convergence in {max_iter} exchange steps")
+        z = Binv.T @ (sgn * b[ref])
+        x, y = z[:Pr], float(z[Pr])
+        tol = rtol * abs(y) + atol
+        if y > y_best * (1.0 + 1e-13) + 1e-300:
+            y_best, it_best = y, iters
+        stalled = iters - it_best > 3 * n
+        rW = bW - AW @ x
+        v = np.abs(rW)
+        v -= y
+        if bland and not stalled:
+            cand = np.nonzero(v > tol)[0]
+            jj = int(cand[np.argmin(W[cand])]) if cand.size else -1
+        else:
+            jj = int(np.argmax(v))
+            if stalled or not v[jj] > tol:
+                jj = -1
+        if jj < 0:
+            # The working set is solved: check every row.
+            t0 = time.perf_counter()
+            stalls += stalled
+            r = b - A @ x
+            vall = np.abs(r)
+            vall -= y
+            vall[in_W] = -np.inf
+            viol = np.nonzero(vall > tol)[0]
+            t_check += time.perf_counter() - t0
+            if viol.size == 0:
+                break
+            rounds += 1
+            k = min(viol.size, max(batch0, W.size // 4))
+            add = viol[np.argpartition(vall[viol], viol.size - k)[viol.size - k:]]
+            W = np.concatenate([W, add])
+            in_W[add] = True
+            AW = np.concatenate([AW, A[add]])
+            bW = np.concatenate([bW, b[add]])
+            it_best = iters  # a new working set: give the exchange room again
+            continue
+        row = int(W[jj])
+        sj = 1.0 if rW[jj] >= 0 else -1.0
+        Nj = np.empty(n)
+        Nj[:Pr] = sj * A[row]
+        Nj[Pr] = 1.0
+        d = Binv @ Nj
+        ok = d > 1e-11 * float(np.max(np.abs(d)))
+        if not np.any(ok):
+            raise ExchangeError("no reference row can leave (the violated row is dependent "
+                                "on the reference); the problem is numerically degenerate")
+        ratios = np.full(n, np.inf)
+        ratios[ok] = np.maximum(mu[ok], 0.0) / d[ok]
+        tmin = float(np.min(ratios))
+        ties = np.nonzero(ratios <= tmin * (1.0 + 1e-12) + 1e-300)[0]
+        k = int(ties[np.argmin(ref[ties])]) if bland else int(ties[np.argmax(d[ties])])
+        t = float(ratios[k])
+        if t <= 1e-15:
+            degenerate += 1
+            bland = bland or degenerate > 50
+        else:
+            degenerate = 0
+            bland = False
+        mu -= t * d
+        mu[k] = t
+        np.maximum(mu, 0.0, out=mu)
+        rowk = Binv[k] / d[k]
+        Binv -= np.outer(d, rowk)
+        Binv[k] = rowk
+        ref[k] = row
+        sgn[k] = sj
+        if iters % REFACTOR_EVERY == 0:
+            try:
+                Binv = np.linalg.inv(reference_matrix())
+            except np.linalg.LinAlgError:
+                raise ExchangeError("the reference matrix became singular") from None
+            mu = np.maximum(Binv[:, Pr], 0.0)
+            refactors += 1
+
+    # Certificate: the levelled value of the final reference (dual objective), with the
+    # dual residual |sum mu s A| (zero in exact arithmetic) as a check.
+    musum = float(np.sum(mu))
+    if not musum > 0:
+        raise ExchangeError("the final reference has no positive multipliers")
+    mu_n = mu / musum
+    lower = float(mu_n @ (sgn * b[ref]))
+    dual_res = float(np.max(np.abs((sgn * mu_n) @ A[ref]))) if Pr else 0.0
+    upper = float(np.max(np.abs(r)))
+    xf = x if V is None else V @ x
+    info = {"stalls": stalls, "refactorizations": refactors, "dual_residual": dual_res,
+            "check_time": t_check, "time": time.perf_counter() - t_start}
+    return ExchangeResult(xf, lower, upper, iters, rounds, int(W.size), rank, ref.copy(),
+                          sgn.copy(), info)

@@ -1,0 +1,215 @@
+"""The fast paths give the plain paths' results.
+
+* L∞ by exchange (constraint generation + dual simplex) = the full LP optimum,
+  on random and adversarial instances (rank-deficient, duplicated rows,
+  outliers, consistent systems, near-duplicate rows of dense trajectories);
+* batched forward kinematics = the reference Newton iteration, across chunk
+  boundaries and with its LAPACK fallback forced;
+* the vectorised placement Jacobian = the per-parameter loop.
+
+No timing is asserted here; tools/bench.py measures speed.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import pincal.identify.solvers as S
+from pincal.exceptions import PincalWarning, UsageError
+from pincal.identify.exchange import ExchangeError, chebyshev_exchange
+from pincal.identify.solvers import EXCHANGE_MIN_ROWS, solve
+
+
+def linf_dual_value(A, b):
+    """max b.l s.t. A^T l = 0, |l|_1 <= 1: the L∞ optimum by strong duality (HiGHS)."""
+    m = len(b)
+    res = linprog(np.concatenate([-b, b]), A_eq=np.hstack([A.T, -A.T]), b_eq=np.zeros(A.shape[1]),
+                  A_ub=np.ones((1, 2 * m)), b_ub=[1.0], bounds=(0, None), method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    assert res.status == 0
+    return -res.fun
+
+
+def assert_same_optimum(A, b, sol, *, rel=1e-8, dual=True):
+    """``sol`` is optimal: its objective is its true max residual, equals the full LP's
+    (HiGHS) and the dual value, to ``rel`` plus the rounding floor of the data."""
+    floor = 1e-11 * float(np.max(np.abs(b)))
+    assert sol.objective == np.max(np.abs(b - A @ sol.x))  # recomputed over every row
+    full = solve(A, b, method="linf", solver="highs", strategy="full")
+    assert full.strategy == "full"
+    np.testing.assert_allclose(sol.objective, full.objective, rtol=rel, atol=floor)
+    if not dual:
+        return
+    A_s, b_s, _, beta = S.scale_problem(A, b)  # HiGHS is accurate on the scaled dual only
+    np.testing.assert_allclose(sol.objective, linf_dual_value(A_s, b_s) * beta, rtol=rel, atol=floor)
+
+
+def exchange(A, b, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PincalWarning)  # a silent fallback would hide a failure
+        sol = solve(A, b, method="linf", strategy="exchange", **kw)
+    assert sol.strategy == "exchange" and sol.solver == "exchange" and sol.optimal
+    assert sol.info["lower_bound"] <= sol.objective * (1 + 1e-12) + 1e-300
+    return sol
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exchange_equals_full_lp_on_random_problems(seed):
+    rng = np.random.default_rng(seed)
+    m, P = int(rng.integers(300, 3000)), int(rng.integers(3, 45))
+    A = rng.normal(size=(m, P)) * 10.0 ** rng.uniform(-3, 1, P)  # m and rad columns
+    b = A @ rng.normal(size=P) * 1e-3 + rng.normal(0, 1e-4, m)
+    assert_same_optimum(A, b, exchange(A, b))
+
+
+def test_exchange_on_rank_deficient_problems(rng):
+    A = rng.normal(size=(1500, 20))
+    b = rng.normal(size=1500)
+    for M in (np.hstack([A, A[:, :3]]),                          # duplicated columns
+              np.hstack([A, np.zeros((1500, 2))]),               # zero columns
+              rng.normal(size=(1500, 6)) @ rng.normal(size=(6, 20))):  # rank 6 of 20
+        sol = exchange(M, b)
+        assert sol.info["rank"] == np.linalg.matrix_rank(M)
+        assert_same_optimum(M, b, sol)
+
+
+def test_exchange_on_duplicated_and_shuffled_rows(rng):
+    A = rng.normal(size=(1200, 15))
+    b = rng.normal(size=1200)
+    base = exchange(A, b).objective
+    Ad, bd = np.repeat(A, 4, axis=0), np.repeat(b, 4)
+    perm = rng.permutation(len(bd))
+    for M, v in ((Ad, bd), (Ad[perm], bd[perm])):
+        sol = exchange(M, v)
+        assert_same_optimum(M, v, sol)
+        np.testing.assert_allclose(sol.objective, base, rtol=1e-12, atol=0)
+
+
+def test_exchange_with_outliers(rng):
+    A = rng.normal(size=(2000, 12))
+    b = A @ rng.normal(size=12) + rng.normal(0, 1e-3, 2000)
+    rows = rng.choice(2000, 7, replace=False)
+    b[rows] += rng.choice([-1, 1], 7) * rng.uniform(1e2, 1e4, 7)
+    sol = exchange(A, b)
+    assert_same_optimum(A, b, sol)
+    # The minimax fit is pinned by the outliers: they are among its largest residuals.
+    r = np.abs(b - A @ sol.x)
+    assert r[rows].max() == pytest.approx(sol.objective, rel=1e-12)
+
+
+def test_exchange_on_degenerate_problems(rng):
+    # Integer data: many ties at the optimum (degenerate vertices, Bland's rule).
+    A = rng.integers(-2, 3, size=(2000, 10)).astype(float)
+    b = rng.integers(-3, 4, size=2000).astype(float)
+    assert_same_optimum(A, b, exchange(A, b))
+    # Consistent system: optimum 0 to rounding.
+    A = rng.normal(size=(1500, 20))
+    sol = exchange(A, A @ rng.normal(size=20))
+    assert sol.objective < 1e-12
+    # All-zero right-hand side, fewer rows than parameters, exactly P + 1 rows.
+    assert exchange(A, np.zeros(1500)).objective == 0.0
+    assert exchange(A[:15], rng.normal(size=15)).objective < 1e-12
+    b = rng.normal(size=21)
+    assert_same_optimum(A[:21], b, exchange(A[:21], b))
+
+
+def test_exchange_on_ill_conditioned_polynomial_fits():
+    t = np.linspace(-1, 1, 5000)
+    V = np.vander(t, 12)
+    sol = exchange(V, np.abs(t))
+    # (HiGHS's simplex on the dual of this ill-conditioned LP stops ~2e-7 short; the primal
+    # LP and the alternation property check the optimum instead.)
+    assert_same_optimum(V, np.abs(t), sol, dual=False)
+    # Chebyshev alternation: an optimal fit with P unknowns touches the maximum >= P + 1 times.
+    r = np.abs(t) - V @ sol.x
+    extreme = np.abs(r) >= sol.objective * (1 - 1e-9)
+    assert np.count_nonzero(np.diff(np.sign(r[extreme])) != 0) >= 12
+
+
+def test_exchange_on_dense_trajectory_calibration_data(seed_geometry):
+    """Neighbouring poses of a tracker trajectory give near-duplicate rows."""
+    from pincal.identify.problem import build_problem, row_weights
+    from pincal.mechanisms.hexapod.error_models import PhysicalModel
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+    from pincal.rotations import pose_error
+
+    rng = np.random.default_rng(7)
+    s_ = np.linspace(0, 1, 600)[:, None]
+    lim = seed_geometry.workspace
+    poses = seed_geometry.home_pose + 0.8 * lim[:, 1] * np.sin(2 * np.pi * s_ * rng.uniform(0.5, 2, 6)
+                                                               + rng.uniform(0, 6, 6))
+    m = PhysicalModel(seed_geometry)
+    actual = m.geometry(rng.normal(0, 1e-3, 42))
+    s = inverse_kinematics(seed_geometry, poses)
+    meas = forward_kinematics(actual, s).poses + rng.normal(0, 1e-5, (600, 6)) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
+    pred = forward_kinematics(seed_geometry, s).poses
+    prob = build_problem(pose_error(meas, pred), m.jacobian(m.zero(), s, pred),
+                         weights=row_weights(1.4), parameter_names=m.parameter_names)
+    sol = exchange(prob.A, prob.b)
+    assert sol.info["working_set"] < prob.A.shape[0]
+    assert_same_optimum(prob.A, prob.b, sol)
+    # proxsuite's full LP (interior point + vertex polish) is only ~1e-6 accurate on such
+    # near-duplicate rows; the exchange is never worse than it.
+    prox = solve(prob.A, prob.b, method="linf", solver="proxsuite", strategy="full")
+    assert sol.objective <= prox.objective * (1 + 1e-12)
+
+
+def test_exchange_certificate_brackets_the_optimum(rng):
+    A = rng.normal(size=(3000, 25))
+    b = rng.normal(size=3000)
+    A_s, b_s, _, _ = S.scale_problem(A, b)
+    res = chebyshev_exchange(A_s, b_s)
+    y = linf_dual_value(A_s, b_s)
+    assert res.lower <= y * (1 + 1e-10) and res.upper >= y * (1 - 1e-10)
+    assert res.gap <= 1e-10
+    assert res.info["dual_residual"] < 1e-12
+    # The reference holds P + 1 distinct rows, levelled: |r| equal on all of them.
+    assert len(set(res.reference.tolist())) == 26
+    np.testing.assert_allclose(np.abs(b_s - A_s @ res.x)[res.reference], res.upper, rtol=1e-9, atol=0)
+
+
+def test_auto_strategy_and_what_ran_is_recorded(rng):
+    P = 10
+    small = rng.normal(size=(EXCHANGE_MIN_ROWS - 1, P)), rng.normal(size=EXCHANGE_MIN_ROWS - 1)
+    big = rng.normal(size=(EXCHANGE_MIN_ROWS, P)), rng.normal(size=EXCHANGE_MIN_ROWS)
+    assert solve(*small, method="linf").strategy == "full"
+    sol = solve(*big, method="linf")
+    assert sol.strategy == "exchange" and sol.solver == "exchange"
+    assert {"rounds", "working_set", "lower_bound", "upper_bound", "gap"} <= set(sol.info)
+    # Penalised fits and L1 never use it; asking for it explicitly is an error.
+    assert solve(*big, method="l1", solver="highs").strategy == "full"
+    assert solve(*big, method="linf", penalty=np.ones(P)).strategy == "full"
+    with pytest.raises(UsageError, match="strategy"):
+        solve(*big, method="l1", strategy="exchange")
+    with pytest.raises(UsageError, match="valid strategies"):
+        solve(*big, method="linf", strategy="simplex")
+
+
+@pytest.mark.parametrize("backend", ["proxsuite", "highs"])
+def test_exchange_failure_falls_back_to_constraint_generation(rng, monkeypatch, backend):
+    A = rng.normal(size=(2500, 12))
+    b = rng.normal(size=2500)
+
+    def broken(*args, **kw):  # noqa: ARG001
+        raise ExchangeError("simulated trouble")
+
+    monkeypatch.setattr(S, "chebyshev_exchange", broken)
+    with pytest.warns(PincalWarning, match="exchange algorithm failed"):
+        sol = solve(A, b, method="linf", solver=backend, strategy="exchange")
+    assert sol.solver == backend and sol.fallback_from == "exchange" and sol.strategy == "exchange"
+    assert sol.info["working_set"] < 2500
+    assert_same_optimum(A, b, sol)
+
+
+def test_proxsuite_refuses_lps_it_would_crash_on(rng):
+    """proxsuite 0.8 dense aborts the process above ~28,000 inequality rows: pincal must
+    hand such LPs to HiGHS instead of calling it."""
+    A = rng.normal(size=(S._PROXSUITE_MAX_CONSTRAINTS // 2 + 1, 4))
+    b = rng.normal(size=A.shape[0])
+    with pytest.warns(PincalWarning, match="solved with highs instead"):
+        sol = solve(A, b, method="linf", solver="proxsuite", strategy="full")
+    assert sol.solver == "highs" and sol.fallback_from == "proxsuite"
