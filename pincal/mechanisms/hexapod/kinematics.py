@@ -8,18 +8,24 @@ in RPY angles, so that the Jacobian is the classical leg Jacobian
 ``[u_i^T, ((R a_i) x u_i)^T]`` and no Euler-angle singularity enters the
 iteration. Poses whose Newton step stalls are retried with a damped
 (Levenberg-Marquardt) iteration before being reported as not converged.
+
+The batched solver is written for throughput (about 1.5 µs per pose on
+100,000 poses, see docs/benchmarks.md): component-major arrays in cache-sized
+chunks, a second-order first guess from home, an unrolled LU on the
+preconditioned Jacobian, Cayley rotation updates and a certified bound in
+place of a per-pose SVD for the singularity check (details above
+:class:`_FastSetup`). The plain iteration (:func:`_newton`) remains as the
+fallback and as the reference the tests compare with.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pincal.exceptions import ConvergenceError, InputError, SingularityError
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
-from pincal.rotations import matrix_to_rpy, rpy_to_matrix, so3_exp
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
 
 __all__ = [
     "FKResult",
@@ -101,7 +107,6 @@ def jacobian_condition(geometry: HexapodGeometry, J: Array) -> Array:
         return np.where(s[..., -1] > 0, s[..., 0] / s[..., -1], np.inf)
 
 
-@dataclass(frozen=True)
 class FKResult:
     """Forward kinematics of a batch of readings.
 
@@ -112,18 +117,53 @@ class FKResult:
     converged:
         (N,) whether every leg length matches within ``tol``.
     iterations:
-        (N,) Newton iterations used (damped iterations are added).
+        (N,) Newton iterations used (the first-guess step from home and any
+        damped iterations are counted).
     residual:
         (N,) largest leg-length mismatch at the returned pose [m].
     condition:
-        (N,) condition number of the scaled leg Jacobian at the pose.
+        (N,) condition number of the scaled leg Jacobian at the pose
+        (:func:`jacobian_condition`). Computed exactly (an SVD per pose) the
+        first time it is read, unless it was given: forward kinematics itself
+        only needs a certified bound to rule out singular poses.
     """
 
-    poses: Array
-    converged: NDArray[np.bool_]
-    iterations: NDArray[np.int64]
-    residual: Array
-    condition: Array
+    __slots__ = ("poses", "converged", "iterations", "residual", "_condition", "_geometry")
+
+    def __init__(
+        self,
+        poses: Array,
+        converged: NDArray[np.bool_],
+        iterations: NDArray[np.int64],
+        residual: Array,
+        condition: Array | None = None,
+        *,
+        geometry: HexapodGeometry | None = None,
+    ) -> None:
+        if condition is None and geometry is None:
+            raise TypeError("FKResult: give the condition numbers or the geometry to compute them")
+        set_ = object.__setattr__
+        set_(self, "poses", poses)
+        set_(self, "converged", converged)
+        set_(self, "iterations", iterations)
+        set_(self, "residual", residual)
+        set_(self, "_condition", None if condition is None else np.asarray(condition, dtype=float))
+        set_(self, "_geometry", geometry)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"FKResult is read-only (cannot set {name!r})")
+
+    def __repr__(self) -> str:
+        return (f"FKResult(poses=<{self.poses.shape[0]} poses>, converged={int(np.sum(self.converged))}"
+                f"/{self.converged.size}, max residual={np.max(self.residual, initial=0.0):.3g} m)")
+
+    @property
+    def condition(self) -> Array:
+        if self._condition is None:
+            g = self._geometry
+            assert g is not None
+            object.__setattr__(self, "_condition", jacobian_condition(g, leg_jacobian(g, self.poses)))
+        return self._condition  # type: ignore[return-value]
 
     @property
     def all_converged(self) -> bool:
@@ -140,7 +180,12 @@ def _newton(
     iters: NDArray[np.int64],
     damping: float = 0.0,
 ) -> tuple[Array, Array, Array]:
-    """Newton (or damped) iteration on the rows of ``target``; updates in place."""
+    """Plain (or damped) Newton on (N, 3, 3) / (N, 3) arrays: the reference iteration.
+
+    Used for the damped fallback of rows the fast iteration did not converge,
+    and by tests as the plain implementation the fast one must agree with.
+    Updates ``R``, ``t`` and ``iters`` in place.
+    """
     n = target.shape[0]
     active = np.arange(n)
     resid = np.full(n, np.inf)
@@ -178,6 +223,263 @@ def _newton(
     return R, t, resid
 
 
+# --------------------------------------------------------------------------- fast path
+#
+# The batched forward kinematics works on component-major arrays, the pose
+# index last and contiguous: rotations as ``X[j, k, n] = R[k, j]`` (X[j] is
+# column j of R), translations ``t[k, n]``, leg quantities ``(6, 3, n)``. Every
+# operation is then one numpy call over a contiguous (.., n) block, with no
+# per-pose LAPACK call and no einsum over tiny axes. Poses are processed in
+# chunks that fit in the L2 cache. Per chunk:
+#
+# 1. A first guess from home by the second-order Taylor expansion of the
+#    forward kinematics at home (the implicit-function derivatives of the leg
+#    equations; GEMMs with precomputed coefficients), instead of a plain
+#    Newton step from home. It leaves ~1e-3 m of leg error, so that two
+#    Newton steps usually reach 1e-12 m instead of three.
+# 2. Newton steps with the exact leg Jacobian ``J``. The 6x6 systems are
+#    solved by an unrolled LU over the batch, on ``M = J J0^-1`` (J0 the
+#    Jacobian at home), which is close to the identity in the workspace, so
+#    that no pivoting is needed; rows whose pivots are small or whose
+#    multipliers grow fall back to LAPACK with pivoting. Rotations are updated
+#    by the Cayley map (an exact rotation, agrees with exp to second order,
+#    so Newton stays quadratic); converged poses leave the active set.
+# 3. Singularity: ``|M - I|_F = e < 1`` gives ``cond(J) <= cond(J0) (1+e)/(1-e)``,
+#    a certified bound that clears (almost) every pose without an SVD; only
+#    poses not cleared get the exact condition number.
+
+_CHUNK = 8192
+#: Smallest acceptable LU pivot of ``M = J J0^-1`` (close to the identity).
+_MIN_PIVOT = 1e-3
+#: Largest acceptable LU multiplier (bounds the growth of the unpivoted elimination).
+_MAX_MULTIPLIER = 1e3
+_STEP_CAP = 0.5
+
+
+class _FastSetup:
+    """Per-geometry constants of the fast forward kinematics."""
+
+    __slots__ = ("a", "b3", "X0", "t0", "l_home", "J0", "P", "PT", "kappa0", "T2", "iu")
+
+    def __init__(self, geometry: HexapodGeometry) -> None:
+        self.a = np.ascontiguousarray(geometry.a_platform, dtype=float)
+        self.b3 = np.ascontiguousarray(geometry.b_base, dtype=float)[:, :, None]
+        R0 = rpy_to_matrix(geometry.home_pose[3:])
+        self.X0 = np.ascontiguousarray(R0.T)
+        self.t0 = np.array(geometry.home_pose[:3], dtype=float)
+        c = self.a @ R0.T  # R0 a_i
+        v = c + self.t0 - geometry.b_base
+        lh = np.linalg.norm(v, axis=1)
+        u = v / lh[:, None]
+        J0 = np.concatenate([u, np.cross(c, u)], axis=1)
+        self.l_home = lh
+        self.J0 = J0
+        self.kappa0 = float(jacobian_condition(geometry, J0[None])[0])
+        if not (np.isfinite(self.kappa0) and self.kappa0 < 1e8):
+            raise np.linalg.LinAlgError("home pose singular")
+        self.P = np.linalg.inv(J0)
+        self.PT = np.ascontiguousarray(self.P.T)
+        # Second-order Taylor coefficients of the pose x = (dt, dw) in the length change dL:
+        # l(x) = l + J0 x + 1/2 x^T H_i x  =>  x = P dL - 1/2 P [x1^T H_i x1]_i,  x1 = P dL.
+        H = np.zeros((6, 6, 6))
+        for i in range(6):
+            B = np.hstack([np.eye(3), -skew(c[i])])  # d v_i / d x
+            H[i] = B.T @ (np.eye(3) - np.outer(u[i], u[i])) @ B / lh[i]
+            H[i, 3:, 3:] += 0.5 * (np.outer(u[i], c[i]) + np.outer(c[i], u[i])) - (u[i] @ c[i]) * np.eye(3)
+        G = np.einsum("ab,iac,cd->ibd", self.P, H, self.P)
+        self.iu = np.triu_indices(6)
+        Gf = G[:, self.iu[0], self.iu[1]] * np.where(self.iu[0] == self.iu[1], 1.0, 2.0)
+        self.T2 = -0.5 * self.P @ Gf  # (6, 21)
+
+
+def _rotate(X: Array, w: Array) -> None:
+    """``R <- cay(w) R`` in place, ``X`` (3, 3, n) holding the columns of R, ``w`` (3, n).
+
+    ``cay(w) = I + a ([h]x + [h]x^2)``, ``h = w/2``, ``a = 2 / (1 + |h|^2)``: a rotation
+    by ``2 atan(|w|/2)`` about ``w``.
+    """
+    h = 0.5 * w
+    hh = np.einsum("in,in->n", h, h)
+    alpha = 2.0 / (1.0 + hh)
+    h0, h1, h2 = h[0], h[1], h[2]
+    X0, X1, X2 = X[:, 0], X[:, 1], X[:, 2]
+    hd = h0 * X0
+    hd += h1 * X1
+    hd += h2 * X2  # h . column_j, (3, n)
+    D = np.empty_like(X)
+    D[:, 0] = h1 * X2 - h2 * X1 + h0 * hd
+    D[:, 1] = h2 * X0 - h0 * X2 + h1 * hd
+    D[:, 2] = h0 * X1 - h1 * X0 + h2 * hd
+    D -= hh * X
+    D *= alpha
+    X += D
+
+
+def _lu_solve(M: Array, g: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Solve ``M y = g`` for a batch ``M`` (6, 6, n), ``g`` (6, n) by unpivoted LU.
+
+    Overwrites ``M`` and ``g``. Returns ``y`` and which rows were solved safely
+    (pivots not small, multipliers bounded, finite).
+    """
+    n = g.shape[1]
+    minpiv = np.abs(M[0, 0])
+    maxmul = np.zeros(n)
+    for k in range(5):
+        L = M[k + 1:, k] / M[k, k]
+        np.maximum(maxmul, np.max(np.abs(L), axis=0), out=maxmul)
+        M[k + 1:, k + 1:] -= L[:, None] * M[k, None, k + 1:]
+        g[k + 1:] -= L * g[k]
+        np.minimum(minpiv, np.abs(M[k + 1, k + 1]), out=minpiv)
+    y = np.empty_like(g)
+    y[5] = g[5] / M[5, 5]
+    for k in range(4, -1, -1):
+        y[k] = (g[k] - np.einsum("jn,jn->n", M[k, k + 1:], y[k + 1:])) / M[k, k]
+    ok = (minpiv > _MIN_PIVOT) & (maxmul < _MAX_MULTIPLIER) & np.all(np.isfinite(y), axis=0)
+    return y, ok
+
+
+def _fast_chunk(
+    S: _FastSetup,
+    target: Array,
+    X: Array,
+    t: Array,
+    tol: float,
+    max_iter: int,
+    iters: NDArray[np.int64],
+    resid: Array,
+    eps: Array,
+) -> None:
+    """Newton on one chunk; ``X``, ``t``, ``iters``, ``resid``, ``eps`` updated in place.
+
+    ``eps`` receives ``|J J0^-1 - I|_F`` at the final pose (inf if not evaluated).
+    """
+    idx: NDArray[np.int64] | None = None  # active rows of the chunk (None: all)
+    Xa, ta, tg = X.copy(), t.copy(), target
+    a, b3, PT = S.a, S.b3, S.PT
+    eye = np.arange(6)
+
+    def write_back(sel: NDArray[np.bool_] | None) -> None:
+        rows = (np.arange(X.shape[2]) if idx is None else idx)
+        if sel is not None:
+            rows = rows[sel]
+            X[:, :, rows] = Xa[:, :, sel]
+            t[:, rows] = ta[:, sel]
+        else:
+            X[:, :, rows] = Xa
+            t[:, rows] = ta
+
+    for it in range(max_iter + 1):
+        n = tg.shape[1]
+        aR = np.dot(a, Xa.reshape(3, 3 * n)).reshape(6, 3, n)  # R a_i
+        v = aR + ta
+        v -= b3
+        lengths = np.sqrt(np.einsum("ikn,ikn->in", v, v))
+        f = lengths - tg
+        err = np.max(np.abs(f), axis=0)
+        rows = np.arange(n) if idx is None else idx
+        resid[rows] = err
+        # The leg Jacobian J = [u_i, (R a_i) x u_i] and M = J J0^-1.
+        J = np.empty((6, 6, n))
+        u = np.divide(v, lengths[:, None], out=J[:, :3])
+        J[:, 3] = aR[:, 1] * u[:, 2] - aR[:, 2] * u[:, 1]
+        J[:, 4] = aR[:, 2] * u[:, 0] - aR[:, 0] * u[:, 2]
+        J[:, 5] = aR[:, 0] * u[:, 1] - aR[:, 1] * u[:, 0]
+        M = np.matmul(PT, J)  # M[i] = J[i] @ P
+        done = err <= tol
+        stop = ~np.isfinite(err)  # broken rows leave for the damped fallback
+        if it == max_iter:
+            stop |= ~done
+        leave = done | stop
+        if np.any(done):
+            E = M[:, :, done]
+            E[eye, eye] -= 1.0
+            eps[rows[done]] = np.sqrt(np.einsum("ijn,ijn->n", E, E))
+        if np.all(leave):
+            write_back(None)
+            return
+        if np.any(leave):
+            write_back(leave)
+            keep = ~leave
+            idx = rows[keep]
+            Xa, ta, tg = Xa[:, :, keep], ta[:, keep], tg[:, keep]
+            f, J, M = f[:, keep], J[:, :, keep], M[:, :, keep]
+        y, ok = _lu_solve(M, -f)
+        if not np.all(ok):
+            bad = ~ok
+            Jb = np.moveaxis(J[:, :, bad], 2, 0)
+            fb = f[:, bad].T[..., None]
+            try:
+                sb = -np.linalg.solve(Jb, fb)[..., 0]
+            except np.linalg.LinAlgError:
+                sb = -(np.linalg.pinv(Jb) @ fb)[..., 0]
+            y[:, bad] = S.J0 @ sb.T
+        step = S.P @ y
+        norm = np.sqrt(np.einsum("in,in->n", step, step))
+        big = norm > _STEP_CAP
+        if np.any(big):
+            step[:, big] *= _STEP_CAP / norm[big]
+        ta += step[:3]
+        _rotate(Xa, step[3:])
+        iters[idx if idx is not None else slice(None)] += 1
+
+
+def _first_guess(S: _FastSetup, target: Array) -> tuple[Array, Array]:
+    """Poses from home by the second-order expansion of forward kinematics; (X, t)."""
+    dL = target - S.l_home[:, None]
+    x1 = S.P @ dL
+    x2 = S.T2 @ (dL[S.iu[0]] * dL[S.iu[1]])
+    # Keep the quadratic term only where the expansion is in its range.
+    n1 = np.einsum("in,in->n", x1, x1)
+    n2 = np.einsum("in,in->n", x2, x2)
+    x = x1 + x2 * (n2 <= 0.0625 * n1)
+    norm = np.sqrt(np.einsum("in,in->n", x, x))
+    big = norm > _STEP_CAP
+    if np.any(big):
+        x[:, big] *= _STEP_CAP / norm[big]
+    n = target.shape[1]
+    X = np.empty((3, 3, n))
+    X[...] = S.X0[:, :, None]
+    _rotate(X, x[3:])
+    t = S.t0[:, None] + x[:3]
+    return X, t
+
+
+def _forward_fast(
+    S: _FastSetup, target: Array, q0: Array | None, tol: float, max_iter: int
+) -> tuple[Array, Array, NDArray[np.int64], Array, Array]:
+    """``(X (3,3,N), t (3,N), iterations, residual, eps)`` of the fast iteration."""
+    n = target.shape[0]
+    X = np.empty((3, 3, n))
+    t = np.empty((3, n))
+    iters = np.zeros(n, dtype=np.int64)
+    resid = np.full(n, np.inf)
+    eps = np.full(n, np.inf)
+    for lo in range(0, n, _CHUNK):
+        hi = min(n, lo + _CHUNK)
+        tg = np.ascontiguousarray(target[lo:hi].T)
+        if q0 is None:
+            Xc, tc = _first_guess(S, tg)
+            iters[lo:hi] = 1
+            budget = max_iter - 1
+        else:
+            Xc = np.array(np.transpose(rpy_to_matrix(q0[lo:hi, 3:]), (2, 1, 0)), order="C")
+            tc = np.array(q0[lo:hi, :3].T, order="C")
+            budget = max_iter
+        _fast_chunk(S, tg, Xc, tc, tol, budget, iters[lo:hi], resid[lo:hi], eps[lo:hi])
+        X[:, :, lo:hi] = Xc
+        t[:, lo:hi] = tc
+    return X, t, iters, resid, eps
+
+
+def _rpy_of_columns(X: Array) -> Array:
+    """(N, 3) roll, pitch, yaw of rotations stored as columns ``X[j, k, n] = R[k, j]``."""
+    r21, r22 = X[1, 2], X[2, 2]
+    roll = np.arctan2(r21, r22)
+    pitch = np.arctan2(-X[0, 2], np.hypot(r21, r22))
+    yaw = np.arctan2(X[0, 1], X[0, 0])
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
 def forward_kinematics(
     geometry: HexapodGeometry,
     readings: ArrayLike,
@@ -195,8 +497,9 @@ def forward_kinematics(
     readings:
         Actuator readings ``s_i`` [m], one row per pose.
     initial_poses:
-        Starting guesses (N, 6) or (6,); default: the home pose. The solution
-        found is the assembly mode reached from that guess.
+        Starting guesses (N, 6) or (6,); default: a second-order expansion
+        about the home pose. The solution found is the assembly mode reached
+        from that guess.
     tol:
         Leg-length tolerance [m].
     raise_on_failure:
@@ -217,41 +520,73 @@ def forward_kinematics(
     if np.any(target <= 0):
         bad = np.where(np.any(target <= 0, axis=1))[0] + 1
         raise InputError(f"readings give a non-positive leg length in rows {bad.tolist()[:10]}")
-    q0 = geometry.home_pose if initial_poses is None else np.asarray(initial_poses, dtype=float)
-    q0 = np.broadcast_to(q0, (n, 6))
-    R = np.ascontiguousarray(rpy_to_matrix(q0[:, 3:]))
-    t = np.array(q0[:, :3], dtype=float)
-    iters = np.zeros(n, dtype=np.int64)
-    R, t, resid = _newton(geometry, target, R, t, tol, max_iter, iters)
+    q0 = None
+    if initial_poses is not None:
+        q0 = np.broadcast_to(np.asarray(initial_poses, dtype=float), (n, 6))
+    try:
+        setup: _FastSetup | None = _FastSetup(geometry)
+    except np.linalg.LinAlgError:
+        setup = None  # singular home pose: the plain iteration from home
+    if setup is not None:
+        X, t, iters, resid, eps = _forward_fast(setup, target, q0, tol, max_iter)
+        R = np.transpose(X, (2, 1, 0))  # (N, 3, 3) view
+        t = t.T
+    else:
+        start = geometry.home_pose if q0 is None else q0
+        start = np.broadcast_to(start, (n, 6))
+        R = np.ascontiguousarray(rpy_to_matrix(start[:, 3:]))
+        t = np.array(start[:, :3], dtype=float)
+        iters = np.zeros(n, dtype=np.int64)
+        R, t, resid = _newton(geometry, target, R, t, tol, max_iter, iters)
+        eps = np.full(n, np.inf)
 
-    failed = np.where(resid > tol)[0]
+    failed = np.where(~(resid <= tol))[0]
     if failed.size:
         # Damped fallback from the home pose, then a plain Newton polish.
+        R = np.array(R)
+        t = np.array(t)
         Rf = np.ascontiguousarray(rpy_to_matrix(np.broadcast_to(geometry.home_pose[3:], (failed.size, 3))))
         tf = np.tile(geometry.home_pose[:3], (failed.size, 1))
         it_f = np.zeros(failed.size, dtype=np.int64)
         Rf, tf, _ = _newton(geometry, target[failed], Rf, tf, tol, 200, it_f, damping=1e-6)
         Rf, tf, rf = _newton(geometry, target[failed], Rf, tf, tol, max_iter, it_f)
-        better = rf < resid[failed]
+        better = ~(rf >= resid[failed])
         idx = failed[better]
         R[idx], t[idx], resid[idx] = Rf[better], tf[better], rf[better]
         iters[failed] += it_f
+        eps[failed] = np.inf
 
-    J, _ = _jacobian_from(R, t, geometry)
-    cond = jacobian_condition(geometry, J)
     poses = np.concatenate([t, matrix_to_rpy(R)], axis=1)
     converged = resid <= tol
-    result = FKResult(poses, converged, iters, resid, cond)
+    # Condition numbers: exact where the certified bound does not clear the pose.
+    if setup is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = np.where(eps < 1.0, setup.kappa0 * (1.0 + eps) / (1.0 - eps), np.inf)
+        check = np.where(~(bound <= singular_condition) | ~converged)[0]
+    else:
+        check = np.arange(n)
+    cond_checked = np.empty(0)
+    if check.size:
+        Jc, _ = _jacobian_from(np.ascontiguousarray(R[check]), np.ascontiguousarray(t[check]), geometry)
+        cond_checked = jacobian_condition(geometry, Jc)
+    if check.size == n:
+        full = np.empty(n)
+        full[check] = cond_checked
+        result = FKResult(poses, converged, iters, resid, full)
+    else:
+        result = FKResult(poses, converged, iters, resid, geometry=geometry)
     if raise_on_failure:
-        singular = np.where(cond > singular_condition)[0]
+        cond_of = dict(zip(check.tolist(), cond_checked.tolist()))
+        singular = np.array([k for k in check.tolist() if cond_of[k] > singular_condition], dtype=int)
         if singular.size:
             rows = (singular + 1).tolist()
+            cs = [cond_of[k] for k in singular.tolist()]
             raise SingularityError(
                 f"forward kinematics: {singular.size} pose(s) at or near a singularity "
                 f"(rows {rows[:10]}{'...' if len(rows) > 10 else ''}; condition numbers "
-                f"{[f'{c:.3g}' for c in cond[singular][:10]]} above {singular_condition:.0e})",
+                f"{[f'{c:.3g}' for c in cs[:10]]} above {singular_condition:.0e})",
                 rows=rows,
-                condition=cond[singular].tolist(),
+                condition=cs,
             )
         bad = np.where(~converged)[0]
         if bad.size:
@@ -260,7 +595,7 @@ def forward_kinematics(
                 f"forward kinematics did not converge for {bad.size} reading row(s) "
                 f"{rows[:10]}{'...' if len(rows) > 10 else ''}: leg-length residuals "
                 f"{[f'{r:.3g} m' for r in resid[bad][:10]]} above tol {tol:g} m "
-                f"(condition numbers {[f'{c:.3g}' for c in cond[bad][:10]]}); "
+                f"(condition numbers {[f'{cond_of[k]:.3g}' for k in bad[:10].tolist()]}); "
                 "check that the readings are reachable and within the stroke",
                 rows=rows,
             )
