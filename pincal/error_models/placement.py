@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.exceptions import ConvergenceError, InputError
@@ -151,6 +152,9 @@ class PlacementModel(ErrorModel):
         # supports[j] = ancestors of joint j (itself included).
         self._ancestors = [set(chain.model.supports[j]) for j in range(chain.model.njoints)]
         self._cache: tuple[bytes, ClosedChainModel] | None = None
+        self._entry_arrays: dict[str, NDArray[Any]] | None = None
+        self._jp_cache: tuple[Any, ...] | None = None
+        self._rows_out: NDArray[np.int64] | None = None
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
@@ -233,52 +237,113 @@ class PlacementModel(ErrorModel):
         ])
         return np.array([self.jacobian_at(chain, q) for q in qs])
 
-    def jacobian_at(self, chain: ClosedChainModel, q: Array) -> Array:
-        """(6, P) output pose error per parameter at an assembled configuration ``q``."""
-        model, data = chain.model, chain.data
-        _, Jc = chain.closure_jacobian(q)  # runs forward kinematics, calc of every closure
-        P = len(self.select)
-        n_c = len(chain.constraint_models)
-        oMi = data.oMi
-        dc = np.zeros((3 * n_c, P))
-        # Per-parameter world axis and origin (joint parameters).
-        kind, elem, axis = self._kind, self._elem, self._axis
-        for c, (cm, cd) in enumerate(zip(chain.constraint_models, chain.constraint_datas)):
-            x1, x2 = cd.oMc1.translation, cd.oMc2.translation
-            R1 = cd.oMc1.rotation
-            j1, j2 = cm.joint1_id, cm.joint2_id
-            dx = np.zeros((3, P))  # d(x2 - x1)
-            for k in range(P):
-                if kind[k] == 2:
-                    if elem[k] != c:
-                        continue
-                    side = self._side[k]
-                    R = oMi[j1 if side == 1 else j2].rotation
-                    v = R[:, axis[k]]
-                    dx[:, k] = v if side == 2 else -v
-                    continue
-                j = int(elem[k])
-                in1, in2 = j in self._ancestors[j1], j in self._ancestors[j2]
+    def _entries(self) -> dict[str, NDArray[Any]]:
+        """Which (parameter, closure) pairs are coupled, and how: structure only, computed once.
+
+        A joint parameter moves a closure's anchor point when the joint supports exactly
+        one of the closure's two joints (``sign`` +1: the side-2 point moves, -1: side 1);
+        an anchor parameter moves its own anchor.
+        """
+        if self._entry_arrays is not None:
+            return self._entry_arrays
+        model = self.chain.model
+        cms = self.chain.constraint_models
+        rows: list[tuple[int, int, int, int, int, int, int]] = []  # k, c, sign, kind, axis, joint, ref
+        for k in range(len(self.select)):
+            kind, e, ax = int(self._kind[k]), int(self._elem[k]), int(self._axis[k])
+            if kind == 2:
+                side = int(self._side[k])
+                cm = cms[e]
+                ref = cm.joint1_id if side == 1 else cm.joint2_id
+                rows.append((k, e, 1 if side == 2 else -1, 2, ax, e, ref))
+                continue
+            for c, cm in enumerate(cms):
+                in1, in2 = e in self._ancestors[cm.joint1_id], e in self._ancestors[cm.joint2_id]
                 if in1 == in2:
                     continue  # moves both points alike (or neither)
-                parent = model.parents[j]
-                if kind[k] == 0:
-                    v = oMi[parent].rotation[:, axis[k]]
-                    disp = v
-                    dx[:, k] = disp if in2 else -disp
-                else:
-                    oMF = oMi[parent] * model.jointPlacements[j]
-                    w = oMF.rotation[:, axis[k]]
-                    x = x2 if in2 else x1
-                    disp = np.cross(w, x - oMF.translation)
-                    dx[:, k] = disp if in2 else -disp
-            dc[3 * c : 3 * c + 3] = R1.T @ dx
+                rows.append((k, c, 1 if in2 else -1, kind, ax, e, int(model.parents[e])))
+        arr = np.array(rows, dtype=np.int64).reshape(-1, 7)
+        ref = arr[:, 6]
+        needed = np.unique(ref)
+        self._entry_arrays = {
+            "k": arr[:, 0], "c": arr[:, 1], "sign": arr[:, 2].astype(float), "kind": arr[:, 3],
+            "axis": arr[:, 4], "joint": arr[:, 5], "needed": needed,
+            "slot": np.searchsorted(needed, ref),  # position of each entry's frame in `needed`
+            "rot": np.nonzero(arr[:, 3] == 1)[0],
+        }
+        return self._entry_arrays
+
+    def _joint_placements(self, chain: ClosedChainModel, joints: NDArray[np.int64]) -> tuple[Array, Array]:
+        """Rotations and translations of ``jointPlacements`` of ``joints`` (cached per chain)."""
+        cache = self._jp_cache
+        if cache is not None and cache[0] is chain and np.array_equal(cache[1], joints):
+            return cache[2], cache[3]
+        R = np.empty((len(joints), 3, 3))
+        p = np.empty((len(joints), 3))
+        for i, j in enumerate(joints):
+            M = chain.model.jointPlacements[int(j)]
+            R[i], p[i] = M.rotation, M.translation
+        self._jp_cache = (chain, joints, R, p)
+        return R, p
+
+    def jacobian_at(self, chain: ClosedChainModel, q: Array) -> Array:
+        """(6, P) output pose error per parameter at an assembled configuration ``q``.
+
+        ``dc/dp`` is assembled for all coupled (parameter, closure) pairs at once:
+        a joint translation moves a point by ``R_parent e``, a joint rotation by
+        ``(R_F e) x (x - o_F)`` (``F`` the joint frame at zero motion), an anchor
+        translation by ``R_joint e``; then ``dq_passive = -J_passive^-1 dc/dp``.
+        """
+        _, Jc = chain.closure_jacobian(q)  # runs forward kinematics, calc of every closure
+        oMi = chain.data.oMi
+        P = len(self.select)
+        n_c = len(chain.constraint_models)
+        E = self._entries()
+        needed = E["needed"]
+        Rn = np.empty((len(needed), 3, 3))
+        tn = np.empty((len(needed), 3))
+        for i, j in enumerate(needed):
+            M = oMi[int(j)]
+            Rn[i], tn[i] = M.rotation, M.translation
+        X = np.empty((n_c, 2, 3))  # anchor points x1, x2 (world)
+        R1 = np.empty((n_c, 3, 3))
+        for c, cd in enumerate(chain.constraint_datas):
+            X[c, 0] = cd.oMc1.translation
+            X[c, 1] = cd.oMc2.translation
+            R1[c] = cd.oMc1.rotation
+        slot, axis, sign, cc = E["slot"], E["axis"], E["sign"], E["c"]
+        Rref = Rn[slot]  # parent joint frame (joint parameters) or anchor joint frame
+        disp = Rref[np.arange(len(slot)), :, axis]  # R e_axis: translations and anchors
+        rot = E["rot"]
+        if rot.size:
+            Rjp, pjp = self._joint_placements(chain, E["joint"][rot])
+            RF = Rref[rot] @ Rjp
+            oF = np.einsum("eij,ej->ei", Rref[rot], pjp) + tn[slot[rot]]
+            w = RF[np.arange(rot.size), :, axis[rot]]
+            x = X[cc[rot], np.where(sign[rot] > 0, 1, 0)]
+            disp[rot] = np.cross(w, x - oF)
+        dx = sign[:, None] * disp
+        dc = np.zeros((n_c, 3, P))
+        dc[cc, :, E["k"]] = np.einsum("eji,ej->ei", R1[cc], dx)  # in frame 1: R1^T dx
+        dc = dc.reshape(3 * n_c, P)
         passive = chain.passive_v_forward
-        dv = -np.linalg.solve(Jc[:, passive], dc) if len(passive) == Jc.shape[0] else \
-            -np.linalg.lstsq(Jc[:, passive], dc, rcond=None)[0]
+        Jp = Jc[:, passive]
+        dv = None
+        if len(passive) == Jc.shape[0]:
+            _, _, sol, info = _dgesv(Jp, dc)  # LAPACK LU directly: no numpy.linalg overhead
+            if info == 0 and np.all(np.isfinite(sol)):
+                dv = -sol
+        if dv is None:
+            dv = -np.linalg.lstsq(Jp, dc, rcond=None)[0]
         # Output joint part, as a body twist of the output joint; to base frame.
-        pos = {int(v): i for i, v in enumerate(passive)}
-        rows = [pos[int(v)] for v in chain.idx_v_output]
+        rows = self._output_rows(chain)
         twist = dv[rows]
         R_out = oMi[chain.output_joint_id].rotation
         return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])
+
+    def _output_rows(self, chain: ClosedChainModel) -> NDArray[np.int64]:
+        """Rows of the output joint's velocity among the passive velocities (structure only)."""
+        if self._rows_out is None:
+            pos = {int(v): i for i, v in enumerate(chain.passive_v_forward)}
+            self._rows_out = np.array([pos[int(v)] for v in chain.idx_v_output])
+        return self._rows_out

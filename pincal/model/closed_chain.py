@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from pincal.exceptions import ConvergenceError, InputError
 from pincal.io.atomic import atomic_write
@@ -325,6 +326,8 @@ class ClosedChainModel:
         """
         q = np.array(q0, dtype=float)
         best_q, best_r = q.copy(), np.inf
+        square = len(free_v) == self.n_constraints
+        dv = np.zeros(self.model.nv)
         it = 0
         for it in range(1, max_iter + 1):
             r, J = self.closure_jacobian(q)
@@ -336,11 +339,18 @@ class ClosedChainModel:
             if err > 10 * best_r and it > 3:
                 break  # diverging
             Jf = J[:, free_v]
-            step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
+            step = None
+            if square:
+                # A square system (forward kinematics): LAPACK's LU directly, ~10x cheaper
+                # than the SVD of lstsq and without numpy.linalg's per-call overhead.
+                _, _, sol, info = _dgesv(Jf, -r)
+                if info == 0 and np.all(np.isfinite(sol)):
+                    step = sol
+            if step is None:
+                step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
             n = np.linalg.norm(step)
             if n > 0.5:
                 step *= 0.5 / n
-            dv = np.zeros(self.model.nv)
             dv[free_v] = step
             q = pin.integrate(self.model, q, dv)
         # Damped fallback.
