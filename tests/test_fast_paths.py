@@ -213,3 +213,174 @@ def test_proxsuite_refuses_lps_it_would_crash_on(rng):
     with pytest.warns(PincalWarning, match="solved with highs instead"):
         sol = solve(A, b, method="linf", solver="proxsuite", strategy="full")
     assert sol.solver == "highs" and sol.fallback_from == "proxsuite"
+
+
+# --------------------------------------------------------------------------- forward kinematics
+
+import pincal.mechanisms.hexapod.kinematics as K  # noqa: E402
+from pincal.mechanisms.hexapod.kinematics import (  # noqa: E402
+    forward_kinematics,
+    inverse_kinematics,
+    jacobian_condition,
+    leg_jacobian,
+    leg_lengths,
+)
+from pincal.rotations import pose_error, rpy_to_matrix  # noqa: E402
+from tests.conftest import random_poses  # noqa: E402
+
+
+def reference_fk(geometry, readings):
+    """The plain iteration: Newton from home on (N, 3, 3) arrays, LAPACK per pose."""
+    target = geometry.lengths_from_readings(readings)
+    n = len(target)
+    R = np.ascontiguousarray(rpy_to_matrix(np.tile(geometry.home_pose[3:], (n, 1))))
+    t = np.tile(geometry.home_pose[:3], (n, 1))
+    R, t, resid = K._newton(geometry, target, R, t, 1e-12, 30, np.zeros(n, dtype=np.int64))
+    from pincal.rotations import matrix_to_rpy
+    return np.concatenate([t, matrix_to_rpy(R)], axis=1), resid
+
+
+def assert_fk_exact(geometry, readings, fk, poses_true=None):
+    assert fk.all_converged and fk.residual.max() <= 1e-12
+    # Independently: the leg lengths at the returned poses match the readings to 1e-12 m.
+    lengths = leg_lengths(geometry, fk.poses)
+    np.testing.assert_allclose(lengths, geometry.lengths_from_readings(readings), rtol=0, atol=1e-12)
+    if poses_true is not None:
+        np.testing.assert_allclose(pose_error(fk.poses, poses_true), 0.0, rtol=0, atol=1e-10)
+
+
+def test_fast_fk_equals_the_reference_newton(seed_geometry, rng):
+    poses = random_poses(seed_geometry, 3000, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    fk = forward_kinematics(seed_geometry, s)
+    ref, resid = reference_fk(seed_geometry, s)
+    assert resid.max() <= 1e-12
+    assert_fk_exact(seed_geometry, s, fk, poses)
+    np.testing.assert_allclose(pose_error(fk.poses, ref), 0.0, rtol=0, atol=1e-11)
+    # The first guess (second-order expansion about home) saves Newton steps.
+    assert fk.iterations.max() <= 4 and fk.iterations.mean() < 3.5
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 64])
+def test_fast_fk_across_chunk_boundaries(seed_geometry, rng, monkeypatch, chunk):
+    poses = random_poses(seed_geometry, 150, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    whole = forward_kinematics(seed_geometry, s)
+    monkeypatch.setattr(K, "_CHUNK", chunk)
+    fk = forward_kinematics(seed_geometry, s)
+    assert_fk_exact(seed_geometry, s, fk, poses)
+    np.testing.assert_allclose(fk.poses, whole.poses, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(fk.iterations, whole.iterations)
+
+
+def test_fast_fk_with_its_lapack_fallback_forced(seed_geometry, rng, monkeypatch):
+    poses = random_poses(seed_geometry, 200, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    monkeypatch.setattr(K, "_MIN_PIVOT", np.inf)  # every unpivoted LU is rejected
+    assert_fk_exact(seed_geometry, s, forward_kinematics(seed_geometry, s), poses)
+
+
+def test_fk_without_the_fast_setup_uses_the_plain_iteration(seed_geometry, rng, monkeypatch):
+    poses = random_poses(seed_geometry, 100, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+
+    def singular(*args, **kw):  # noqa: ARG001
+        raise np.linalg.LinAlgError("simulated")
+
+    monkeypatch.setattr(K, "_FastSetup", singular)
+    fk = forward_kinematics(seed_geometry, s)
+    assert_fk_exact(seed_geometry, s, fk, poses)
+    assert fk.iterations.min() >= 3  # plain Newton from home
+
+
+def test_fast_fk_on_perturbed_geometries_and_warm_starts(seed_geometry, rng):
+    from pincal.mechanisms.hexapod.error_models import PhysicalModel
+
+    g = PhysicalModel(seed_geometry).geometry(rng.normal(0, 5e-3, 42))
+    poses = random_poses(seed_geometry, 500, rng)
+    s = inverse_kinematics(g, poses)
+    assert_fk_exact(g, s, forward_kinematics(g, s), poses)
+    warm = forward_kinematics(g, s, initial_poses=poses + rng.normal(0, 1e-4, poses.shape))
+    assert_fk_exact(g, s, warm, poses)
+    assert warm.iterations.max() <= 3
+    one = forward_kinematics(g, s[0], initial_poses=poses[0])  # (6,) readings and guess
+    assert one.poses.shape == (1, 6) and one.iterations[0] <= 1
+
+
+def test_fk_condition_numbers_are_exact_and_the_bound_is_valid(seed_geometry, rng):
+    poses = random_poses(seed_geometry, 400, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    fk = forward_kinematics(seed_geometry, s)
+    exact = jacobian_condition(seed_geometry, leg_jacobian(seed_geometry, fk.poses))
+    np.testing.assert_allclose(fk.condition, exact, rtol=1e-12, atol=0)
+    # The certificate used instead of an SVD per pose: cond <= cond0 (1 + e) / (1 - e).
+    setup = K._FastSetup(seed_geometry)
+    J = leg_jacobian(seed_geometry, fk.poses)
+    e = np.linalg.norm(J @ setup.P - np.eye(6), axis=(1, 2))
+    assert e.max() < 1
+    assert np.all(setup.kappa0 * (1 + e) / (1 - e) >= exact)
+    with pytest.raises(AttributeError):
+        fk.poses = None
+    assert "converged=400/400" in repr(fk)
+
+
+def test_fk_of_no_readings(seed_geometry):
+    fk = forward_kinematics(seed_geometry, np.zeros((0, 6)))
+    assert fk.poses.shape == (0, 6) and fk.all_converged and fk.condition.shape == (0,)
+
+
+# --------------------------------------------------------------------------- placement Jacobian
+
+def loop_jacobian_at(model, chain, q):
+    """The per-parameter loop the vectorised assembly replaced (plain reference)."""
+    pin_model, data = chain.model, chain.data
+    _, Jc = chain.closure_jacobian(q)
+    P = len(model.select)
+    oMi = data.oMi
+    dc = np.zeros((3 * len(chain.constraint_models), P))
+    for c, (cm, cd) in enumerate(zip(chain.constraint_models, chain.constraint_datas)):
+        x1, x2, R1 = cd.oMc1.translation, cd.oMc2.translation, cd.oMc1.rotation
+        j1, j2 = cm.joint1_id, cm.joint2_id
+        dx = np.zeros((3, P))
+        for k in range(P):
+            kind, j, ax = model._kind[k], int(model._elem[k]), model._axis[k]
+            if kind == 2:
+                if j != c:
+                    continue
+                side = model._side[k]
+                v = oMi[j1 if side == 1 else j2].rotation[:, ax]
+                dx[:, k] = v if side == 2 else -v
+                continue
+            in1, in2 = j in model._ancestors[j1], j in model._ancestors[j2]
+            if in1 == in2:
+                continue
+            parent = pin_model.parents[j]
+            if kind == 0:
+                disp = oMi[parent].rotation[:, ax]
+            else:
+                oMF = oMi[parent] * pin_model.jointPlacements[j]
+                disp = np.cross(oMF.rotation[:, ax], (x2 if in2 else x1) - oMF.translation)
+            dx[:, k] = disp if in2 else -disp
+        dc[3 * c:3 * c + 3] = R1.T @ dx
+    passive = chain.passive_v_forward
+    dv = -np.linalg.solve(Jc[:, passive], dc)
+    pos = {int(v): i for i, v in enumerate(passive)}
+    twist = dv[[pos[int(v)] for v in chain.idx_v_output]]
+    R_out = oMi[chain.output_joint_id].rotation
+    return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])
+
+
+def test_vectorised_placement_jacobian_equals_the_loop(seed_geometry, rng):
+    from pincal.error_models.placement import PlacementModel, all_placement_parameters
+    from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
+
+    hp = HexapodPlacementModel(seed_geometry)
+    s = inverse_kinematics(seed_geometry, random_poses(seed_geometry, 5, rng))
+    for sel in (hp.select, all_placement_parameters(hp.chain)):  # incl. joint rotations
+        m = PlacementModel(hp.chain, sel)
+        delta = rng.normal(0, 1e-4, m.n_params)
+        chain = m.perturbed_chain(delta)
+        for q in m.configurations(delta, s):
+            fast = m.jacobian_at(chain, q)
+            np.testing.assert_allclose(fast, loop_jacobian_at(m, chain, q), rtol=0, atol=1e-13)
+            assert np.abs(fast).max() > 0.1
