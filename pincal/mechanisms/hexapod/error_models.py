@@ -39,6 +39,7 @@ __all__ = ["HexapodErrorModel", "PhysicalModel", "Seed60Model", "physical_parame
 
 Array = NDArray[np.float64]
 _AXES = ("x", "y", "z")
+_JAC_CHUNK = 4096
 
 
 def physical_parameters() -> tuple[Parameter, ...]:
@@ -94,16 +95,27 @@ class PhysicalModel(HexapodErrorModel):
         return self.nominal.perturbed(da, db, dl0)
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        # dOmega = J_leg^-1 M dp, and M is block diagonal: leg i's row of M is
+        # m_i = [1, -u_i^T R, u_i^T] on its own 7 parameters. So leg i's block of the
+        # result is the outer product of column i of J_leg^-1 with m_i: one batched 6x6
+        # inverse and a broadcast product, instead of a solve with 42 right-hand sides.
         g = self.geometry(delta)
-        R, aR, u, _ = self._legs(g, np.atleast_2d(poses))
-        n = R.shape[0]
-        J_leg = np.concatenate([u, np.cross(aR, u)], axis=-1)  # (N, 6, 6)
-        M = np.zeros((n, N_LEGS, N_LEGS, 7))
-        legs = np.arange(N_LEGS)
-        M[:, legs, legs, 0] = 1.0
-        M[:, legs, legs, 1:4] = -np.einsum("nki,nij->nkj", u, R)  # -u^T R
-        M[:, legs, legs, 4:7] = u
-        return np.linalg.solve(J_leg, M.reshape(n, N_LEGS, N_LEGS * 7))
+        q = np.atleast_2d(np.asarray(poses, dtype=float))
+        n = q.shape[0]
+        out = np.empty((n, 6, N_LEGS, 7))
+        for lo in range(0, n, _JAC_CHUNK):  # bounded temporaries for large batches
+            hi = min(n, lo + _JAC_CHUNK)
+            R, aR, u, _ = self._legs(g, q[lo:hi])
+            J_leg = np.empty((hi - lo, N_LEGS, 6))
+            J_leg[..., :3] = u
+            J_leg[..., 3:] = np.cross(aR, u)
+            Jinv = np.linalg.inv(J_leg)  # (n, 6 pose, 6 legs)
+            m = np.empty((hi - lo, N_LEGS, 7))
+            m[..., 0] = 1.0
+            m[..., 1:4] = -np.matmul(u, R)  # -u_i^T R
+            m[..., 4:7] = u
+            np.multiply(Jinv[..., None], m[:, None], out=out[lo:hi])
+        return out.reshape(n, 6, N_LEGS * 7)
 
 
 class Seed60Model(HexapodErrorModel):
