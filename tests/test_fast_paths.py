@@ -53,7 +53,8 @@ def exchange(A, b, **kw):
         warnings.simplefilter("error", PincalWarning)  # a silent fallback would hide a failure
         sol = solve(A, b, method="linf", strategy="exchange", **kw)
     assert sol.strategy == "exchange" and sol.solver == "exchange" and sol.optimal
-    assert sol.info["lower_bound"] <= sol.objective * (1 + 1e-12) + 1e-300
+    # The dual value is a lower bound up to rounding (its dual residual is ~1e-14).
+    assert sol.info["lower_bound"] <= sol.objective * (1 + 1e-10) + 1e-300
     return sol
 
 
@@ -384,3 +385,52 @@ def test_vectorised_placement_jacobian_equals_the_loop(seed_geometry, rng):
             fast = m.jacobian_at(chain, q)
             np.testing.assert_allclose(fast, loop_jacobian_at(m, chain, q), rtol=0, atol=1e-13)
             assert np.abs(fast).max() > 0.1
+
+
+# --------------------------------------------------------------------------- physical Jacobian, calibration
+
+def test_physical_jacobian_equals_the_solve_with_42_right_hand_sides(seed_geometry, rng, monkeypatch):
+    import pincal.mechanisms.hexapod.error_models as EM
+    from pincal.mechanisms.hexapod.error_models import PhysicalModel
+
+    m = PhysicalModel(seed_geometry)
+    delta = rng.normal(0, 1e-3, 42)
+    poses = random_poses(seed_geometry, 300, rng)
+    s = inverse_kinematics(m.geometry(delta), poses)
+    g = m.geometry(delta)
+    R, aR, u, _ = m._legs(g, poses)
+    J_leg = np.concatenate([u, np.cross(aR, u)], axis=-1)
+    M = np.zeros((300, 6, 6, 7))
+    legs = np.arange(6)
+    M[:, legs, legs, 0] = 1.0
+    M[:, legs, legs, 1:4] = -np.einsum("nki,nij->nkj", u, R)
+    M[:, legs, legs, 4:7] = u
+    plain = np.linalg.solve(J_leg, M.reshape(300, 6, 42))
+    np.testing.assert_allclose(m.jacobian(delta, s, poses), plain, rtol=0, atol=1e-14)
+    monkeypatch.setattr(EM, "_JAC_CHUNK", 7)  # chunked temporaries give the same result
+    np.testing.assert_allclose(m.jacobian(delta, s, poses), plain, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("model", ["physical", "seed60"])
+def test_calibration_with_exchange_steps_equals_full_lp_steps(seed_geometry, model):
+    from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
+    from pincal.mechanisms.hexapod.errors import load_error_set
+    from pincal.measurements import Measurements
+
+    rng = np.random.default_rng(11)
+    actual = load_error_set("table4").actual(seed_geometry)
+    poses = random_poses(seed_geometry, 32, rng)
+    s = inverse_kinematics(seed_geometry, poses)
+    meas = forward_kinematics(actual, s).poses + rng.normal(0, 1e-5, (32, 6)) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PincalWarning)
+        fast = calibrate_hexapod(seed_geometry, Measurements(s, meas), model=model)
+        full = calibrate_hexapod(seed_geometry, Measurements(s, meas), model=model, solver="highs",
+                                 strategy="full")
+    assert {r.solver for r in fast.history} == {"exchange"}
+    # (HiGHS at 1e-10 tolerances sometimes ends "Not Set" on these near-degenerate LPs and
+    # hands over to proxsuite.)
+    assert {r.solver for r in full.history} <= {"highs", "proxsuite"}
+    np.testing.assert_allclose(fast.objective_after, full.objective_after, rtol=1e-8, atol=0)
+    np.testing.assert_allclose([r.objective for r in fast.history[:2]],
+                               [r.objective for r in full.history[:2]], rtol=1e-8, atol=0)

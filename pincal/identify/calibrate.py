@@ -200,6 +200,7 @@ def calibrate(
     rcond: float = DEFAULT_RCOND,
     regularization: float = 0.0,
     prior_sigma: Array | None = None,
+    strategy: str = "auto",
 ) -> CalibrationResult:
     """Identify ``model``'s parameters from ``measurements``.
 
@@ -227,6 +228,11 @@ def calibrate(
     prior_sigma:
         Optional Gaussian prior standard deviations per parameter [SI]; with
         ``regularization`` = the noise variance [m²] this is a MAP estimate.
+    strategy:
+        How L∞ steps are solved (:func:`~pincal.identify.solvers.solve`): ``"auto"``
+        uses the exchange algorithm for every unpenalised L∞ step (the re-linearised
+        LPs are near-degenerate, where it is exact and fastest), ``"full"`` one LP by
+        ``solver``, ``"exchange"`` always the exchange.
     """
     if method not in METHODS:
         raise InputError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
@@ -314,8 +320,10 @@ def calibrate(
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
+            strat = "exchange" if strategy == "auto" and method == "linf" and pen is None \
+                else strategy
             sol = solve(prob.A[:, base], prob.b, method=method, solver=solver, penalty=pen,
-                        penalty_center=center)
+                        penalty_center=center, strategy=strat)
         solve_time += sol.time
         step = np.zeros(len(names))
         step[base] = sol.x
