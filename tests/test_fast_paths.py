@@ -277,7 +277,8 @@ def test_fast_fk_across_chunk_boundaries(seed_geometry, rng, monkeypatch, chunk)
 def test_fast_fk_with_its_lapack_fallback_forced(seed_geometry, rng, monkeypatch):
     poses = random_poses(seed_geometry, 200, rng)
     s = inverse_kinematics(seed_geometry, poses)
-    monkeypatch.setattr(K, "_MIN_PIVOT", np.inf)  # every unpivoted LU is rejected
+    monkeypatch.setattr(K, "_SAFE_EPS", -1.0)  # every unpivoted LU is rejected
+    monkeypatch.setattr(K, "_MIN_PIVOT", np.inf)
     assert_fk_exact(seed_geometry, s, forward_kinematics(seed_geometry, s), poses)
 
 
@@ -320,6 +321,14 @@ def test_fk_condition_numbers_are_exact_and_the_bound_is_valid(seed_geometry, rn
     e = np.linalg.norm(J @ setup.P - np.eye(6), axis=(1, 2))
     assert e.max() < 1
     assert np.all(setup.kappa0 * (1 + e) / (1 - e) >= exact)
+    # What the iteration carries to the final pose (last iterate + step margin) bounds e there.
+    target = seed_geometry.lengths_from_readings(s)
+    X, t, _, resid, eps_iter = K._forward_fast(setup, target, None, 1e-12, 30)
+    R = np.transpose(X, (2, 1, 0))
+    Jf, _ = K._jacobian_from(np.ascontiguousarray(R), np.ascontiguousarray(t.T), seed_geometry)
+    e_final = np.linalg.norm(Jf @ setup.P - np.eye(6), axis=(1, 2))
+    assert np.all(np.isfinite(eps_iter)) and np.all(eps_iter >= e_final)
+    assert np.all(eps_iter - e_final < 1e-3)  # and the margin is small
     with pytest.raises(AttributeError):
         fk.poses = None
     assert "converged=400/400" in repr(fk)
