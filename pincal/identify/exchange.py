@@ -78,11 +78,10 @@ class ExchangeResult:
 
 def _initial_rows(A: Array, b: Array, k: int) -> NDArray[np.int64]:
     """Rows likely to be active at the optimum: the ``k`` largest residuals at ``x = 0``
-    and of the least-squares fit, the extreme rows of every column, a spread sample."""
+    and of the least-squares fit, and a spread sample (for the rank)."""
     m, P = A.shape
     k = min(m, k)
-    picks = [np.argmax(A, axis=0), np.argmin(A, axis=0),
-             np.linspace(0, m - 1, min(m, k)).astype(np.int64)]
+    picks = [np.linspace(0, m - 1, k).astype(np.int64)]
     G = A.T @ A
     G[np.diag_indices_from(G)] += 1e-10 * max(float(np.trace(G)) / P, 1e-300)
     try:
@@ -139,7 +138,7 @@ def chebyshev_exchange(
                               np.zeros(0))
     atol = 1e-2 * rtol * beta
 
-    W = _initial_rows(A, b, 2 * (P + 1))
+    W = _initial_rows(A, b, 6 * (P + 1))
     S, rank = _independent_rows(A, W)
     V: Array | None = None
     if rank < P:
@@ -245,14 +244,18 @@ def chebyshev_exchange(
         Nj[Pr] = 1.0
         d = Binv @ Nj
         ok = d > 1e-11 * float(np.max(np.abs(d)))
-        if not np.any(ok):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratios = np.where(ok, mu / d, np.inf)  # ratio test (mu >= 0 is kept clipped)
+        k = int(np.argmin(ratios))
+        tmin = float(ratios[k])
+        if not tmin < np.inf:
             raise ExchangeError("no reference row can leave (the violated row is dependent "
                                 "on the reference); the problem is numerically degenerate")
-        ratios = np.full(n, np.inf)
-        ratios[ok] = np.maximum(mu[ok], 0.0) / d[ok]
-        tmin = float(np.min(ratios))
-        ties = np.nonzero(ratios <= tmin * (1.0 + 1e-12) + 1e-300)[0]
-        k = int(ties[np.argmin(ref[ties])]) if bland else int(ties[np.argmax(d[ties])])
+        ties = ratios <= tmin * (1.0 + 1e-12) + 1e-300
+        if bland:  # the smallest row index among the tied leaving rows
+            k = int(np.argmin(np.where(ties, ref, np.iinfo(np.int64).max)))
+        else:  # the largest pivot among them
+            k = int(np.argmax(np.where(ties, d, -np.inf)))
         t = float(ratios[k])
         if t <= 1e-15:
             degenerate += 1
@@ -264,7 +267,7 @@ def chebyshev_exchange(
         mu[k] = t
         np.maximum(mu, 0.0, out=mu)
         rowk = Binv[k] / d[k]
-        Binv -= np.outer(d, rowk)
+        Binv -= d[:, None] * rowk
         Binv[k] = rowk
         ref[k] = row
         sgn[k] = sj
