@@ -443,3 +443,55 @@ def test_calibration_with_exchange_steps_equals_full_lp_steps(seed_geometry, mod
     np.testing.assert_allclose(fast.objective_after, full.objective_after, rtol=1e-8, atol=0)
     np.testing.assert_allclose([r.objective for r in fast.history[:2]],
                                [r.objective for r in full.history[:2]], rtol=1e-8, atol=0)
+
+
+def _calibration_lp(seed, geometry):
+    """A first-step L∞ problem of a calibration, as varied as the field gives them: few
+    or many poses (random or along a path, some duplicated), physical or seed60, noise
+    from 1e-8 to 1e-4, geometric errors from 1e-5 to 1e-2."""
+    from pincal.identify.identifiability import analyse_identifiability
+    from pincal.identify.problem import build_problem, row_weights
+    from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
+
+    rng = np.random.default_rng(1000 + seed)
+    n = int(rng.choice([8, 12, 24, 32, 64, 200]))
+    model = PhysicalModel(geometry) if seed % 3 else Seed60Model(geometry)
+    if seed % 2:
+        sp = np.linspace(0, 1, n, endpoint=False)[:, None]
+        poses = geometry.home_pose + 0.9 * geometry.workspace[:, 1] * np.sin(
+            2 * np.pi * rng.uniform(1, 3, 6) * sp + rng.uniform(0, 6, 6))
+    else:
+        poses = random_poses(geometry, n, rng)
+    if seed % 7 == 0:
+        poses = np.repeat(poses[:max(2, n // 4)], 4, axis=0)  # repeated poses: equal rows of A
+    s = inverse_kinematics(geometry, poses)
+    actual = PhysicalModel(geometry).geometry(rng.normal(0, 10 ** rng.uniform(-5, -2), 42))
+    noise = 10 ** rng.uniform(-8, -4)
+    meas = forward_kinematics(actual, s).poses + rng.normal(0, noise, (len(s), 6)) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
+    pred = forward_kinematics(geometry, s).poses
+    prob = build_problem(pose_error(meas, pred), model.jacobian(model.zero(), s, pred),
+                         weights=row_weights(1.4), parameter_names=model.parameter_names)
+    A = prob.A[:, analyse_identifiability(prob.A, model.parameter_names).identifiable_index]
+    return A, prob.b
+
+
+def test_exchange_equals_full_lp_on_many_calibration_problems(seed_geometry):
+    """Also the least-squares-residual form main's calibrate solves (b orthogonal to A)."""
+    from pincal.exceptions import SolverError
+
+    pure = total = 0
+    for seed in range(16):
+        A, b0 = _calibration_lp(seed, seed_geometry)
+        for b in (b0, b0 - A @ np.linalg.lstsq(A, b0, rcond=None)[0]):
+            total += 1
+            with warnings.catch_warnings(record=True) as rec:
+                warnings.simplefilter("always", PincalWarning)
+                sol = solve(A, b, method="linf", strategy="exchange")
+            pure += sol.solver == "exchange" and not rec
+            try:
+                ref = solve(A, b, method="linf", solver="highs", strategy="full").objective
+            except SolverError:  # both LP backends fail on a few of these; the dual decides
+                A_s, b_s, _, beta = S.scale_problem(A, b)
+                ref = linf_dual_value(A_s, b_s) * beta
+            np.testing.assert_allclose(sol.objective, ref, rtol=1e-8, atol=0)
+    assert pure >= 0.9 * total  # fallbacks (constraint generation) stay rare

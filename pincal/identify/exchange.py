@@ -20,7 +20,8 @@ It stops when no row of the whole problem exceeds the levelled value by more
 than ``rtol``: the two bounds then agree and the point is the full LP's optimum.
 
 Numerics: the inverse of the ``(P+1) x (P+1)`` reference matrix is updated by
-rank-one (eta) updates and refactored every :data:`REFACTOR_EVERY` steps;
+rank-one (eta) updates and refactored every :data:`REFACTOR_EVERY` steps (and
+after any small pivot; pivots below ``1e-9`` of the column are not taken);
 degenerate steps switch to Bland's rule (no cycling); a run of steps that no
 longer raises the levelled value (rounding noise near the optimum) ends the
 exchange on the working set. A rank-deficient ``A`` is first reduced to a
@@ -44,6 +45,8 @@ Array = NDArray[np.float64]
 #: Steps between refactorisations of the reference matrix.
 REFACTOR_EVERY = 64
 _RANK_RTOL = 1e-10
+#: Pivots below this fraction of the largest entry of the entering column are not taken.
+_PIVOT_RTOL = 1e-9
 
 
 class ExchangeError(RuntimeError):
@@ -69,6 +72,8 @@ class ExchangeResult:
     reference: NDArray[np.int64]
     signs: Array
     info: dict[str, float] = field(default_factory=dict)
+    #: Whether the bounds agree (to 1e-9 relative, or at the rounding floor): optimal.
+    certified: bool = False
 
     @property
     def gap(self) -> float:
@@ -76,21 +81,27 @@ class ExchangeResult:
         return (self.upper - self.lower) / self.upper if self.upper > 0 else 0.0
 
 
+def _least_squares(A: Array, b: Array) -> Array:
+    """Least squares by the normal equations plus one refinement step (a starting point:
+    ~cond(A) eps relative accuracy, at two passes over A)."""
+    P = A.shape[1]
+    G = A.T @ A
+    G[np.diag_indices_from(G)] += 1e-12 * max(float(np.trace(G)) / max(P, 1), 1e-300)
+    try:
+        c = sla.cho_factor(G, check_finite=False)
+        x = sla.cho_solve(c, A.T @ b, check_finite=False)
+        return x + sla.cho_solve(c, A.T @ (b - A @ x), check_finite=False)
+    except (np.linalg.LinAlgError, ValueError):
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
 def _initial_rows(A: Array, b: Array, k: int) -> NDArray[np.int64]:
-    """Rows likely to be active at the optimum: the ``k`` largest residuals at ``x = 0``
-    and of the least-squares fit, and a spread sample (for the rank)."""
-    m, P = A.shape
+    """Rows likely to be active at the optimum: the ``k`` largest residuals ``|b|`` (``b`` is
+    already the least-squares residual) and a spread sample (for the rank)."""
+    m = A.shape[0]
     k = min(m, k)
     picks = [np.linspace(0, m - 1, k).astype(np.int64)]
-    G = A.T @ A
-    G[np.diag_indices_from(G)] += 1e-10 * max(float(np.trace(G)) / P, 1e-300)
-    try:
-        x_ls = np.linalg.solve(G, A.T @ b)
-    except np.linalg.LinAlgError:
-        x_ls = np.zeros(P)
-    for r in (b, b - A @ x_ls):
-        a = np.abs(r)
-        picks.append(np.argpartition(a, m - k)[m - k:] if k < m else np.arange(m))
+    picks.append(np.argpartition(np.abs(b), m - k)[m - k:] if k < m else np.arange(m))
     return np.unique(np.concatenate(picks))
 
 
@@ -104,6 +115,20 @@ def _independent_rows(A: Array, rows: NDArray[np.int64]) -> tuple[NDArray[np.int
     return rows[piv[:rank]], rank
 
 
+def _distinct(A: Array, b: Array, rows: NDArray[np.int64], seen: dict[bytes, int]) -> NDArray[np.int64]:
+    """``rows`` without exact duplicates (of each other or of rows in ``seen``, updated).
+
+    Two identical rows in a reference make it singular; one of them represents both.
+    """
+    keep = []
+    for i in rows.tolist():
+        key = A[i].tobytes() + b[i].tobytes()
+        if key not in seen:
+            seen[key] = i
+            keep.append(i)
+    return np.array(keep, dtype=np.int64)
+
+
 def chebyshev_exchange(
     A: Array,
     b: Array,
@@ -114,14 +139,19 @@ def chebyshev_exchange(
 ) -> ExchangeResult:
     """``argmin_x max_i |b_i - A_i x|`` by the exchange algorithm (see module docstring).
 
+    The exchange runs on the residual of the least-squares fit, ``b - A x_ls``, so that
+    its numbers are of the size of the optimum rather than of ``b`` (when ``b`` is mostly
+    explained by ``A``, the optimum is a small fraction of ``max |b|`` and would otherwise
+    drown in rounding); ``x = x_ls + delta``.
+
     Parameters
     ----------
     A, b:
-        The problem, best column-scaled (unit columns) and with ``max |b| = 1`` as
+        The problem, best column-scaled (unit columns) as
         :func:`pincal.identify.solvers.solve` passes it.
     rtol:
         A row counts as violated when it exceeds the levelled value by more than
-        ``rtol`` times that value (plus ``rtol * max|b| / 100``).
+        ``rtol`` times that value (plus ``rtol / 100`` of the largest residual).
     batch:
         Violated rows added to the working set per full check (default ``2 (P + 1)``,
         growing with the working set).
@@ -133,12 +163,43 @@ def chebyshev_exchange(
     b = np.ascontiguousarray(b, dtype=float)
     m, P = A.shape
     beta = float(np.max(np.abs(b))) if m else 0.0
-    if m == 0 or beta == 0.0:
-        return ExchangeResult(np.zeros(P), 0.0, beta, 0, 0, 0, 0, np.zeros(0, np.int64),
-                              np.zeros(0))
-    atol = 1e-2 * rtol * beta
+    if m == 0 or beta == 0.0 or P == 0:
+        return ExchangeResult(np.zeros(P), beta, beta, 0, 0, 0, 0, np.zeros(0, np.int64),
+                              np.zeros(0), certified=True)
+    x_ls = _least_squares(A, b)
+    r = b - A @ x_ls
+    beta1 = float(np.max(np.abs(r)))
+    if not np.isfinite(beta1):
+        raise ExchangeError("the least-squares start is not finite")
+    if beta1 <= 64 * np.finfo(float).eps * beta:
+        # Consistent to rounding: the least-squares point is optimal.
+        return ExchangeResult(x_ls, 0.0, beta1, 0, 0, 0, P, np.zeros(0, np.int64), np.zeros(0),
+                              certified=True)
+    res = _exchange_core(A, r / beta1, rtol, batch, max_iter)
+    res.x = x_ls + beta1 * res.x
+    res.lower *= beta1
+    res.upper = float(np.max(np.abs(b - A @ res.x)))
+    floor = 64 * np.finfo(float).eps * (beta1 + beta)
+    res.certified = bool(res.upper - res.lower <= 1e-9 * res.upper + floor
+                         and res.info["dual_residual"] <= 1e-9)
+    res.info["time"] = time.perf_counter() - t_start
+    res.info["shift"] = beta1 / beta
+    return res
 
-    W = _initial_rows(A, b, 6 * (P + 1))
+
+def _exchange_core(
+    A: Array,
+    b: Array,
+    rtol: float,
+    batch: int | None,
+    max_iter: int | None,
+) -> ExchangeResult:
+    """The exchange on a problem with ``max |b| = 1`` whose least-squares fit is ``x = 0``."""
+    t_start = time.perf_counter()
+    m, P = A.shape
+    atol = 1e-2 * rtol
+    seen: dict[bytes, int] = {}
+    W = _distinct(A, b, _initial_rows(A, b, 6 * (P + 1)), seen)
     S, rank = _independent_rows(A, W)
     V: Array | None = None
     if rank < P:
@@ -147,24 +208,28 @@ def chebyshev_exchange(
         S, rank = _independent_rows(A, np.arange(m))
         if rank < P:
             if rank == 0:
-                return ExchangeResult(np.zeros(P), beta, beta, 0, 0, 0, 0,
+                return ExchangeResult(np.zeros(P), 1.0, 1.0, 0, 0, 0, 0,
                                       np.zeros(0, np.int64), np.zeros(0))
             _, _, Vt = np.linalg.svd(A[S], full_matrices=False)
             V = Vt[:rank].T  # (P, rank), orthonormal
             A = np.ascontiguousarray(A @ V)
-        W = np.unique(np.concatenate([W, S]))
+        W = np.concatenate([W, _distinct(A, b, S, seen)])
+        S, rank = _independent_rows(A, W)
     Pr = A.shape[1]
     n = Pr + 1
-    if m <= Pr:
-        # No more rows than unknowns: an exact fit.
-        z = np.linalg.lstsq(A, b, rcond=None)[0]
+    if W.size <= Pr:
+        # No more distinct rows than unknowns: an exact fit.
+        z = np.linalg.lstsq(A[W], b[W], rcond=None)[0]
         x = z if V is None else V @ z
         up = float(np.max(np.abs(b - A @ z)))
-        return ExchangeResult(x, 0.0, up, 0, 0, m, rank, np.zeros(0, np.int64), np.zeros(0))
+        return ExchangeResult(x, 0.0, up, 0, 0, int(W.size), rank, np.zeros(0, np.int64),
+                              np.zeros(0))
     if max_iter is None:
         max_iter = max(5000, 200 * n)
     in_W = np.zeros(m, dtype=bool)
     in_W[W] = True
+    wpos = np.full(m, -1, dtype=np.int64)  # position of a row in W
+    wpos[W] = np.arange(W.size)
 
     # Initial reference: the independent rows S plus the row the fit through S misses most;
     # the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).
@@ -188,7 +253,8 @@ def chebyshev_exchange(
         return B
 
     Binv = np.linalg.inv(reference_matrix())
-    mu = Binv[:, Pr].copy()
+    mu = np.maximum(Binv[:, Pr], 0.0)
+    fresh = True  # Binv from a factorisation, not from updates
     AW, bW = A[W], b[W]
     iters = rounds = stalls = refactors = 0
     degenerate = 0
@@ -205,10 +271,11 @@ def chebyshev_exchange(
         tol = rtol * abs(y) + atol
         if y > y_best * (1.0 + 1e-13) + 1e-300:
             y_best, it_best = y, iters
-        stalled = iters - it_best > 3 * n
+        stalled = iters - it_best > 3 * n and fresh
         rW = bW - AW @ x
         v = np.abs(rW)
         v -= y
+        v[wpos[ref]] = -np.inf  # reference rows are levelled, never entering (either sign)
         if bland and not stalled:
             cand = np.nonzero(v > tol)[0]
             jj = int(cand[np.argmin(W[cand])]) if cand.size else -1
@@ -216,6 +283,18 @@ def chebyshev_exchange(
             jj = int(np.argmax(v))
             if stalled or not v[jj] > tol:
                 jj = -1
+        if jj < 0 and not fresh:
+            # Solved by the updated inverse: confirm with a fresh factorisation first (the
+            # eta updates drift on ill-conditioned references).
+            try:
+                Binv = np.linalg.inv(reference_matrix())
+            except np.linalg.LinAlgError:
+                raise ExchangeError("the reference matrix became singular") from None
+            mu = np.maximum(Binv[:, Pr], 0.0)
+            refactors += 1
+            fresh = True
+            iters -= 1
+            continue
         if jj < 0:
             # The working set is solved: check every row.
             t0 = time.perf_counter()
@@ -228,9 +307,13 @@ def chebyshev_exchange(
             t_check += time.perf_counter() - t0
             if viol.size == 0:
                 break
-            rounds += 1
             k = min(viol.size, max(batch0, W.size // 4))
             add = viol[np.argpartition(vall[viol], viol.size - k)[viol.size - k:]]
+            add = _distinct(A, b, add, seen)
+            if add.size == 0:  # only duplicates of working rows: rounding, not violation
+                break
+            rounds += 1
+            wpos[add] = W.size + np.arange(add.size)
             W = np.concatenate([W, add])
             in_W[add] = True
             AW = np.concatenate([AW, A[add]])
@@ -243,15 +326,21 @@ def chebyshev_exchange(
         Nj[:Pr] = sj * A[row]
         Nj[Pr] = 1.0
         d = Binv @ Nj
-        ok = d > 1e-11 * float(np.max(np.abs(d)))
+        dmax = float(np.max(np.abs(d)))
+        ok = d > _PIVOT_RTOL * dmax  # a tiny pivot would make the reference near-singular
+        if not np.any(ok):
+            if not np.max(d) > 1e-14 * dmax:
+                raise ExchangeError("no reference row can leave (the violated row is dependent "
+                                    "on the reference); the problem is numerically degenerate")
+            ok = d >= np.max(d)  # only poor pivots: take the best, refactor right after
+            refactor_now = True
+        else:
+            refactor_now = False
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratios = np.where(ok, mu / d, np.inf)  # ratio test (mu >= 0 is kept clipped)
+            ratios = np.where(ok, np.maximum(mu, 0.0) / d, np.inf)  # ratio test, mu >= 0
         k = int(np.argmin(ratios))
         tmin = float(ratios[k])
-        if not tmin < np.inf:
-            raise ExchangeError("no reference row can leave (the violated row is dependent "
-                                "on the reference); the problem is numerically degenerate")
-        ties = ratios <= tmin * (1.0 + 1e-12) + 1e-300
+        ties = ratios <= tmin * (1.0 + 1e-12) + 1e-300  # tmin >= 0
         if bland:  # the smallest row index among the tied leaving rows
             k = int(np.argmin(np.where(ties, ref, np.iinfo(np.int64).max)))
         else:  # the largest pivot among them
@@ -269,18 +358,33 @@ def chebyshev_exchange(
         rowk = Binv[k] / d[k]
         Binv -= d[:, None] * rowk
         Binv[k] = rowk
+        fresh = False
         ref[k] = row
         sgn[k] = sj
-        if iters % REFACTOR_EVERY == 0:
+        if refactor_now or iters % REFACTOR_EVERY == 0 or abs(d[k]) < 1e-6 * dmax:
             try:
                 Binv = np.linalg.inv(reference_matrix())
             except np.linalg.LinAlgError:
                 raise ExchangeError("the reference matrix became singular") from None
+            if not np.all(np.isfinite(Binv)):
+                raise ExchangeError("the reference matrix became singular")
             mu = np.maximum(Binv[:, Pr], 0.0)
             refactors += 1
+            fresh = True
 
     # Certificate: the levelled value of the final reference (dual objective), with the
-    # dual residual |sum mu s A| (zero in exact arithmetic) as a check.
+    # dual residual |sum mu s A| (zero in exact arithmetic) as a check; from a fresh
+    # factorisation, so that the point is the exact vertex of the reference.
+    try:
+        B = reference_matrix()
+        lu = sla.lu_factor(B, check_finite=False)
+        z = sla.lu_solve(lu, sgn * b[ref], trans=1, check_finite=False)
+        z += sla.lu_solve(lu, sgn * b[ref] - B.T @ z, trans=1, check_finite=False)
+        mu = np.maximum(sla.lu_solve(lu, np.eye(n)[Pr], check_finite=False), 0.0)
+    except (np.linalg.LinAlgError, ValueError):
+        raise ExchangeError("the final reference matrix is singular") from None
+    x = z[:Pr]
+    r = b - A @ x
     musum = float(np.sum(mu))
     if not musum > 0:
         raise ExchangeError("the final reference has no positive multipliers")
@@ -289,7 +393,8 @@ def chebyshev_exchange(
     dual_res = float(np.max(np.abs((sgn * mu_n) @ A[ref]))) if Pr else 0.0
     upper = float(np.max(np.abs(r)))
     xf = x if V is None else V @ x
-    info = {"stalls": stalls, "refactorizations": refactors, "dual_residual": dual_res,
-            "check_time": t_check, "time": time.perf_counter() - t_start}
+    info: dict[str, float] = {"stalls": stalls, "refactorizations": refactors,
+                              "dual_residual": dual_res, "check_time": t_check,
+                              "time": time.perf_counter() - t_start}
     return ExchangeResult(xf, lower, upper, iters, rounds, int(W.size), rank, ref.copy(),
                           sgn.copy(), info)

@@ -58,9 +58,6 @@ _DENSE_LIMIT = 4e7  # matrix entries above which proxsuite's dense backend is no
 # exception") above about 28,000 inequality rows (seen from 28,089 rows with 43 variables,
 # independent of the data); refuse well below that so the other backend is used instead.
 _PROXSUITE_MAX_CONSTRAINTS = 24000
-#: Largest relative gap between the exchange's bounds accepted as optimal (plus 1e-12 of
-#: max |b|, the rounding floor).
-_EXCHANGE_MAX_GAP = 1e-9
 
 
 @dataclass
@@ -401,9 +398,8 @@ def solve(
     if exchange:
         try:
             ex = chebyshev_exchange(A_s, b_s)
-            # Optimal when the bounds agree, relatively or at the rounding floor (|b_s| <= 1).
-            gap_ok = ex.upper - ex.lower <= _EXCHANGE_MAX_GAP * ex.upper + 1e-12
-            if gap_ok and np.all(np.isfinite(ex.x)):
+            # Optimal when its bounds agree (1e-9 relative, or at the rounding floor).
+            if ex.certified and np.all(np.isfinite(ex.x)):
                 x = unscale(ex.x)
                 obj = _objective(method, b - A @ x)
                 info = {"rounds": ex.rounds, "working_set": ex.working_set, "rank": ex.rank,
