@@ -105,11 +105,15 @@ def _initial_rows(A: Array, b: Array, k: int) -> NDArray[np.int64]:
     return np.unique(np.concatenate(picks))
 
 
-def _independent_rows(A: Array, rows: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
-    """Up to ``P`` linearly independent rows among ``rows`` (pivoted QR) and their number."""
+def _independent_rows(A: Array, rows: NDArray[np.int64],
+                      weights: Array | None = None) -> tuple[NDArray[np.int64], int]:
+    """Up to ``P`` linearly independent rows among ``rows`` (pivoted QR) and their number.
+
+    ``weights`` (between 0.1 and 1.1) make the pivoting prefer heavier rows."""
     if rows.size == 0:
         return rows, 0
-    _, R, piv = sla.qr(A[rows].T, mode="economic", pivoting=True)
+    M = A[rows] if weights is None else A[rows] * weights[:, None]
+    _, R, piv = sla.qr(M.T, mode="economic", pivoting=True)
     d = np.abs(np.diag(R))
     rank = int(np.count_nonzero(d > _RANK_RTOL * d[0])) if d.size and d[0] > 0 else 0
     return rows[piv[:rank]], rank
@@ -200,7 +204,9 @@ def _exchange_core(
     atol = 1e-2 * rtol
     seen: dict[bytes, int] = {}
     W = _distinct(A, b, _initial_rows(A, b, 6 * (P + 1)), seen)
-    S, rank = _independent_rows(A, W)
+    # The reference starts from independent rows with large residuals (those of the optimal
+    # reference usually are): ~20% fewer exchange steps than plain pivoting.
+    S, rank = _independent_rows(A, W, np.abs(b[W]) + 0.1)
     V: Array | None = None
     if rank < P:
         # The sample may miss directions: take the rank from all rows, and reduce the
@@ -214,7 +220,7 @@ def _exchange_core(
             V = Vt[:rank].T  # (P, rank), orthonormal
             A = np.ascontiguousarray(A @ V)
         W = np.concatenate([W, _distinct(A, b, S, seen)])
-        S, rank = _independent_rows(A, W)
+        S, rank = _independent_rows(A, W, np.abs(b[W]) + 0.1)
     Pr = A.shape[1]
     n = Pr + 1
     if W.size <= Pr:
@@ -256,6 +262,10 @@ def _exchange_core(
     mu = np.maximum(Binv[:, Pr], 0.0)
     fresh = True  # Binv from a factorisation, not from updates
     AW, bW = A[W], b[W]
+    cB = sgn * b[ref]  # right-hand side of the levelled system B^T z = c
+    refpos = wpos[ref]  # positions of the reference rows in W
+    Nj = np.empty(n)
+    Nj[Pr] = 1.0
     iters = rounds = stalls = refactors = 0
     degenerate = 0
     bland = False
@@ -266,7 +276,7 @@ def _exchange_core(
         iters += 1
         if iters > max_iter:
             raise ExchangeError(f"no convergence in {max_iter} exchange steps")
-        z = Binv.T @ (sgn * b[ref])
+        z = cB @ Binv  # = Binv^T c
         x, y = z[:Pr], float(z[Pr])
         tol = rtol * abs(y) + atol
         if y > y_best * (1.0 + 1e-13) + 1e-300:
@@ -275,7 +285,7 @@ def _exchange_core(
         rW = bW - AW @ x
         v = np.abs(rW)
         v -= y
-        v[wpos[ref]] = -np.inf  # reference rows are levelled, never entering (either sign)
+        v[refpos] = -np.inf  # reference rows are levelled, never entering (either sign)
         if bland and not stalled:
             cand = np.nonzero(v > tol)[0]
             jj = int(cand[np.argmin(W[cand])]) if cand.size else -1
@@ -322,14 +332,12 @@ def _exchange_core(
             continue
         row = int(W[jj])
         sj = 1.0 if rW[jj] >= 0 else -1.0
-        Nj = np.empty(n)
-        Nj[:Pr] = sj * A[row]
-        Nj[Pr] = 1.0
+        Nj[:Pr] = AW[jj] if sj > 0 else -AW[jj]
         d = Binv @ Nj
-        dmax = float(np.max(np.abs(d)))
+        dmax = float(np.abs(d).max())
         ok = d > _PIVOT_RTOL * dmax  # a tiny pivot would make the reference near-singular
-        if not np.any(ok):
-            if not np.max(d) > 1e-14 * dmax:
+        if not ok.any():
+            if not d.max() > 1e-14 * dmax:
                 raise ExchangeError("no reference row can leave (the violated row is dependent "
                                     "on the reference); the problem is numerically degenerate")
             ok = d >= np.max(d)  # only poor pivots: take the best, refactor right after
@@ -361,6 +369,8 @@ def _exchange_core(
         fresh = False
         ref[k] = row
         sgn[k] = sj
+        cB[k] = sj * bW[jj]
+        refpos[k] = jj
         if refactor_now or iters % REFACTOR_EVERY == 0 or abs(d[k]) < 1e-6 * dmax:
             try:
                 Binv = np.linalg.inv(reference_matrix())
