@@ -495,3 +495,25 @@ def test_exchange_equals_full_lp_on_many_calibration_problems(seed_geometry):
                 ref = linf_dual_value(A_s, b_s) * beta
             np.testing.assert_allclose(sol.objective, ref, rtol=1e-8, atol=0)
     assert pure >= 0.9 * total  # fallbacks (constraint generation) stay rare
+
+
+def test_placement_jacobian_after_predict_reuses_the_configurations(seed_geometry, rng):
+    from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
+
+    m = HexapodPlacementModel(seed_geometry)
+    delta = rng.normal(0, 1e-4, m.n_params)
+    s = inverse_kinematics(seed_geometry, random_poses(seed_geometry, 6, rng))
+    poses = m.predict(delta, s)
+    warm = m.jacobian(delta, s, poses)
+    assert m._last_configurations is not None
+    m._last_configurations = None
+    cold = m.jacobian(delta, s, poses)
+    np.testing.assert_allclose(warm, cold, rtol=0, atol=1e-12)
+    # Other poses or parameters are not served from the cache.
+    other = m.predict(delta, s)
+    assert np.array_equal(other, poses)
+    shifted = m.jacobian(delta, s, poses + 1e-9)
+    np.testing.assert_allclose(shifted, cold, rtol=0, atol=1e-6)
+    m2 = HexapodPlacementModel(seed_geometry)
+    np.testing.assert_allclose(m2.jacobian(delta * 2, s, m2.predict(delta * 2, s)),
+                               m.jacobian(delta * 2, s, m.predict(delta * 2, s)), rtol=0, atol=1e-12)

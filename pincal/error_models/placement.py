@@ -107,6 +107,12 @@ def all_placement_parameters(chain: ClosedChainModel) -> list[PlacementParameter
     return out
 
 
+def _key(delta: Array, readings: Array) -> bytes:
+    d = np.ascontiguousarray(delta, dtype=float)
+    r = np.ascontiguousarray(np.atleast_2d(readings), dtype=float)
+    return d.tobytes() + str(r.shape).encode() + r.tobytes()
+
+
 class PlacementModel(ErrorModel):
     """Generic error model over joint placements and closure anchors."""
 
@@ -155,6 +161,7 @@ class PlacementModel(ErrorModel):
         self._entry_arrays: dict[str, NDArray[Any]] | None = None
         self._jp_cache: tuple[Any, ...] | None = None
         self._rows_out: NDArray[np.int64] | None = None
+        self._last_configurations: tuple[bytes, Array, list[Array]] | None = None
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
@@ -199,8 +206,9 @@ class PlacementModel(ErrorModel):
         chain = self.perturbed_chain(delta)
         qs = []
         bad = []
+        guesses = None if initial is None else np.asarray(initial)  # once, not per row
         for n, s in enumerate(np.atleast_2d(readings)):
-            guess = None if initial is None else np.asarray(initial)[n]
+            guess = None if guesses is None else guesses[n]
             sol = chain.forward(s, guess, tol=self.fk_tol)
             if not sol.converged:
                 bad.append(n + 1)
@@ -226,15 +234,24 @@ class PlacementModel(ErrorModel):
                 oM = pin.SE3(pin.rpy.rpyToMatrix(pose[3:]), pose[:3].copy())
                 init_q.append(chain.set_output(q0, oM))
         qs = self.configurations(delta, readings, initial=init_q)
-        return np.array([self.output_pose(chain, q) for q in qs])
+        out = np.array([self.output_pose(chain, q) for q in qs])
+        # An identification asks for the Jacobian at exactly these poses next: keep the
+        # assembled configurations so that it need not solve the closures again.
+        self._last_configurations = (_key(delta, readings), out.copy(), qs)
+        return out
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
         chain = self.perturbed_chain(delta)
-        qs = self.configurations(delta, readings, initial=[
-            chain.set_output(chain.home_configuration(),
-                             pin.SE3(pin.rpy.rpyToMatrix(p[3:]), p[:3].copy()))
-            for p in np.atleast_2d(poses)
-        ])
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        last = self._last_configurations
+        if last is not None and last[0] == _key(delta, readings) and np.array_equal(last[1], poses):
+            qs = last[2]  # the configurations predict() assembled at these very poses
+        else:
+            qs = self.configurations(delta, readings, initial=[
+                chain.set_output(chain.home_configuration(),
+                                 pin.SE3(pin.rpy.rpyToMatrix(p[3:]), p[:3].copy()))
+                for p in poses
+            ])
         return np.array([self.jacobian_at(chain, q) for q in qs])
 
     def _entries(self) -> dict[str, NDArray[Any]]:
