@@ -34,6 +34,7 @@ LP's (the final check is over every row; ``Solution.info`` reports the gap).
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -43,6 +44,25 @@ from numpy.typing import NDArray
 
 from pincal.exceptions import PincalWarning, SolverError, UsageError
 from pincal.identify.exchange import ExchangeError, _initial_rows, chebyshev_exchange
+
+try:  # optional: with it, solve() runs its small dense LAPACK/BLAS calls on one thread
+    from threadpoolctl import ThreadpoolController
+
+    _THREADPOOLS: ThreadpoolController | None = ThreadpoolController()
+except Exception:  # noqa: BLE001 - not installed, or no BLAS found
+    _THREADPOOLS = None
+
+
+def _one_blas_thread() -> contextlib.AbstractContextManager[object]:
+    """Limit BLAS to one thread (if threadpoolctl is there).
+
+    The problems solve() sees are small (tens of columns): threads cannot help, and on a
+    loaded machine OpenBLAS threads waiting for a busy core made lstsq, QR and SVD of
+    some 400 x 42 matrices 20-80x slower (seen on the 2-core benchmark machine).
+    """
+    if _THREADPOOLS is None:
+        return contextlib.nullcontext()
+    return _THREADPOOLS.limit(limits=1, user_api="blas")
 
 __all__ = ["METHODS", "SOLVERS", "STRATEGIES", "EXCHANGE_MIN_ROWS", "Solution", "solve",
            "scale_problem"]
@@ -345,6 +365,13 @@ def solve(
     constraint generation on a working set of rows (same optimum, far faster on many
     rows), ``"auto"`` picks exchange from :data:`EXCHANGE_MIN_ROWS` rows on (unpenalised).
     """
+    with _one_blas_thread():
+        return _solve(A, b, method=method, solver=solver, penalty=penalty,
+                      penalty_center=penalty_center, fallback=fallback, strategy=strategy)
+
+
+def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | None,
+           penalty_center: Array | None, fallback: bool, strategy: str) -> Solution:
     if method not in METHODS:
         raise UsageError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
     if solver not in SOLVERS and solver != "lapack":
@@ -420,7 +447,7 @@ def solve(
             for key in ("working_set_objective", "max_residual"):
                 info[key] *= beta
             warnings.warn(f"the exchange algorithm failed ({failures[0]}); solved by constraint "
-                          f"generation with {order[k]} instead", PincalWarning, stacklevel=2)
+                          f"generation with {order[k]} instead", PincalWarning, stacklevel=3)
             return Solution(x, method, order[k], status, True, obj, rep * beta, iters,
                             time.perf_counter() - t0, "exchange", info, strategy="exchange")
     else:
@@ -432,7 +459,7 @@ def solve(
             scale = beta**2 if method == "ls" else beta
             if k > 0:
                 warnings.warn(f"{solver} failed ({failures[-1]}); solved with {order[k]} instead",
-                              PincalWarning, stacklevel=2)
+                              PincalWarning, stacklevel=3)
             return Solution(x, method, order[k], status, True, obj, rep * scale, iters,
                             time.perf_counter() - t0, order[0] if k > 0 else None, info)
     raise SolverError(

@@ -1,0 +1,559 @@
+#!/usr/bin/env python3
+"""pincal's benchmark suite: every fast path against its baseline, in one process.
+
+    python tools/bench.py            # the full table (a few minutes)
+    python tools/bench.py --quick    # smaller sizes, fewer repeats (< 1 min)
+    python tools/bench.py --markdown docs/benchmarks.md   # also write the table there
+
+Each case runs at three sizes; pincal and the baseline run in the same process,
+interleaved, ``--repeats`` times (median reported, min in brackets). Baselines:
+
+* FK: ``scipy.optimize.root`` per pose (``hybr``, ``tol=1e-12``, from home, the
+  code a user would write) and Pinocchio's closed-chain FK per pose
+  (:class:`~pincal.mechanisms.hexapod.closed_chain.HexapodClosedChain`); both
+  are timed on a subsample (``--baseline-poses``) and reported per pose.
+* L∞: HiGHS on the full LP (``solve(strategy="full", solver="highs")``, the
+  path pincal used before), and proxsuite's full LP where it can run.
+* Jacobians: central finite differences of the model's own prediction
+  (``h = 1e-7``), per pose.
+* Calibration: the same iterated L∞ calibration with full-LP steps by proxsuite
+  (the previous default).
+
+Accuracy columns: FK, the largest leg-length residual at the returned poses [m];
+L∞, the relative difference of the objective from HiGHS's; Jacobians, the
+largest absolute difference from finite differences; calibration, the relative
+difference of the final objective. Timings are wall clock (``perf_counter``);
+the machine's load average is printed, since a loaded machine slows both sides.
+No test asserts any timing: this script is the only place they are measured.
+"""
+
+# ruff: noqa: E402  (BLAS threads are set before numpy is imported)
+from __future__ import annotations
+
+import os
+import sys
+
+# BLAS threads must be fixed before numpy loads (``--blas-threads N``).
+for _k, _a in enumerate(sys.argv[:-1]):
+    if _a == "--blas-threads":
+        for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[_v] = sys.argv[_k + 1]
+
+import argparse
+import platform
+import statistics
+import subprocess
+import time
+import tracemalloc
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pincal.exceptions import PincalWarning
+from pincal.identify.problem import build_problem, row_weights
+from pincal.identify.solvers import solve
+from pincal.io.geometry_file import load_geometry
+from pincal.measurements import Measurements
+from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
+from pincal.mechanisms.hexapod.closed_chain import HexapodClosedChain
+from pincal.mechanisms.hexapod.error_models import PhysicalModel
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics, leg_lengths
+from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
+from pincal.rotations import pose_error
+
+GEOMETRY = load_geometry("seed-hexapod")
+
+
+# --------------------------------------------------------------------------- table
+
+
+@dataclass
+class Row:
+    case: str
+    size: str
+    pincal: float | None  # median seconds (per pose when per_pose)
+    baseline_name: str
+    baseline: float | None
+    accuracy: str
+    per_pose: bool = False
+    pincal_min: float | None = None
+    baseline_min: float | None = None
+    target: str = ""
+    met: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ratio(self) -> float | None:
+        if self.baseline is None or self.pincal is None or not self.pincal > 0:
+            return None
+        return self.baseline / self.pincal
+
+
+def fmt_time(t: float | None, per_pose: bool = False) -> str:
+    if t is None:
+        return "-"
+    suffix = "/pose" if per_pose else ""
+    for unit, f in (("s", 1.0), ("ms", 1e3), ("µs", 1e6), ("ns", 1e9)):
+        if t * f >= 1.0 or unit == "ns":
+            return f"{t * f:.3g} {unit}{suffix}"
+    return f"{t:.3g} s{suffix}"
+
+
+def render(rows: list[Row]) -> str:
+    head = ["case", "size", "pincal (median [min])", "baseline", "baseline (median [min])",
+            "ratio", "accuracy", "target", "met"]
+    body = []
+    for r in rows:
+        p = f"{fmt_time(r.pincal, r.per_pose)} [{fmt_time(r.pincal_min, r.per_pose)}]"
+        if r.baseline is None:
+            b = "-"
+        else:
+            b = f"{fmt_time(r.baseline, r.per_pose)} [{fmt_time(r.baseline_min, r.per_pose)}]"
+        ratio = "-" if r.ratio is None else f"{r.ratio:.3g}x"
+        body.append([r.case, r.size, p, r.baseline_name, b, ratio, r.accuracy, r.target, r.met])
+    widths = [max(len(h), *(len(x[i]) for x in body)) for i, h in enumerate(head)]
+    line = "| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |"
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    out = [line, sep]
+    for x in body:
+        out.append("| " + " | ".join(c.ljust(w) for c, w in zip(x, widths)) + " |")
+    return "\n".join(out)
+
+
+def timed(fn: Callable[[], Any], repeats: int) -> tuple[float, float, Any]:
+    ts = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), min(ts), out
+
+
+def interleaved(fa: Callable[[], Any], fb: Callable[[], Any] | None, repeats: int,
+                repeats_b: int | None = None,
+                warmup: bool = True) -> tuple[tuple[float, float, Any], tuple | None]:
+    """Time ``fa`` and ``fb`` alternately (so that load changes hit both alike), after one
+    untimed call of each (imports, caches) when ``warmup``."""
+    ta, tb = [], []
+    oa = ob = None
+    if warmup:
+        fa()
+        if fb is not None:
+            fb()
+    nb = repeats if repeats_b is None else repeats_b
+    for k in range(max(repeats, nb)):
+        if k < repeats:
+            t0 = time.perf_counter()
+            oa = fa()
+            ta.append(time.perf_counter() - t0)
+        if fb is not None and k < nb:
+            t0 = time.perf_counter()
+            ob = fb()
+            tb.append(time.perf_counter() - t0)
+    a = (statistics.median(ta), min(ta), oa)
+    b = None if fb is None else (statistics.median(tb), min(tb), ob)
+    return a, b
+
+
+# --------------------------------------------------------------------------- data
+
+
+def random_poses(n: int, rng: np.random.Generator) -> np.ndarray:
+    lim = GEOMETRY.workspace_absolute()
+    return rng.uniform(lim[:, 0], lim[:, 1], size=(n, 6))
+
+
+def trajectory_poses(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A smooth closed path through the workspace, sampled densely (tracker data)."""
+    s = np.linspace(0.0, 1.0, n, endpoint=False)[:, None]
+    freq = rng.integers(1, 4, size=(1, 6)) + rng.uniform(0, 0.5, (1, 6))
+    phase = rng.uniform(0, 2 * np.pi, (1, 6))
+    return GEOMETRY.home_pose + 0.9 * GEOMETRY.workspace[:, 1] * np.sin(2 * np.pi * freq * s + phase)
+
+
+def linf_problem(n: int, seed: int, trajectory: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The first L∞ step of a physical-model calibration from ``n`` measured poses:
+    1 mm / 1 mrad-class geometric errors, 10 µm / 10 µrad measurement noise."""
+    rng = np.random.default_rng(seed)
+    poses = trajectory_poses(n, rng) if trajectory else random_poses(n, rng)
+    m = PhysicalModel(GEOMETRY)
+    actual = m.geometry(rng.normal(0, 1e-3, m.n_params))
+    s = inverse_kinematics(GEOMETRY, poses)
+    meas = forward_kinematics(actual, s).poses
+    meas = meas + rng.normal(0, 1e-5, meas.shape) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
+    pred = forward_kinematics(GEOMETRY, s).poses
+    prob = build_problem(pose_error(meas, pred), m.jacobian(m.zero(), s, pred),
+                         weights=row_weights(GEOMETRY.characteristic_length()),
+                         parameter_names=m.parameter_names)
+    return prob.A, prob.b
+
+
+# --------------------------------------------------------------------------- cases
+
+
+def leg_residual(poses: np.ndarray, readings: np.ndarray) -> float:
+    return float(np.max(np.abs(leg_lengths(GEOMETRY, poses) - GEOMETRY.lengths_from_readings(readings))))
+
+
+def scipy_root_fk(readings: np.ndarray) -> np.ndarray:
+    """Forward kinematics the way a user would write it: scipy.optimize.root per pose."""
+    from scipy.optimize import root
+
+    a, b = GEOMETRY.a_platform, GEOMETRY.b_base
+
+    def lengths(q: np.ndarray) -> np.ndarray:
+        cr, sr, cp, sp = np.cos(q[3]), np.sin(q[3]), np.cos(q[4]), np.sin(q[4])
+        cy, sy = np.cos(q[5]), np.sin(q[5])
+        R = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                      [-sp, cp * sr, cp * cr]])
+        return np.sqrt(((a @ R.T + q[:3] - b) ** 2).sum(axis=1))
+
+    out = np.empty((len(readings), 6))
+    for k, L in enumerate(GEOMETRY.lengths_from_readings(readings)):
+        out[k] = root(lambda q, L=L: lengths(q) - L, GEOMETRY.home_pose, method="hybr", tol=1e-12).x
+    return out
+
+
+def case_fk(sizes: list[int], repeats: int, n_base: int) -> list[Row]:
+    rng = np.random.default_rng(1)
+    rows = []
+    chain = HexapodClosedChain(GEOMETRY)
+    for n in sizes:
+        poses = random_poses(n, rng)
+        s = inverse_kinematics(GEOMETRY, poses)
+        sub = s[:min(n, n_base)]
+        (tp, tpm, fk), (tb, tbm, qb) = interleaved(
+            lambda: forward_kinematics(GEOMETRY, s), lambda: scipy_root_fk(sub), repeats,
+            repeats_b=max(1, repeats // 2))
+        assert fk.all_converged
+        acc = f"{leg_residual(fk.poses, s):.1e} m (root {leg_residual(qb, sub):.1e} m)"
+        big = n == max(sizes)
+        r = Row("FK batched vs scipy root", f"{n} poses", tp / n, "scipy.optimize.root/pose",
+                tb / len(sub), acc, True, tpm / n, tbm / len(sub),
+                target="≤3 µs/pose @100k, res≤1e-12, ≥100x" if big else "")
+        if big and n >= 100_000:
+            res = leg_residual(fk.poses, s)
+            r.met = "yes" if tp / n <= 3e-6 and res <= 1e-12 and (r.ratio or 0) >= 100 else "NO"
+        rows.append(r)
+    # Pinocchio closed chain, per pose (subsample), against the same batched FK.
+    for n in sizes:
+        poses = random_poses(n, rng)
+        s = inverse_kinematics(GEOMETRY, poses)
+        sub = s[:min(n, max(20, n_base // 4))]
+        (tp, tpm, fk), (tb, tbm, (qp, resid)) = interleaved(
+            lambda: forward_kinematics(GEOMETRY, s), lambda: chain.forward_kinematics(sub),
+            repeats, repeats_b=max(1, repeats // 2))
+        dp = float(np.max(np.abs(pose_error(qp, fk.poses[:len(sub)]))))
+        rows.append(Row("FK batched vs Pinocchio", f"{n} poses", tp / n, "closed chain/pose",
+                        tb / len(sub), f"pose diff {dp:.1e}; closure {float(np.max(resid)):.1e} m",
+                        True, tpm / n, tbm / len(sub), target="(report)"))
+    return rows
+
+
+def case_fk_memory(sizes: list[int]) -> list[Row]:
+    rng = np.random.default_rng(2)
+    rows = []
+    for n in sizes:
+        s = inverse_kinematics(GEOMETRY, random_poses(n, rng))
+        forward_kinematics(GEOMETRY, s[:10])
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        fk = forward_kinematics(GEOMETRY, s)
+        dt = time.perf_counter() - t0
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        inputs = s.nbytes
+        big = n == max(sizes)
+        rows.append(Row("FK peak memory (tracemalloc)", f"{n} poses", dt / n, "-", None,
+                        f"peak {peak / 2**20:.1f} MB (input {inputs / 2**20:.1f} MB, "
+                        f"output {fk.poses.nbytes / 2**20:.1f} MB)", True, None, None,
+                        target="≤300 MB @100k" if big else "",
+                        met=("yes" if peak <= 300 * 2**20 else "NO") if big and n >= 100_000 else ""))
+    return rows
+
+
+def case_linf(sizes: list[int], repeats: int, trajectory: bool) -> list[Row]:
+    rows = []
+    label = "trajectory" if trajectory else "random"
+    for k, n in enumerate(sizes):
+        A, b = linf_problem(n, 10 + k, trajectory)
+        big = n == max(sizes)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PincalWarning)
+            (tp, tpm, ex), (tb, tbm, full) = interleaved(
+                lambda: solve(A, b, method="linf", strategy="exchange"),
+                lambda: solve(A, b, method="linf", solver="highs", strategy="full"),
+                repeats, repeats_b=1 if (big and n >= 10_000) else repeats,
+                warmup=n < 10_000)
+        rel = (ex.objective - full.objective) / full.objective
+        acc = (f"rel {rel:+.1e} vs HiGHS ({full.solver}); {ex.iterations} steps, "
+               f"{ex.info['rounds']} rounds, W={ex.info['working_set']}")
+        r = Row(f"L∞ exchange vs HiGHS, {label}", f"{n} poses ({A.shape[0]}x{A.shape[1]})",
+                tp, "HiGHS full LP", tb, acc, False, tpm, tbm,
+                target="≤0.5 s @10k, ≥20x, 1e-8" if big else "")
+        if big and n >= 10_000:
+            r.met = "yes" if tp <= 0.5 and (r.ratio or 0) >= 20 and abs(rel) <= 1e-8 else "NO"
+        rows.append(r)
+        if A.shape[0] * 2 <= 24000:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", PincalWarning)
+                (tq, tqm, prox), _ = interleaved(
+                    lambda: solve(A, b, method="linf", solver="proxsuite", strategy="full",
+                                  fallback=False), None, max(1, repeats // 2), warmup=False)
+            relp = (prox.objective - full.objective) / full.objective
+            rows.append(Row(f"  proxsuite full LP, {label}", f"{n} poses", tq, "-", None,
+                            f"rel {relp:+.1e} vs HiGHS", False, tqm, None,
+                            target="(report)", extra={"vs_exchange": tq / tp}))
+        else:
+            rows.append(Row(f"  proxsuite full LP, {label}", f"{n} poses", None, "-", None,
+                            "not run: proxsuite 0.8 aborts the process above ~28k constraint rows",
+                            False, None, None, target="(report)"))
+    return rows
+
+
+def fd_jacobian(model: Any, delta: np.ndarray, readings: np.ndarray, base: np.ndarray,
+                h: float = 1e-7) -> np.ndarray:
+    P = model.n_params
+    J = np.empty((len(readings), 6, P))
+    for j in range(P):
+        e = np.zeros(P)
+        e[j] = h
+        plus = model.predict(model.update(delta, e), readings, initial=base)
+        minus = model.predict(model.update(delta, -e), readings, initial=base)
+        J[:, :, j] = pose_error(plus, minus) / (2 * h)
+    return J
+
+
+def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:
+    rng = np.random.default_rng(3)
+    m = PhysicalModel(GEOMETRY)
+    delta = rng.normal(0, 1e-3, m.n_params)
+    g = m.geometry(delta)
+    rows = []
+    for n in sizes:
+        poses = random_poses(n, rng)
+        s = inverse_kinematics(g, poses)
+        pred = m.predict(delta, s)
+        sub = min(n, 2000)
+        (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
+            lambda: m.jacobian(delta, s, pred),
+            lambda: fd_jacobian(m, delta, s[:sub], pred[:sub]), repeats,
+            repeats_b=max(1, repeats // 2))
+        err = float(np.max(np.abs(J[:sub] - Jfd)))
+        big = n == max(sizes)
+        r = Row("Jacobian physical vs central FD", f"{n} poses", tp / n, "central FD/pose",
+                tb / sub, f"max |J - J_fd| {err:.1e}", True, tpm / n, tbm / sub,
+                target="≤10 µs/pose" if big else "")
+        if big:
+            r.met = "yes" if tp / n <= 10e-6 else "NO"
+        rows.append(r)
+    return rows
+
+
+def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list[Row]:
+    rng = np.random.default_rng(4)
+    hp = HexapodPlacementModel(GEOMETRY)
+    delta = rng.normal(0, 1e-4, hp.n_params)
+    rows = []
+    for n in sizes:
+        poses = random_poses(n, rng)
+        s = inverse_kinematics(GEOMETRY, poses)
+        pred = hp.predict(delta, s)
+        sub = min(n, n_base)
+
+        def cold() -> np.ndarray:
+            hp._last_configurations = None  # no help from a preceding predict()
+            return hp.jacobian(delta, s, pred)
+
+        (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
+            cold,
+            lambda: fd_jacobian(hp, delta, s[:sub], pred[:sub]), repeats, repeats_b=1,
+            warmup=False)
+        err = float(np.max(np.abs(J[:sub] - Jfd)))
+        big = n == max(sizes)
+        r = Row("Jacobian placement (Pinocchio) vs FD", f"{n} poses", tp / n, "central FD/pose",
+                tb / sub, f"max |J - J_fd| {err:.1e} (cold: closures solved)", True, tpm / n,
+                tbm / sub, target="≤0.3 ms/pose, ≥30x" if big else "")
+        if big:
+            r.met = "yes" if tp / n <= 0.3e-3 and (r.ratio or 0) >= 30 else "NO"
+        rows.append(r)
+        # As an identification calls it: right after predict() at the same poses.
+        hp.predict(delta, s)
+        (tw, twm, _), _ = interleaved(lambda: hp.jacobian(delta, s, pred), None, repeats)
+        rows.append(Row("  placement Jacobian after predict()", f"{n} poses", tw / n, "-", None,
+                        "configurations reused from predict()", True, twm / n, None,
+                        target="(report)"))
+    return rows
+
+
+def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
+    rng = np.random.default_rng(5)
+    from pincal.mechanisms.hexapod.errors import load_error_set
+
+    actual = load_error_set("table4").actual(GEOMETRY)
+    rows = []
+    for n in sizes:
+        poses = random_poses(n, rng)
+        s = inverse_kinematics(GEOMETRY, poses)
+        meas = forward_kinematics(actual, s).poses
+        meas = meas + rng.normal(0, 1e-5, meas.shape) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
+        M = Measurements(s, meas)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PincalWarning)
+            (tp, tpm, fast), (tb, tbm, full) = interleaved(
+                lambda: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf"),
+                lambda: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf",
+                                          solver="proxsuite", strategy="full"), repeats)
+        rel = (fast.objective_after - full.objective_after) / full.objective_after
+        first = n == min(sizes)
+        r = Row("Calibration, iterated L∞, physical", f"{n} poses", tp, "full LP steps (proxsuite)",
+                tb, f"rel {rel:+.1e}; {fast.iterations} iterations", False, tpm, tbm,
+                target="≤50 ms @32" if first else "")
+        if first and n == 32:
+            r.met = "yes" if tp <= 0.05 else "NO"
+        rows.append(r)
+    return rows
+
+
+def case_study(run: bool) -> list[Row]:
+    """The default ``pincal study`` grid on all cores, if this pincal has it."""
+    try:
+        from pincal.study import StudyConfig, run_study
+    except ImportError:
+        return [Row("pincal study, default grid", "default", None, "-", None,
+                    "pending: `pincal study` is being added on main", False, None, None,
+                    target="≤60 s wall", met="pending")]
+    if not run:
+        return [Row("pincal study, default grid", "default", None, "-", None,
+                    "not run in --quick mode", False, None, None, target="≤60 s wall")]
+    cfg = StudyConfig()
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rows = run_study(GEOMETRY, cfg, workers=os.cpu_count(), progress=False)
+    dt = time.perf_counter() - t0
+    return [Row("pincal study, default grid", f"{cfg.n_cases()} cases, {os.cpu_count()} workers",
+                dt, "-", None, f"{len(rows)} calibrations", False, None, None,
+                target="≤60 s wall", met="yes" if dt <= 60 else "NO")]
+
+
+# --------------------------------------------------------------------------- machine
+
+
+def machine() -> dict[str, str]:
+    info = {"python": platform.python_version(), "numpy": np.__version__}
+    for mod in ("scipy", "pinocchio", "proxsuite"):
+        try:
+            info[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001
+            info[mod] = "?"
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        for line in lscpu.splitlines():
+            k, _, v = line.partition(":")
+            if k.strip() in ("Model name", "CPU(s)", "L2 cache"):
+                info[k.strip()] = v.strip()
+    except OSError:
+        pass
+    try:
+        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]  # type: ignore[index]
+        info["blas"] = f"{blas.get('name', '?')} {blas.get('version', '')}".strip()
+    except Exception:  # noqa: BLE001
+        pass
+    info["BLAS threads"] = os.environ.get("OPENBLAS_NUM_THREADS", "default (all cores)")
+    info["load average at start"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    return info
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes and fewer repeats (< 1 min)")
+    ap.add_argument("--repeats", type=int, default=None, help="repeats per measurement")
+    ap.add_argument("--baseline-poses", type=int, default=None,
+                    help="poses per-pose baselines are timed on")
+    ap.add_argument("--markdown", type=Path, default=None,
+                    help="write the machine description and the table into this file")
+    ap.add_argument("--blas-threads", default=None,
+                    help="BLAS threads (sets OPENBLAS/OMP/MKL_NUM_THREADS before numpy loads; "
+                         "default: the library's own choice)")
+    ap.add_argument("--only", default=None,
+                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,study")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    rep = args.repeats or (3 if quick else 5)
+    n_base = args.baseline_poses or (50 if quick else 200)
+    only = set(args.only.split(",")) if args.only else None
+
+    def want(name: str) -> bool:
+        return only is None or name in only
+
+    t_start = time.perf_counter()
+    info = machine()
+    print("pincal benchmark" + (" (quick)" if quick else ""))
+    for k, v in info.items():
+        print(f"  {k}: {v}")
+    rows: list[Row] = []
+    steps: list[tuple[str, Callable[[], list[Row]]]] = []
+    if want("fk"):
+        steps.append(("fk", lambda: case_fk([1000, 10_000, 100_000], rep, n_base)))
+    if want("memory"):
+        steps.append(("memory", lambda: case_fk_memory([1000, 10_000, 100_000])))
+    if want("linf"):
+        lp_sizes = [100, 300, 1000] if quick else [100, 1000, 10_000]
+        steps.append(("linf", lambda: case_linf(lp_sizes, max(1, rep // 2) if quick else 3, True)))
+        if not quick:
+            steps.append(("linf", lambda: case_linf(lp_sizes, 3, False)))
+    if want("jacobian"):
+        js = [1000, 10_000, 30_000] if quick else [1000, 10_000, 100_000]
+        steps.append(("jacobian", lambda: case_jacobian_physical(js, rep)))
+    if want("placement"):
+        ps = [10, 30, 100] if quick else [10, 100, 1000]
+        steps.append(("placement", lambda: case_jacobian_placement(ps, max(1, rep // 2) if quick else 3,
+                                                                  10 if quick else 25)))
+    if want("calibration"):
+        steps.append(("calibration", lambda: case_calibration([32, 64, 128], rep)))
+    for name, fn in steps:
+        t0 = time.perf_counter()
+        rows += fn()
+        print(f"  ... {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
+    if want("study"):
+        t0 = time.perf_counter()
+        rows += case_study(not quick)
+        print(f"  ... study done in {time.perf_counter() - t0:.1f} s", flush=True)
+    table = render(rows)
+    print()
+    print(table)
+    print(f"\ntotal {time.perf_counter() - t_start:.1f} s")
+    if args.markdown:
+        write_markdown(args.markdown, info, table, quick, time.perf_counter() - t_start)
+    return 0
+
+
+START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+
+
+def write_markdown(path: Path, info: dict[str, str], table: str, quick: bool, total: float) -> None:
+    """Replace the text between the bench markers of ``path`` by this run's results."""
+    lines = ["| machine | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in info.items()]
+    cmd = "python tools/bench.py" + (" --quick" if quick else "")
+    if os.environ.get("OPENBLAS_NUM_THREADS"):
+        cmd += f" --blas-threads {os.environ['OPENBLAS_NUM_THREADS']}"
+    block = (f"{START}\n\n`{cmd}`, {time.strftime('%Y-%m-%d')}, {total:.0f} s in all.\n\n"
+             + "\n".join(lines) + "\n\n" + table + f"\n\n{END}")
+    text = path.read_text() if path.exists() else f"# Benchmarks\n\n{START}\n{END}\n"
+    if START in text and END in text:
+        head, rest = text.split(START, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    path.write_text(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
