@@ -348,7 +348,7 @@ def loop_jacobian_at(model, chain, q):
     P = len(model.select)
     oMi = data.oMi
     dc = np.zeros((3 * len(chain.constraint_models), P))
-    for c, (cm, cd) in enumerate(zip(chain.constraint_models, chain.constraint_datas)):
+    for c, (cm, cd) in enumerate(zip(chain.constraint_models, chain.constraint_datas, strict=True)):
         x1, x2, R1 = cd.oMc1.translation, cd.oMc2.translation, cd.oMc1.rotation
         j1, j2 = cm.joint1_id, cm.joint2_id
         dx = np.zeros((3, P))
@@ -422,9 +422,9 @@ def test_physical_jacobian_equals_the_solve_with_42_right_hand_sides(seed_geomet
 
 @pytest.mark.parametrize("model", ["physical", "seed60"])
 def test_calibration_with_exchange_steps_equals_full_lp_steps(seed_geometry, model):
+    from pincal.measurements import Measurements
     from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
     from pincal.mechanisms.hexapod.errors import load_error_set
-    from pincal.measurements import Measurements
 
     rng = np.random.default_rng(11)
     actual = load_error_set("table4").actual(seed_geometry)

@@ -116,11 +116,11 @@ def render(rows: list[Row]) -> str:
         ratio = "-" if r.ratio is None else f"{r.ratio:.3g}x"
         body.append([r.case, r.size, p, r.baseline_name, b, ratio, r.accuracy, r.target, r.met])
     widths = [max(len(h), *(len(x[i]) for x in body)) for i, h in enumerate(head)]
-    line = "| " + " | ".join(h.ljust(w) for h, w in zip(head, widths)) + " |"
+    line = "| " + " | ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)) + " |"
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     out = [line, sep]
     for x in body:
-        out.append("| " + " | ".join(c.ljust(w) for c, w in zip(x, widths)) + " |")
+        out.append("| " + " | ".join(c.ljust(w) for c, w in zip(x, widths, strict=True)) + " |")
     return "\n".join(out)
 
 
@@ -229,7 +229,7 @@ def case_fk(sizes: list[int], repeats: int, n_base: int) -> list[Row]:
         s = inverse_kinematics(GEOMETRY, poses)
         sub = s[:min(n, n_base)]
         (tp, tpm, fk), (tb, tbm, qb) = interleaved(
-            lambda: forward_kinematics(GEOMETRY, s), lambda: scipy_root_fk(sub), repeats,
+            lambda s=s: forward_kinematics(GEOMETRY, s), lambda sub=sub: scipy_root_fk(sub), repeats,
             repeats_b=max(1, repeats // 2))
         assert fk.all_converged
         acc = f"{leg_residual(fk.poses, s):.1e} m (root {leg_residual(qb, sub):.1e} m)"
@@ -247,7 +247,7 @@ def case_fk(sizes: list[int], repeats: int, n_base: int) -> list[Row]:
         s = inverse_kinematics(GEOMETRY, poses)
         sub = s[:min(n, max(20, n_base // 4))]
         (tp, tpm, fk), (tb, tbm, (qp, resid)) = interleaved(
-            lambda: forward_kinematics(GEOMETRY, s), lambda: chain.forward_kinematics(sub),
+            lambda s=s: forward_kinematics(GEOMETRY, s), lambda sub=sub: chain.forward_kinematics(sub),
             repeats, repeats_b=max(1, repeats // 2))
         dp = float(np.max(np.abs(pose_error(qp, fk.poses[:len(sub)]))))
         rows.append(Row("FK batched vs Pinocchio", f"{n} poses", tp / n, "closed chain/pose",
@@ -287,8 +287,8 @@ def case_linf(sizes: list[int], repeats: int, trajectory: bool) -> list[Row]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PincalWarning)
             (tp, tpm, ex), (tb, tbm, full) = interleaved(
-                lambda: solve(A, b, method="linf", strategy="exchange"),
-                lambda: solve(A, b, method="linf", solver="highs", strategy="full"),
+                lambda A=A, b=b: solve(A, b, method="linf", strategy="exchange"),
+                lambda A=A, b=b: solve(A, b, method="linf", solver="highs", strategy="full"),
                 repeats, repeats_b=1 if (big and n >= 10_000) else repeats,
                 warmup=n < 10_000)
         rel = (ex.objective - full.objective) / full.objective
@@ -304,8 +304,8 @@ def case_linf(sizes: list[int], repeats: int, trajectory: bool) -> list[Row]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", PincalWarning)
                 (tq, tqm, prox), _ = interleaved(
-                    lambda: solve(A, b, method="linf", solver="proxsuite", strategy="full",
-                                  fallback=False), None, max(1, repeats // 2), warmup=False)
+                    lambda A=A, b=b: solve(A, b, method="linf", solver="proxsuite",
+                                           strategy="full", fallback=False), None, max(1, repeats // 2), warmup=False)
             relp = (prox.objective - full.objective) / full.objective
             rows.append(Row(f"  proxsuite full LP, {label}", f"{n} poses", tq, "-", None,
                             f"rel {relp:+.1e} vs HiGHS", False, tqm, None,
@@ -342,8 +342,8 @@ def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:
         pred = m.predict(delta, s)
         sub = min(n, 2000)
         (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
-            lambda: m.jacobian(delta, s, pred),
-            lambda: fd_jacobian(m, delta, s[:sub], pred[:sub]), repeats,
+            lambda s=s, pred=pred: m.jacobian(delta, s, pred),
+            lambda s=s, pred=pred, sub=sub: fd_jacobian(m, delta, s[:sub], pred[:sub]), repeats,
             repeats_b=max(1, repeats // 2))
         err = float(np.max(np.abs(J[:sub] - Jfd)))
         big = n == max(sizes)
@@ -367,13 +367,14 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
         pred = hp.predict(delta, s)
         sub = min(n, n_base)
 
-        def cold() -> np.ndarray:
+        def cold(s: np.ndarray = s, pred: np.ndarray = pred) -> np.ndarray:
             hp._last_configurations = None  # no help from a preceding predict()
             return hp.jacobian(delta, s, pred)
 
         (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
             cold,
-            lambda: fd_jacobian(hp, delta, s[:sub], pred[:sub]), repeats, repeats_b=1,
+            lambda s=s, pred=pred, sub=sub: fd_jacobian(hp, delta, s[:sub], pred[:sub]), repeats,
+            repeats_b=1,
             warmup=False)
         err = float(np.max(np.abs(J[:sub] - Jfd)))
         big = n == max(sizes)
@@ -385,7 +386,8 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
         rows.append(r)
         # As an identification calls it: right after predict() at the same poses.
         hp.predict(delta, s)
-        (tw, twm, _), _ = interleaved(lambda: hp.jacobian(delta, s, pred), None, repeats)
+        (tw, twm, _), _ = interleaved(lambda s=s, pred=pred: hp.jacobian(delta, s, pred), None,
+                                      repeats)
         rows.append(Row("  placement Jacobian after predict()", f"{n} poses", tw / n, "-", None,
                         "configurations reused from predict()", True, twm / n, None,
                         target="(report)"))
@@ -407,9 +409,9 @@ def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PincalWarning)
             (tp, tpm, fast), (tb, tbm, full) = interleaved(
-                lambda: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf"),
-                lambda: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf",
-                                          solver="proxsuite", strategy="full"), repeats)
+                lambda M=M: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf"),
+                lambda M=M: calibrate_hexapod(GEOMETRY, M, model="physical", method="linf",
+                                              solver="proxsuite", strategy="full"), repeats)
         rel = (fast.objective_after - full.objective_after) / full.objective_after
         first = n == min(sizes)
         r = Row("Calibration, iterated L∞, physical", f"{n} poses", tp, "full LP steps (proxsuite)",

@@ -654,7 +654,7 @@ def forward_kinematics(
     else:
         result = FKResult(poses, converged, iters, resid, geometry=geometry)
     if raise_on_failure:
-        cond_of = dict(zip(check.tolist(), cond_checked.tolist()))
+        cond_of = dict(zip(check.tolist(), cond_checked.tolist(), strict=True))
         singular = np.array([k for k in check.tolist() if cond_of[k] > singular_condition], dtype=int)
         if singular.size:
             rows = (singular + 1).tolist()
