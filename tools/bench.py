@@ -537,11 +537,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-START, END = "<!-- bench:start -->", "<!-- bench:end -->"
-
-
 def write_markdown(path: Path, info: dict[str, str], table: str, quick: bool, total: float) -> None:
-    """Replace the text between the bench markers of ``path`` by this run's results."""
+    """Replace the text between this configuration's bench markers in ``path`` (``bench:``
+    plus ``default`` or ``blas-threads-N``, plus ``-quick``) by this run's results."""
+    name = "default" if not os.environ.get("OPENBLAS_NUM_THREADS") else \
+        f"blas-threads-{os.environ['OPENBLAS_NUM_THREADS']}"
+    name += "-quick" if quick else ""
+    START, END = f"<!-- bench:{name}:start -->", f"<!-- bench:{name}:end -->"
     lines = ["| machine | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in info.items()]
     cmd = "python tools/bench.py" + (" --quick" if quick else "")
     if os.environ.get("OPENBLAS_NUM_THREADS"):
