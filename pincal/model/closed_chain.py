@@ -26,6 +26,7 @@ world (base) frame ``o``; ``q`` a configuration, ``v`` a tangent vector.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -331,9 +332,9 @@ class ClosedChainModel:
         it = 0
         for it in range(1, max_iter + 1):
             r, J = self.closure_jacobian(q)
-            err = float(np.max(np.abs(r)))
+            err = float(np.abs(r).max())
             if err < best_r:
-                best_q, best_r = q.copy(), err
+                best_q, best_r = q, err  # q is never modified in place: no copy needed
             if err <= tol:
                 return ClosureSolution(q, True, it - 1, err, False)
             if err > 10 * best_r and it > 3:
@@ -344,17 +345,17 @@ class ClosedChainModel:
                 # A square system (forward kinematics): LAPACK's LU directly, ~10x cheaper
                 # than the SVD of lstsq and without numpy.linalg's per-call overhead.
                 _, _, sol, info = _dgesv(Jf, -r)
-                if info == 0 and np.all(np.isfinite(sol)):
+                if info == 0 and math.isfinite(float(sol @ sol)):
                     step = sol
             if step is None:
                 step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
-            n = np.linalg.norm(step)
+            n = math.sqrt(float(step @ step))
             if n > 0.5:
                 step *= 0.5 / n
             dv[free_v] = step
             q = pin.integrate(self.model, q, dv)
         # Damped fallback.
-        q, lam = best_q.copy(), 1e-3
+        q, lam = np.array(best_q, dtype=float), 1e-3
         r, J = self.closure_jacobian(q)
         cost = float(r @ r)
         for k in range(1, 200):
