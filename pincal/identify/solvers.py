@@ -19,16 +19,19 @@ one is tried (the result says so); if both fail, :class:`SolverError` carries
 their statuses. A ``penalty`` adds ``sum_j penalty_j x_j^2`` (Tikhonov /
 Gaussian prior), which makes the LPs QPs (proxsuite only).
 
-Large L∞ problems are solved by *constraint generation* (``strategy=
-"exchange"``, the default above :data:`EXCHANGE_MIN_ROWS` rows): a minimax fit
-has at most ``P + 1`` active rows at the optimum, so the LP is solved on a
-small working set of rows (the largest residuals, a spread sample and the
-rows that pin the least-squares fit), every row is checked at the solution,
-the most violated rows join the working set, and the LP is solved again,
-until no row exceeds the working set's optimum. The working-set optimum is a
-lower bound of the full optimum and the largest residual over all rows an
-upper bound, so when the loop stops the two agree and the solution is the full
-LP's (the final check is over every row; ``Solution.info`` reports the gap).
+Large L∞ problems are solved by the *exchange algorithm* (``strategy=
+"exchange"``, the default from :data:`EXCHANGE_MIN_ROWS` rows on, see
+:mod:`pincal.identify.exchange`): a minimax fit has at most ``P + 1`` active
+rows, so a dense dual simplex runs on a small working set of rows (the largest
+residuals of the least-squares fit and a spread sample); whenever the working
+set is solved every row is checked and the most violated ones join. It stops
+when its dual lower bound and the largest residual over *all* rows agree to
+1e-9 relative, i.e. at the full LP's optimum (``Solution.info`` has the bounds,
+rounds and working-set size; ``Solution.solver == "exchange"`` and
+``Solution.strategy == "exchange"``). If it cannot certify that, constraint
+generation with the LP backends takes over (a warning says so;
+``fallback_from == "exchange"``). :func:`pincal.identify.calibrate.calibrate`
+uses the exchange for every unpenalised L∞ step (``strategy="auto"`` there).
 ``strategy="full"`` always solves the whole LP.
 """
 
