@@ -348,7 +348,7 @@ def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:
         err = float(np.max(np.abs(J[:sub] - Jfd)))
         big = n == max(sizes)
         r = Row("Jacobian physical vs central FD", f"{n} poses", tp / n, "central FD/pose",
-                tb / sub, f"max |J - J_fd| {err:.1e}", True, tpm / n, tbm / sub,
+                tb / sub, f"max abs(J - J_fd) {err:.1e}", True, tpm / n, tbm / sub,
                 target="≤10 µs/pose" if big else "")
         if big:
             r.met = "yes" if tp / n <= 10e-6 else "NO"
@@ -379,7 +379,7 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
         err = float(np.max(np.abs(J[:sub] - Jfd)))
         big = n == max(sizes)
         r = Row("Jacobian placement (Pinocchio) vs FD", f"{n} poses", tp / n, "central FD/pose",
-                tb / sub, f"max |J - J_fd| {err:.1e} (cold: closures solved)", True, tpm / n,
+                tb / sub, f"max abs(J - J_fd) {err:.1e} (cold: closures solved)", True, tpm / n,
                 tbm / sub, target="≤0.3 ms/pose, ≥30x" if big else "")
         if big:
             r.met = "yes" if tp / n <= 0.3e-3 and (r.ratio or 0) >= 30 else "NO"
