@@ -195,7 +195,7 @@ def test_result_dict_has_units_and_names(seed_geometry, rng):
     d = calibrate_hexapod(seed_geometry, meas).to_dict()
     assert d["parameters"][0]["name"] == "l0_1" and d["parameters"][0]["unit"] == "mm"
     assert d["fit"]["after"]["units"] == {"position": "mm", "orientation": "deg"}
-    assert d["rank"] == 42 and d["solver"] in ("proxsuite", "lapack", "highs")
+    assert d["rank"] == 42 and d["solver"] in ("proxsuite", "lapack", "highs", "exchange")
     import json
 
     json.dumps(d)  # serialisable

@@ -50,7 +50,7 @@ def test_demo_records_provenance(demo_dir):
     prov = rep["provenance"]
     assert prov["pincal_version"] and prov["options"]["method"] == "linf"
     assert prov["options"]["seed"] == 0 and len(prov["inputs"]["measurements"]["sha256"]) == 64
-    assert rep["solver"] in ("proxsuite", "highs", "lapack")
+    assert rep["solver"] in ("proxsuite", "highs", "lapack", "exchange")
 
 
 def test_demo_refuses_to_overwrite_without_force(demo_dir, run_cli):
@@ -70,7 +70,7 @@ def test_validate_cli(demo_dir, run_cli, tmp_path):
     d = json.loads(text)
     assert d == json.loads((tmp_path / "v.json").read_text())
     assert d["after"]["position"]["maximum"] == pytest.approx(
-        summary["runs"]["linf"]["validation"]["position"]["maximum"], rel=1e-12)
+        summary["runs"]["linf"]["validation"]["position"]["maximum"], rel=1e-9)  # through the mm YAML round trip
     assert len(d["per_pose"]) == 24 and d["units"] == {"position": "mm", "orientation": "deg"}
 
 

@@ -53,6 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", choices=MODELS, default="physical", help="error model (default physical)")
     p.add_argument("--solver", choices=SOLVERS, default="proxsuite",
                    help="LP backend for linf / l1 (default proxsuite; the other is tried on failure)")
+    p.add_argument("--strategy", choices=("auto", "full", "exchange"), default="auto",
+                   help="how L-infinity steps are solved: auto = row exchange on a working set "
+                        "(exact, with a full feasibility check; default), full = one LP over all "
+                        "rows by --solver, exchange = always the exchange")
     p.add_argument("--rot-weight", metavar="L",
                    help="length per radian weighting orientation rows: metres, or with a unit "
                         "(1400mm); default: mean distance of the platform joints from the z axis")
@@ -169,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
         geometry, meas, model=args.model, method=args.method, solver=args.solver,
         rot_weight=rot, axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
         regularization=args.regularization, nominal_spec=args.geometry, gains=args.gains,
-        residual=args.residual, outliers=mode, outlier_threshold=args.outlier_threshold, **options,
+        residual=args.residual, outliers=mode, outlier_threshold=args.outlier_threshold,
+        strategy=args.strategy, **options,
     )
     prov = provenance(
         {"geometry": args.geometry if Path(args.geometry).exists() else None,
@@ -177,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         geometry_spec=args.geometry, model=args.model, method=args.method, solver=args.solver,
         rot_weight=result.weights[3], unknown_frames=list(frames), iterations=args.iterations,
         regularization=args.regularization, gains=args.gains, residual=args.residual,
-        outliers=mode, validation=args.validation,
+        outliers=mode, validation=args.validation, strategy=args.strategy,
     )
     write_calibration(result, out, nominal=geometry, provenance=prov, force=args.force,
                       header=f"Calibrated by pincal calibrate --model {args.model} --method "

@@ -28,6 +28,9 @@ from pincal.identify.solvers import METHODS, Solution, solve
 from pincal.measurements import Measurements
 from pincal.metrics import Indicators, indicators
 
+#: Above this many residual rows the L∞ tie-break QP is skipped (dense QP too large).
+TIEBREAK_MAX_ROWS = 20_000
+
 __all__ = ["ParameterEstimate", "IterationRecord", "CalibrationResult", "calibrate", "fit_objective"]
 
 Array = NDArray[np.float64]
@@ -202,6 +205,7 @@ def calibrate(
     regularization: float = 0.0,
     prior_sigma: Array | None = None,
     tiebreak: bool = True,
+    strategy: str = "auto",
 ) -> CalibrationResult:
     """Identify ``model``'s parameters from ``measurements``.
 
@@ -232,6 +236,12 @@ def calibrate(
     tiebreak:
         For ``linf``: take the least-squares point among the minimax solutions
         (unique, so the iteration converges; see :mod:`pincal.identify.minimax`).
+        Skipped above :data:`TIEBREAK_MAX_ROWS` rows (a dense QP would be too large).
+    strategy:
+        How L∞ steps are solved (:func:`~pincal.identify.solvers.solve`): ``"auto"``
+        uses the exchange algorithm for every unpenalised L∞ step (the re-linearised
+        LPs are near-degenerate, where it is exact and fastest), ``"full"`` one LP by
+        ``solver``, ``"exchange"`` always the exchange.
     """
     if method not in METHODS:
         raise InputError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
@@ -243,7 +253,7 @@ def calibrate(
         return _calibrate(model, measurements, method=method, solver=solver, rot_weight=rot_weight,
                           axis_weights=axis_weights, max_iter=max_iter, xtol=xtol, rcond=rcond,
                           regularization=regularization, prior_sigma=prior_sigma,
-                          tiebreak=tiebreak)
+                          tiebreak=tiebreak, strategy=strategy)
 
 
 def _calibrate(
@@ -260,6 +270,7 @@ def _calibrate(
     regularization: float,
     prior_sigma: Array | None,
     tiebreak: bool,
+    strategy: str,
 ) -> CalibrationResult:
     t_start = time.perf_counter()
     weights = row_weights(rot_weight, axis_weights)
@@ -361,17 +372,21 @@ def _calibrate(
                 # Solve for the correction to the least-squares point: the LP then sees
                 # residual-sized numbers, so solver tolerances are relative to the fit's
                 # residuals rather than to the (possibly much larger) initial errors.
-                sol = solve(Ab, r_ls, method=method, solver=solver)
+                # L∞ steps: the exchange algorithm (exact, and fastest on these
+                # near-degenerate LPs) unless a strategy is forced.
+                strat = "exchange" if strategy == "auto" and method == "linf" else (
+                    "full" if strategy == "auto" else strategy)
+                sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat)
                 sol.x = sol.x + ls.x
                 sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
                     else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
-                if method == "linf" and tiebreak:
+                if method == "linf" and tiebreak and Ab.shape[0] <= TIEBREAK_MAX_ROWS:
                     sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
             sol = solve(Ab, prob.b, method=method, solver=solver, penalty=pen,
-                        penalty_center=center)
+                        penalty_center=center, strategy="full" if strategy == "auto" else strategy)
         solve_time += sol.time
         step = np.zeros(len(names))
         step[base] = sol.x

@@ -26,6 +26,7 @@ world (base) frame ``o``; ``q`` a configuration, ``v`` a tangent vector.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from pincal.exceptions import ConvergenceError, InputError
 from pincal.io.atomic import atomic_write
@@ -325,26 +327,35 @@ class ClosedChainModel:
         """
         q = np.array(q0, dtype=float)
         best_q, best_r = q.copy(), np.inf
+        square = len(free_v) == self.n_constraints
+        dv = np.zeros(self.model.nv)
         it = 0
         for it in range(1, max_iter + 1):
             r, J = self.closure_jacobian(q)
-            err = float(np.max(np.abs(r)))
+            err = float(np.abs(r).max())
             if err < best_r:
-                best_q, best_r = q.copy(), err
+                best_q, best_r = q, err  # q is never modified in place: no copy needed
             if err <= tol:
                 return ClosureSolution(q, True, it - 1, err, False)
             if err > 10 * best_r and it > 3:
                 break  # diverging
             Jf = J[:, free_v]
-            step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
-            n = np.linalg.norm(step)
+            step = None
+            if square:
+                # A square system (forward kinematics): LAPACK's LU directly, ~10x cheaper
+                # than the SVD of lstsq and without numpy.linalg's per-call overhead.
+                _, _, sol, info = _dgesv(Jf, -r)
+                if info == 0 and math.isfinite(float(sol @ sol)):
+                    step = sol
+            if step is None:
+                step, *_ = np.linalg.lstsq(Jf, -r, rcond=None)
+            n = math.sqrt(float(step @ step))
             if n > 0.5:
                 step *= 0.5 / n
-            dv = np.zeros(self.model.nv)
             dv[free_v] = step
             q = pin.integrate(self.model, q, dv)
         # Damped fallback.
-        q, lam = best_q.copy(), 1e-3
+        q, lam = np.array(best_q, dtype=float), 1e-3
         r, J = self.closure_jacobian(q)
         cost = float(r @ r)
         for k in range(1, 200):
