@@ -16,7 +16,9 @@ columns scaled by fixed reference norms so values compare across designs:
 a random feasible design, it cycles through every pose and every coordinate,
 tries each of a grid of levels for that coordinate (keeping the others), and
 keeps the best feasible value; passes repeat until no change improves the
-criterion.
+criterion. Unlike a textbook D-optimal design it never replicates a pose:
+replicates only average noise, while distinct poses also check the model
+across the workspace.
 """
 
 from __future__ import annotations
@@ -245,6 +247,12 @@ def coordinate_exchange(
                 cand = np.repeat(poses[k][None], levels, axis=0)
                 cand[:, c] = grid[c]
                 ok = space.feasible(cand)
+                # No replicates: a pose already in the design adds no new information
+                # about the model's validity elsewhere, and users want coverage.
+                others = np.delete(poses, k, axis=0)
+                if len(others):
+                    same = np.all(np.abs(cand[:, None, :] - others[None]) < 1e-12, axis=2).any(axis=1)
+                    ok &= ~same
                 if not np.any(ok):
                     continue
                 cand = cand[ok]
