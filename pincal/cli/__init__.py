@@ -24,6 +24,7 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 #: Subcommand modules (in pincal.cli), in the order ``pincal --help`` lists them.
 COMMANDS: tuple[str, ...] = (
     "calibrate",
+    "certify",
     "plan",
     "simulate",
     "perturb",

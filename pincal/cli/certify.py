@@ -1,0 +1,281 @@
+"""``pincal certify``: accuracy certificates of a calibration over the whole workspace."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pincal.exceptions import InputError, UsageError
+
+__all__ = ["register", "run"]
+
+INSTRUMENTS = ("points", "pose", "position")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "certify",
+        help="bound the calibrated robot's pose error over the whole workspace (guaranteed and "
+             "statistical certificates)",
+        description=(
+            "Read CALIBRATED_DIR (written by `pincal calibrate`: calibrated.yaml, report.json) and "
+            "the measurements it was calibrated from, and bound the pose error of the robot "
+            "driven by the calibrated geometry anywhere in its workspace. Guaranteed: with every "
+            "measured coordinate in error by at most --instrument-bound-mm, the parameters "
+            "consistent with the data form a polytope; the worst case over it is found by linear "
+            "programs at the workspace's corners, faces, random poses and by local ascent. "
+            "Statistical: with Gaussian noise (--sigma-mm, or estimated from the residuals), a "
+            "band that holds at every pose at once with probability --confidence (Scheffe). "
+            "Writes DIR/certificate.json, a 'certificate' section in DIR/report.json and PNG "
+            "maps of the bounds."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "instruments: points = targets on the platform measured as points (a CMM or tracker; "
+            "the pose is their rigid fit; default, as `pincal simulate`), EPS bounds each point "
+            "coordinate; pose = a 6-D tracker, EPS bounds each position component and "
+            "--instrument-bound-deg each component of the rotation-vector error (default: EPS "
+            "divided by the calibration's rot weight); position = one target, positions only.\n"
+            "Exit codes: 0 certified; 3 when the bound is inconsistent with the measurements or "
+            "the measurements leave pose-relevant parameters undetermined (the files are still "
+            "written and say why); 2 usage errors; 4 numerical failures."
+        ),
+    )
+    p.add_argument("directory", metavar="CALIBRATED_DIR", help="output folder of pincal calibrate")
+    p.add_argument("--instrument-bound-mm", type=float, metavar="EPS",
+                   help="bound of the instrument's error per measured coordinate [mm] "
+                        "(guaranteed certificate; omit for the statistical one only)")
+    p.add_argument("--instrument-bound-deg", type=float, metavar="A",
+                   help="pose instrument: bound of each rotation-vector component [deg]")
+    p.add_argument("--confidence", type=float, default=0.95, metavar="P",
+                   help="confidence of the statistical certificate (default 0.95)")
+    p.add_argument("--sigma-mm", type=float, metavar="S",
+                   help="Gaussian noise standard deviation per coordinate [mm] (default: "
+                        "estimated from the residuals)")
+    p.add_argument("--instrument", choices=INSTRUMENTS, default="points",
+                   help="what was measured (default points, as pincal simulate)")
+    p.add_argument("--targets-mm", metavar="X,Y,Z;...",
+                   help="points instrument: target positions on the platform [mm] (default: "
+                        "pincal simulate's four targets)")
+    p.add_argument("--measurements", metavar="FILE",
+                   help="the measurement CSV (default: the file report.json names)")
+    p.add_argument("--samples", type=int, default=600, metavar="N",
+                   help="random workspace poses searched by the guaranteed certificate "
+                        "(default 600; corners and face centres are always included)")
+    p.add_argument("--map-resolution", type=int, default=11, metavar="N",
+                   help="grid points per axis of each map (default 11; 0: no maps)")
+    p.add_argument("--max-condition", type=float, default=None, metavar="C",
+                   help="largest leg-Jacobian condition number of a commandable pose "
+                        "(default as pincal plan)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the search (default 0)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing certificate.json")
+    p.set_defaults(func=run)
+
+
+def _positive(value: float | None, option: str, unit: str, required: bool = False) -> float | None:
+    if value is None:
+        if required:
+            raise UsageError(f"{option} is required")
+        return None
+    if not (np.isfinite(value) and value > 0):
+        raise UsageError(f"{option} {value}: expected a positive number of {unit}")
+    return float(value)
+
+
+def _read_report(folder: Path) -> dict[str, Any]:
+    path = folder / "report.json"
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder; give the output folder of `pincal calibrate`")
+    if not path.is_file():
+        raise InputError(f"{path}: missing; CALIBRATED_DIR must be the output folder of "
+                         "`pincal calibrate` (calibrated.yaml and report.json)")
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"cannot read the calibration report: {err}", source=str(path)) from err
+    for key in ("rot_weight_m_per_rad", "component_weights", "per_pose"):
+        if key not in report:
+            raise InputError(f"the calibration report has no {key!r}; was it written by "
+                             "`pincal calibrate`?", source=str(path))
+    return report
+
+
+def _measurement_path(report: dict[str, Any], folder: Path, given: str | None) -> Path:
+    if given is not None:
+        p = Path(given)
+        if not p.is_file():
+            raise InputError(f"--measurements {given}: no such file")
+        return p
+    entry = report.get("provenance", {}).get("inputs", {}).get("measurements")
+    if not entry or not entry.get("path"):
+        raise InputError("report.json does not name the measurement file; pass --measurements",
+                         source=str(folder / "report.json"))
+    p = Path(entry["path"])
+    if not p.is_file():
+        raise InputError(f"the measurement file {entry['path']!r} named in report.json is not found "
+                         "(paths are relative to where `pincal calibrate` ran); pass --measurements",
+                         source=str(folder / "report.json"))
+    return p
+
+
+def _targets(text: str | None) -> np.ndarray | None:
+    if text is None:
+        return None
+    from pincal.cli.simulate import _targets as parse
+
+    return parse(text)
+
+
+def _summary(cert_dict: dict[str, Any]) -> dict[str, Any]:
+    """The certificate without its maps (for report.json)."""
+    out = {k: v for k, v in cert_dict.items()}
+    for kind in ("guaranteed", "statistical"):
+        if out.get(kind):
+            out[kind] = {k: v for k, v in out[kind].items() if k != "maps"}
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from pincal.certify import SearchOptions
+    from pincal.certify_plots import plot_certificate_maps
+    from pincal.io.atomic import atomic_write, check_writable
+    from pincal.io.geometry_file import load_geometry
+    from pincal.io.measurement_file import read_measurements
+    from pincal.mechanisms.hexapod.certify import certification_problem, instrument_model
+    from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
+    from pincal.certify import certify
+    from pincal.provenance import sha256_file
+    from pincal.units import to_si
+
+    eps_mm = _positive(args.instrument_bound_mm, "--instrument-bound-mm", "millimetres")
+    ang_deg = _positive(args.instrument_bound_deg, "--instrument-bound-deg", "degrees")
+    sigma_mm = _positive(args.sigma_mm, "--sigma-mm", "millimetres")
+    if not 0 < args.confidence < 1:
+        raise UsageError(f"--confidence {args.confidence}: expected a probability between 0 and 1, "
+                         "e.g. 0.95")
+    if args.samples < 0 or args.map_resolution < 0 or args.map_resolution == 1:
+        raise UsageError("--samples must be >= 0 and --map-resolution 0 or at least 2")
+    if ang_deg is not None and args.instrument != "pose":
+        raise UsageError("--instrument-bound-deg applies to --instrument pose only")
+    if ang_deg is not None and eps_mm is None:
+        raise UsageError("--instrument-bound-deg needs --instrument-bound-mm too")
+    folder = Path(args.directory)
+    report = _read_report(folder)
+    out_json = check_writable(folder / "certificate.json", force=args.force)
+    cal_path = folder / "calibrated.yaml"
+    if not cal_path.is_file():
+        raise InputError(f"{cal_path}: missing; CALIBRATED_DIR must hold calibrated.yaml")
+    calibrated = load_geometry(str(cal_path))
+    meas_path = _measurement_path(report, folder, args.measurements)
+    recorded = report.get("provenance", {}).get("inputs", {}).get("measurements", {}).get("sha256")
+    if args.measurements is None and recorded and sha256_file(meas_path) != recorded:
+        raise InputError(f"{meas_path} changed since the calibration (SHA-256 differs from "
+                         "report.json); certify with the measurements that were calibrated")
+    meas = read_measurements(meas_path)
+    ids = report["per_pose"].get("ids")
+    if ids is not None and len(ids) != len(meas):
+        raise InputError(f"{meas_path}: {len(meas)} measurements, but the calibration used "
+                         f"{len(ids)}; pass the right --measurements", source=str(meas_path))
+    if meas.position_only and args.instrument != "position":
+        raise UsageError(f"{meas_path} holds positions only: use --instrument position")
+    if not meas.position_only and args.instrument == "position":
+        raise UsageError(f"{meas_path} holds full poses: --instrument position is for "
+                         "position-only measurements")
+    L = float(report["rot_weight_m_per_rad"])
+    w = np.asarray(report["component_weights"], dtype=float)
+    axis = w / np.array([1.0, 1.0, 1.0, L, L, L])
+    frames = (report.get("notes") or {}).get("measurement_frames")
+    kappa = None
+    if ang_deg is not None:
+        kappa = float(to_si(ang_deg, "deg")) / float(to_si(eps_mm, "mm"))
+    targets = _targets(args.targets_mm)
+    if args.instrument != "points" and targets is not None:
+        raise UsageError("--targets-mm applies to --instrument points only")
+    instrument = instrument_model(args.instrument, calibrated, targets_platform=targets,
+                                  angle_per_length=kappa)
+    max_cond = DEFAULT_MAX_CONDITION if args.max_condition is None else args.max_condition
+    problem = certification_problem(calibrated, meas, rot_weight=L,
+                                    axis_weights=None if np.allclose(axis, 1.0) else axis,
+                                    frames=frames, max_condition=max_cond)
+    options = SearchOptions(samples=args.samples, map_resolution=args.map_resolution,
+                            seed=args.seed)
+    cert = certify(problem, instrument,
+                   bound=None if eps_mm is None else float(to_si(eps_mm, "mm")),
+                   confidence=args.confidence,
+                   sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
+                   options=options)
+    d = cert.to_dict("mm", "deg")
+    d["inputs"] = {"calibrated_dir": str(folder), "measurements": str(meas_path),
+                   "measurements_sha256": sha256_file(meas_path),
+                   "calibration_model": report.get("model"),
+                   "calibration_method": report.get("method")}
+    d["options"] = {"instrument": args.instrument, "instrument_bound_mm": eps_mm,
+                    "instrument_bound_deg": ang_deg, "confidence": args.confidence,
+                    "sigma_mm": sigma_mm, "samples": args.samples, "seed": args.seed,
+                    "map_resolution": args.map_resolution, "max_condition": max_cond}
+    pngs = plot_certificate_maps(d, folder) if args.map_resolution else []
+    d["maps_png"] = [p.name for p in pngs]
+    atomic_write(out_json, json.dumps(d, indent=2, allow_nan=False) + "\n")
+    report["certificate"] = _summary(d)
+    report["certificate"]["file"] = out_json.name
+    atomic_write(folder / "report.json", json.dumps(report, indent=2, default=float) + "\n")
+
+    print(f"pincal certify: {len(meas)} measurements of {meas_path}; the deployed geometry "
+          f"{cal_path} re-linearised with the physical model "
+          f"({problem.A.shape[1]} parameters)")
+    if report.get("model") not in (None, "physical", "placement"):
+        print(f"note: the calibration used the {report.get('model')} model; what is certified is "
+              "the geometry it wrote out")
+    inst = {"points": f"points ({len(instrument.targets_platform)} targets, rigid fit)"
+            if instrument.targets_platform is not None else "points",
+            "pose": "pose (each pose component measured)", "position": "position only"}
+    print(f"instrument: {inst[args.instrument]}")
+    msgs = []
+    g = cert.guaranteed
+    if g is not None:
+        if g.status == "certified":
+            gp, go = g.groups["position"], g.groups["orientation"]
+            print(f"guaranteed (every measured coordinate within {eps_mm:g} mm"
+                  + (f", rotations within {ang_deg:g} deg" if ang_deg else "") + "):")
+            print(f"  position    <= {gp.bound * 1e3:.5f} mm     (worst {gp.worst_component}; "
+                  f"length of the error vector <= {gp.norm_bound * 1e3:.5f} mm)")
+            print(f"  orientation <= {np.degrees(go.bound):.6f} deg   (worst {go.worst_component}; "
+                  f"rotation angle <= {np.degrees(go.norm_bound):.6f} deg)")
+            print(f"  linearisation allowance {gp.remainder * 1e3:.2e} mm / "
+                  f"{np.degrees(go.remainder):.2e} deg; search: {g.search['structured_poses']} "
+                  f"corner/face poses + {g.search['random_samples']} random poses, "
+                  f"{g.search['lps_total']} LPs, {g.search['time_s']:.2f} s")
+        else:
+            print(f"guaranteed: {g.status.upper()}: {g.message}")
+            if g.conflicts:
+                shown = ", ".join(f"{c['measurement']} {c['component']}" for c in g.conflicts[:10])
+                more = f" and {len(g.conflicts) - 10} more" if len(g.conflicts) > 10 else ""
+                print(f"  conflicting measurements: {shown}{more}")
+                print(f"  smallest consistent bound: {g.min_consistent_bound * 1e3:.5g} mm")
+            for u in g.unbounded[:3]:
+                print(f"  unidentified combination: {u['combination']}")
+            msgs.append(g.message + (f"; conflicting: "
+                                     f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:10])}"
+                                     f"; smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm"
+                                     if g.conflicts else ""))
+    s = cert.statistical
+    if s is not None:
+        if s.status == "certified":
+            sp, so = s.groups["position"], s.groups["orientation"]
+            how = "estimated from the residuals" if s.sigma_estimated else "given"
+            print(f"statistical ({100 * s.confidence:g} % simultaneous over the workspace, sigma "
+                  f"{s.sigma * 1e3:.4g} mm {how}, k = {s.k:.3f}):")
+            print(f"  position    <= {sp.bound * 1e3:.5f} mm     (worst {sp.worst_component})")
+            print(f"  orientation <= {np.degrees(so.bound):.6f} deg   (worst {so.worst_component})")
+        else:
+            print(f"statistical: {s.status.upper()}: {s.message}")
+            msgs.append(s.message)
+    written = [out_json.name, "report.json (certificate section)"] + [p.name for p in pngs]
+    print(f"wrote {', '.join(str(folder / n) if i == 0 else n for i, n in enumerate(written))}")
+    if msgs:
+        raise InputError("no finite certificate: " + " | ".join(msgs))
+    return 0

@@ -1,0 +1,107 @@
+"""``pincal certify`` end to end: simulate, calibrate, certify; files, report, errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pincal.io.geometry_file import load_geometry
+from pincal.mechanisms.hexapod.certify import true_pose_errors
+from pincal.mechanisms.hexapod.design import hexapod_design_space
+from tests.conftest import random_poses
+
+
+@pytest.fixture(scope="module")
+def calibrated_dir(tmp_path_factory):
+    """A calibration from points measured with uniformly bounded noise (|error| <= 0.01 mm)."""
+    from pincal.cli import main
+
+    d = tmp_path_factory.mktemp("cert")
+    assert main(["plan", "seed-hexapod", "--poses", "48", "--design", "random", "--seed", "4",
+                 "-o", str(d / "poses.csv")]) == 0
+    assert main(["perturb", "seed-hexapod", "--sigma-mm", "0.1", "--seed", "3",
+                 "-o", str(d / "actual.yaml")]) == 0
+    assert main(["simulate", "seed-hexapod", str(d / "actual.yaml"), str(d / "poses.csv"),
+                 "--noise-mm", str(0.01 / np.sqrt(3)), "--noise-distribution", "uniform",
+                 "-o", str(d / "meas.csv")]) == 0
+    assert main(["calibrate", "seed-hexapod", str(d / "meas.csv"), "-o", str(d / "cal")]) == 0
+    return d
+
+
+def test_certify_writes_certificate_report_section_and_maps(calibrated_dir, run_cli, monkeypatch):
+    d = calibrated_dir
+    monkeypatch.chdir(d.parent)  # report.json names the measurements by the path given
+    cal = d / "cal"
+    code, out, err = run_cli("certify", cal, "--instrument-bound-mm", "0.01",
+                             "--measurements", d / "meas.csv", "--samples", "150",
+                             "--map-resolution", "5", "--force")
+    assert code == 0, err
+    assert "guaranteed" in out and "statistical (95 %" in out and "points (4 targets" in out
+    cert = json.loads((cal / "certificate.json").read_text())
+    assert cert["schema"] == "pincal.certificate/1"
+    g, s = cert["guaranteed"], cert["statistical"]
+    assert g["status"] == "certified" and s["status"] == "certified"
+    assert g["position"]["unit"] == "mm" and g["orientation"]["unit"] == "deg"
+    assert g["position"]["bound"] > 0 and g["assumptions"] and s["confidence"] == 0.95
+    assert len(g["maps"]["xy"]["position_bound"]) == 5
+    for name in cert["maps_png"]:
+        assert (cal / name).read_bytes()[:4] == b"\x89PNG"
+    report = json.loads((cal / "report.json").read_text())
+    assert report["certificate"]["guaranteed"]["position"]["bound"] == g["position"]["bound"]
+    assert "maps" not in report["certificate"]["guaranteed"]
+    assert report["rank"] == 42  # the calibration's content is kept
+    # The certificate holds for the robot that was simulated, at fresh poses.
+    calibrated = load_geometry(cal / "calibrated.yaml")
+    actual = load_geometry(d / "actual.yaml")
+    Q = random_poses(calibrated, 1000, np.random.default_rng(0))
+    Q = Q[hexapod_design_space(calibrated).feasible(Q)]
+    e = true_pose_errors(calibrated, actual, Q)
+    assert np.max(np.abs(e[:, :3])) * 1e3 <= g["position"]["bound"]
+    assert np.degrees(np.max(np.abs(e[:, 3:]))) <= g["orientation"]["bound"]
+    # No silent overwrite.
+    code, _, err = run_cli("certify", cal, "--measurements", d / "meas.csv")
+    assert code == 2 and "--force" in err
+
+
+def test_certify_finds_the_measurements_through_the_report(calibrated_dir, run_cli, monkeypatch):
+    monkeypatch.chdir(calibrated_dir.parent)
+    out = calibrated_dir / "cal"
+    report = json.loads((out / "report.json").read_text())
+    assert report["provenance"]["inputs"]["measurements"]["path"].endswith("meas.csv")
+    code, stdout, err = run_cli("certify", out, "--map-resolution", "0", "--force")
+    assert code == 0, err  # statistical only (no instrument bound given)
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["guaranteed"] is None and cert["statistical"]["sigma_estimated_from_residuals"]
+
+
+def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, run_cli):
+    d = calibrated_dir
+    code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.001",
+                             "--measurements", d / "meas.csv", "--map-resolution", "0",
+                             "--force")
+    assert code == 3
+    assert "inconsistent" in err and "smallest consistent bound" in err
+    assert "conflicting" in err and "P0" in err  # names the measurement ids
+    cert = json.loads((d / "cal" / "certificate.json").read_text())
+    g = cert["guaranteed"]
+    assert g["status"] == "inconsistent" and g["conflicting_measurements"]
+    assert 0.001 < g["smallest_consistent_instrument_bound"] < 0.05
+
+
+def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
+    d = calibrated_dir
+    code, _, err = run_cli("certify", tmp_path / "nowhere", "--instrument-bound-mm", "0.01")
+    assert code == 3 and "output folder of `pincal calibrate`" in err
+    code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "-1")
+    assert code == 2 and "positive" in err
+    code, _, err = run_cli("certify", d / "cal", "--confidence", "1.5")
+    assert code == 2 and "probability" in err
+    code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
+                           "--instrument-bound-deg", "0.001")
+    assert code == 2 and "--instrument pose" in err
+    # Measurements that are not the calibrated ones are refused.
+    lines = (d / "meas.csv").read_text().splitlines()
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(lines[:-3]) + "\n")
+    code, _, err = run_cli("certify", d / "cal", "--measurements", short, "--force")
+    assert code == 3 and "the calibration used 48" in err
