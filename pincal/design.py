@@ -10,7 +10,14 @@ columns scaled by fixed reference norms so values compare across designs:
   eigenvalue; higher is better);
 * ``cond`` -- minimise the condition number of the column-scaled Jacobian
   (the paper's choice, Section 3: "its condition number will be used to
-  choose the optimal pose measurement configurations").
+  choose the optimal pose measurement configurations");
+* ``bound`` -- minimise the certified bound (see :mod:`pincal.certify`): the
+  largest predicted standard deviation, per unit instrument noise, of any
+  pose-error component of the calibrated robot at the workspace's corners,
+  face centres and centre, ``max_r sqrt(c_rᵀ M⁻¹ c_r)``. It is the
+  statistical certificate's a-priori value up to the factor ``k σ`` (a
+  G-optimality criterion over the workspace) and needs no measured data;
+  orientation components count with the design's length per radian.
 
 :func:`coordinate_exchange` is the Meyer-Nachtsheim algorithm: starting from
 a random feasible design, it cycles through every pose and every coordinate,
@@ -43,7 +50,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-CRITERIA = ("d", "cond")
+CRITERIA = ("d", "cond", "bound")
 DESIGNS = ("random", "factorial", "coordinate-exchange")
 
 
@@ -64,6 +71,9 @@ class DesignSpace:
         Identifiable parameter columns (indices) the criteria use.
     column_scale:
         Reference column norms per parameter (one pose's RMS contribution).
+    reference:
+        Scaled pose-error directions (R, len(columns)) at the workspace's
+        corners, face centres and centre, for the ``bound`` criterion.
     """
 
     bounds: Array
@@ -72,6 +82,7 @@ class DesignSpace:
     columns: NDArray[np.int64] | None = None
     column_scale: Array | None = None
     names: list[str] = field(default_factory=list)
+    reference: Array | None = None
 
     def calibrate_scaling(self, rng: np.random.Generator, n: int = 400) -> None:
         """Fix the identifiable columns and their reference scaling from a random design."""
@@ -83,6 +94,15 @@ class DesignSpace:
         ident = analyse_identifiability(A, self.names or [f"p{k}" for k in range(A.shape[1])])
         self.columns = ident.identifiable_index
         self.column_scale = np.linalg.norm(A[:, self.columns], axis=0) / np.sqrt(n)
+        # Where the certified bound is evaluated a priori (criterion "bound").
+        centre = self.bounds.mean(axis=1)
+        corners = np.array(list(itertools.product(*self.bounds)), dtype=float)
+        faces = np.repeat(centre[None], 12, axis=0)
+        for k in range(6):
+            faces[2 * k, k], faces[2 * k + 1, k] = self.bounds[k]
+        ref = _shrink_to_feasible(self, np.vstack([corners, faces, centre[None]]), centre)
+        Jr = self.jacobian(ref)
+        self.reference = (Jr[..., self.columns] / self.column_scale).reshape(-1, len(self.columns))
 
 
 @dataclass
@@ -96,9 +116,12 @@ class Design:
     cond_value: float
     passes: int = 0
     evaluations: int = 0
+    bound_value: float = float("nan")
 
     def value(self, criterion: str | None = None) -> float:
         c = criterion or self.criterion
+        if c == "bound":
+            return self.bound_value
         return self.d_value if c == "d" else self.cond_value
 
 
@@ -108,8 +131,10 @@ def _info(space: DesignSpace, J: Array) -> Array:
     return np.einsum("...rp,...rq->...pq", Js, Js)
 
 
-def _crit_from_M(M: Array, criterion: str) -> Array:
+def _crit_from_M(M: Array, criterion: str, ref: Array | None = None) -> Array:
     """Criterion of information matrices (..., P, P), oriented so that smaller is better."""
+    if criterion == "bound":
+        return _bound_from_M(M, ref)
     if criterion == "d":
         sign, logdet = np.linalg.slogdet(M)
         P = M.shape[-1]
@@ -121,10 +146,48 @@ def _crit_from_M(M: Array, criterion: str) -> Array:
     return np.where(ev[..., 0] > 0, np.sqrt(ev[..., -1] / np.clip(ev[..., 0], 1e-300, None)), np.inf)
 
 
+def _bound_from_M(M: Array, ref: Array | None) -> Array:
+    """``max_r sqrt(r^T M^-1 r)`` over the reference directions (inf if M is singular)."""
+    if ref is None:
+        raise UsageError("criterion 'bound' needs the design space's reference directions: "
+                         "call DesignSpace.calibrate_scaling first")
+    M = np.asarray(M)
+    flat = M.reshape((-1,) + M.shape[-2:])
+    out = np.full(flat.shape[0], np.inf)
+    sign, _ = np.linalg.slogdet(flat)
+    ok = np.nonzero(sign > 0)[0]
+    if ok.size:
+        X = np.linalg.solve(flat[ok], np.broadcast_to(ref.T, (ok.size,) + ref.T.shape))
+        q = np.einsum("kpr,rp->kr", X, ref).max(axis=1)
+        out[ok] = np.where(q > 0, np.sqrt(np.maximum(q, 0.0)), np.inf)
+    return out.reshape(M.shape[:-2])
+
+
+def _bound_exchange(Mk: Array, Jc: Array, ref: Array) -> Array:
+    """``bound`` of ``Mk + Jcᵀ Jc`` for each candidate's scaled rows ``Jc`` (L, r, P), by
+    the Woodbury formula on one factorisation of ``Mk`` (falls back to direct solves when
+    ``Mk`` is singular)."""
+    import scipy.linalg
+
+    try:
+        cf = scipy.linalg.cho_factor(Mk)
+    except np.linalg.LinAlgError:
+        return _bound_from_M(Mk + np.einsum("lrp,lrq->lpq", Jc, Jc), ref)
+    Y = scipy.linalg.cho_solve(cf, ref.T)  # (P, R)
+    q0 = np.einsum("pr,rp->r", Y, ref)
+    G = Jc @ Y  # (L, r, R)
+    Z = scipy.linalg.cho_solve(cf, np.concatenate(list(np.swapaxes(Jc, 1, 2)), axis=1))
+    Z = np.stack(np.split(Z, Jc.shape[0], axis=1))  # (L, P, r)
+    S = np.eye(Jc.shape[1]) + Jc @ Z
+    q = q0[None] - np.einsum("lar,lar->lr", G, np.linalg.solve(S, G))
+    return np.where(np.all(q > 0, axis=1), np.sqrt(np.max(q, axis=1)), np.inf)
+
+
 def criterion_value(space: DesignSpace, poses: Array, criterion: str) -> float:
-    """``log det(M)/P`` (criterion ``d``, larger is better) or the condition number."""
+    """``log det(M)/P`` (criterion ``d``, larger is better), the condition number, or the
+    predicted bound per unit noise (``bound``)."""
     M = _info(space, space.jacobian(np.atleast_2d(poses))).sum(axis=0)
-    v = float(_crit_from_M(M, criterion))
+    v = float(_crit_from_M(M, criterion, space.reference))
     return -v if criterion == "d" else v
 
 
@@ -147,8 +210,9 @@ def _sample_feasible(space: DesignSpace, n: int, rng: np.random.Generator,
 
 
 def _finish(space: DesignSpace, poses: Array, kind: str, criterion: str, **kw: int) -> Design:
+    bound = criterion_value(space, poses, "bound") if space.reference is not None else float("nan")
     return Design(poses, kind, criterion, criterion_value(space, poses, "d"),
-                  criterion_value(space, poses, "cond"), **kw)
+                  criterion_value(space, poses, "cond"), bound_value=bound, **kw)
 
 
 def random_design(space: DesignSpace, n: int, rng: np.random.Generator,
@@ -197,7 +261,7 @@ def factorial_design(space: DesignSpace, n: int | None, rng: np.random.Generator
     M = 1e-9 * np.eye(P)
     for _ in range(n):
         rest = [k for k in range(len(corners)) if k not in chosen]
-        vals = _crit_from_M(M + Mi[rest], criterion if len(chosen) >= 1 else "d")
+        vals = _crit_from_M(M + Mi[rest], criterion if len(chosen) >= 1 else "d", space.reference)
         k = rest[int(np.argmin(vals))]
         chosen.append(k)
         M = M + Mi[k]
@@ -205,10 +269,10 @@ def factorial_design(space: DesignSpace, n: int | None, rng: np.random.Generator
     improved = True
     while improved:
         improved = False
-        cur = float(_crit_from_M(M, criterion))
+        cur = float(_crit_from_M(M, criterion, space.reference))
         for i, k in enumerate(list(chosen)):
             rest = [j for j in range(len(corners)) if j not in chosen]
-            vals = _crit_from_M(M - Mi[k] + Mi[rest], criterion)
+            vals = _crit_from_M(M - Mi[k] + Mi[rest], criterion, space.reference)
             j = int(np.argmin(vals))
             if vals[j] < cur - 1e-12 * abs(cur):
                 M = M - Mi[k] + Mi[rest[j]]
@@ -228,14 +292,21 @@ def coordinate_exchange(
     max_passes: int = 10,
     start: Array | None = None,
 ) -> Design:
-    """Meyer-Nachtsheim coordinate exchange (see module docstring)."""
+    """Meyer-Nachtsheim coordinate exchange (see module docstring).
+
+    For ``bound`` (a maximum over directions, whose exchanges stall in poor local optima
+    from a random start) the search starts from the D-optimal coordinate-exchange design,
+    so it can only improve on it; candidates are scored by a rank-update formula.
+    """
     if criterion not in CRITERIA:
         raise UsageError(f"criterion {criterion!r}: valid: {', '.join(CRITERIA)}")
+    if criterion == "bound" and start is None:
+        start = coordinate_exchange(space, n, rng, "d", levels=levels, max_passes=max_passes).poses
     poses = _sample_feasible(space, n, rng) if start is None else np.array(start, dtype=float)
     grid = [np.linspace(lo, hi, levels) for lo, hi in space.bounds]
     Mi = _info(space, space.jacobian(poses))
     M = Mi.sum(axis=0)
-    cur = float(_crit_from_M(M, criterion))
+    cur = float(_crit_from_M(M, criterion, space.reference))
     evaluations = 0
     passes = 0
     for passes in range(1, max_passes + 1):
@@ -248,8 +319,13 @@ def coordinate_exchange(
                 if not np.any(ok):
                     continue
                 cand = cand[ok]
-                Mc = _info(space, space.jacobian(cand))
-                vals = _crit_from_M(M - Mi[k] + Mc, criterion)
+                Jc = space.jacobian(cand)
+                Mc = _info(space, Jc)
+                if criterion == "bound":
+                    vals = _bound_exchange(M - Mi[k], Jc[..., space.columns] / space.column_scale,
+                                           space.reference)
+                else:
+                    vals = _crit_from_M(M - Mi[k] + Mc, criterion, space.reference)
                 evaluations += len(cand)
                 j = int(np.argmin(vals))
                 if vals[j] < cur - 1e-10 * abs(cur):

@@ -22,7 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "workspace box, the stroke and a margin from singularities (--max-condition). "
             "coordinate-exchange optimises the criterion on the identification Jacobian of "
             "--model: d = D-optimality (log det of the information matrix per parameter, "
-            "larger is better), cond = condition number (smaller is better)."
+            "larger is better), cond = condition number (smaller is better), bound = the "
+            "certified bound (pincal certify) a priori: the largest predicted standard deviation "
+            "of a pose-error component at the workspace's corners, face centres and centre, per "
+            "unit instrument noise (smaller is better; needs no measurements)."
         ),
     )
     add_geometry(p)
@@ -60,14 +63,17 @@ def run(args: argparse.Namespace) -> int:
     write_table(args.output, cols, force=args.force, comments=(
         f"pincal plan: {args.design}, criterion {args.criterion}, model {args.model}, "
         f"seed {args.seed}, {len(design.poses)} poses",
-        f"log det(M)/P = {design.d_value:.6g}; condition number = {design.cond_value:.6g}",
+        f"log det(M)/P = {design.d_value:.6g}; condition number = {design.cond_value:.6g}; "
+        f"predicted bound per unit noise = {design.bound_value:.6g}",
     ))
     best_d = max(b.d_value for b in baseline)
     best_c = min(b.cond_value for b in baseline)
+    best_b = min(b.bound_value for b in baseline)
     print(f"pincal plan: {len(design.poses)} poses, design {args.design}, criterion "
           f"{args.criterion}, model {args.model}")
-    print(f"{'':28s} {'log det(M)/P':>14s} {'condition':>12s}")
-    print(f"{'this design':28s} {design.d_value:14.5f} {design.cond_value:12.1f}")
-    print(f"{'best of 20 random designs':28s} {best_d:14.5f} {best_c:12.1f}")
+    print(f"{'':28s} {'log det(M)/P':>14s} {'condition':>12s} {'bound/noise':>12s}")
+    print(f"{'this design':28s} {design.d_value:14.5f} {design.cond_value:12.1f} "
+          f"{design.bound_value:12.4f}")
+    print(f"{'best of 20 random designs':28s} {best_d:14.5f} {best_c:12.1f} {best_b:12.4f}")
     print(f"wrote {args.output}")
     return 0
