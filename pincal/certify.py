@@ -680,7 +680,7 @@ class SearchOptions:
     """
 
     samples: int = 600
-    stat_samples: int = 20000
+    stat_samples: int = 8000
     refine: int = 4
     refine_iterations: int = 20
     map_resolution: int = 11
@@ -910,6 +910,28 @@ def sample_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_]], 
     return poses
 
 
+def path_order(Q: Array, bounds: Array, start: int = 0) -> NDArray[np.int64]:
+    """A greedy nearest-neighbour tour through poses (box-normalised): consecutive poses are
+    close, so each batch of LPs starts from vertices cached by the previous ones."""
+    n = len(Q)
+    if n <= 2:
+        return np.arange(n)
+    span = np.where(bounds[:, 1] > bounds[:, 0], bounds[:, 1] - bounds[:, 0], 1.0)
+    X = (Q - bounds[:, 0]) / span
+    left = np.ones(n, dtype=bool)
+    order = np.empty(n, dtype=np.int64)
+    cur = start
+    for k in range(n):
+        order[k] = cur
+        left[cur] = False
+        if k == n - 1:
+            break
+        d = np.sum((X - X[cur]) ** 2, axis=1)
+        d[~left] = np.inf
+        cur = int(np.argmin(d))
+    return order
+
+
 # --------------------------------------------------------------------------- evaluation helpers
 def _signed(C: Array) -> Array:
     """(N, 6, P) -> (N*6*2, P): every component with both signs, index (n, i, s)."""
@@ -927,11 +949,21 @@ class _GuaranteedEvaluator:
         self.n_pruned = 0
 
     def exact(self, Q: Array, groups: Sequence[int] = range(6),
-              stop_below: dict[str, float] | None = None) -> tuple[Array, Array, Array]:
+              stop_below: dict[str, float] | None = None, chunk: int | None = None,
+              bounds: Array | None = None) -> tuple[Array, Array, Array]:
         """(N, 6) bounds (NaN for components not asked), (N, 6) sign of the worst case,
         (N, 6, P) worst-case vertex. With ``stop_below`` per group, values proven below it
-        are returned as that proven upper bound (not exact)."""
+        are returned as that proven upper bound (not exact). With ``chunk``, the poses are
+        solved ``chunk`` at a time along a nearest-neighbour tour (``bounds`` normalise the
+        distances), so every chunk warm-starts from the vertices of the previous ones."""
         Q = np.atleast_2d(Q)
+        if chunk is not None and len(Q) > chunk:
+            order = path_order(Q, bounds) if bounds is not None else np.arange(len(Q))
+            out = [self.exact(Q[order[s:s + chunk]], groups, stop_below)
+                   for s in range(0, len(Q), chunk)]
+            inv = np.empty_like(order)
+            inv[order] = np.arange(len(order))
+            return tuple(np.concatenate([o[i] for o in out])[inv] for i in range(3))
         C = self.directions(Q)
         N = Q.shape[0]
         comps = list(groups)
@@ -1199,7 +1231,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     t_poly = time.perf_counter()
 
     ev = _GuaranteedEvaluator(poly, problem.directions)
-    v0, s0, z0 = ev.exact(S0)
+    v0, s0, z0 = ev.exact(S0, chunk=16, bounds=problem.bounds)
     inc = {g: float(np.max(v0[:, list(idx)])) for g, idx in _GROUPS.items()}
     # Samples: skip those whose least-squares-dual bound is already below the incumbent.
     U_ls = ev.ls_dual_upper(Cs)
@@ -1214,11 +1246,12 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         cand = np.nonzero(ub > inc[g])[0]
         proven[np.setdiff1d(np.arange(len(samples)), cand)[:, None], idx_l] = True
         if cand.size:
+            # Start at the most promising sample, then walk to near neighbours.
             lower, _ = poly.cached_lower(poly.to_w(_signed(Cs[cand][:, idx_l])))
             lower = lower.reshape(cand.size, -1).max(axis=1)
-            cand = cand[np.argsort(-lower)]
-        for s in range(0, cand.size, 96):
-            blk = cand[s:s + 96]
+            cand = cand[path_order(samples[cand], problem.bounds, int(np.argmax(lower)))]
+        for s in range(0, cand.size, 48):
+            blk = cand[s:s + 48]
             v, sg, zz = ev.exact(samples[blk], groups=idx_l, stop_below={g: inc[g]})
             vals[blk[:, None], idx_l] = v[:, idx_l]
             signs_s[blk[:, None], idx_l] = sg[:, idx_l]
@@ -1271,7 +1304,8 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
             refinement_gain=float(lin / sample_max[g] - 1.0) if sample_max[g] > 0 else 0.0)
     t_search = time.perf_counter()
     if opt.map_resolution > 0:
-        cert.maps = _maps(lambda Q: ev.exact(Q)[0], problem, cert.groups, opt.map_resolution,
+        cert.maps = _maps(lambda Q: ev.exact(Q, chunk=opt.map_resolution)[0], problem,
+                          cert.groups, opt.map_resolution,
                           {g: cert.groups[g].remainder for g in _GROUPS})
     t_maps = time.perf_counter()
     cert.search = {
@@ -1340,9 +1374,13 @@ def _maps(evaluate: Callable[[Array], Array], problem: CertificationProblem,
         Q[:, axes[1]] = B_.ravel()
         ok = problem.feasible(Q)
         vals = np.full((A_.size, 6), np.nan)
-        if np.any(ok):
-            # Snake order keeps consecutive poses close (good warm starts).
-            vals[ok] = evaluate(Q[ok])
+        # Snake order (alternate rows reversed) keeps consecutive poses close.
+        snake = np.arange(A_.size).reshape(res, res)
+        snake[1::2] = snake[1::2, ::-1]
+        snake = snake.ravel()
+        snake = snake[ok[snake]]
+        if snake.size:
+            vals[snake] = evaluate(Q[snake])
         pos = np.nanmax(vals[:, :3], axis=1) + remainder["position"]
         rot = np.nanmax(vals[:, 3:], axis=1) + remainder["orientation"]
         out[name] = {
