@@ -246,7 +246,7 @@ class Polytope:
             Md = M @ d
             Mw = M @ w
             Md[active] = 0.0
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 t = np.where(Md > 1e-13, (u - Mw) / Md, np.where(Md < -1e-13, (l - Mw) / Md, np.inf))
             t = np.maximum(t, 0.0)
             k = int(np.argmin(t))
@@ -374,7 +374,8 @@ class Polytope:
             ar = np.arange(n)
             viol = -side * lam
             tol = 1e-11 * cn
-            score = np.where(viol > tol[:, None], viol * viol / gam, -1.0)
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                score = np.where(viol > tol[:, None], viol * viol / gam, -1.0)
             p = np.argmax(score, axis=1)
             bland = n_piv >= bland_after
             if np.any(bland):
@@ -405,7 +406,7 @@ class Polytope:
             num = (Mdz > 0) * 2.0
             num -= Mw
             num += l_row  # (u - Mw) where Mdz > 0, (l - Mw) elsewhere
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 t = num / Mdz
             np.maximum(t, 0.0, out=t)
             absd = np.abs(Mdz)
@@ -450,7 +451,9 @@ class Polytope:
                 B[a, pp] = qq
                 side[a, pp] = np.where(Mdz[a, qq] > 0, 1.0, -1.0)
                 gam[a, pp] = np.einsum("kp,kp->k", Binv[a, :, pp], Binv[a, :, pp])
-                np.maximum(gam, 1e-300, out=gam)
+                # Rounding in the weight updates must not make a weight (a squared length)
+                # vanish; refactorisation resets them every 50 pivots.
+                np.maximum(gam, 1e-14 * gam.max(axis=1, keepdims=True), out=gam)
                 since[a] += 1
                 ref = a[since[a] >= 50]
                 if ref.size:
@@ -703,6 +706,16 @@ class GroupBound:
     sample_max: float  # maximum over the sampled poses (before local refinement)
     refinement_gain: float  # relative increase due to local refinement
 
+    @property
+    def unbounded(self) -> bool:
+        return not np.isfinite(self.bound)
+
+    @classmethod
+    def infinite(cls, group: str) -> GroupBound:
+        """A group the measurements leave unbounded."""
+        inf = float("inf")
+        return cls(group, inf, inf, 0.0, np.full(6, np.nan), "", {}, inf, inf, 0.0)
+
     def to_dict(self, unit: str) -> dict[str, Any]:
         from pincal.units import from_si
 
@@ -711,12 +724,13 @@ class GroupBound:
 
         return {
             "bound": conv(self.bound),
+            "unbounded": self.unbounded,
             "unit": unit,
             "linear_worst_case": conv(self.linear_max),
             "linearisation_remainder": conv(self.remainder),
             "norm_bound": conv(self.norm_bound),
             "worst_component": self.worst_component,
-            "worst_pose_si": [float(v) for v in self.worst_pose],
+            "worst_pose_si": None if self.unbounded else [float(v) for v in self.worst_pose],
             "per_axis_at_worst_pose": {k: conv(v) for k, v in self.per_axis.items()},
             "sample_maximum": conv(self.sample_max),
             "refinement_gain_relative": float(self.refinement_gain),
@@ -727,7 +741,8 @@ class GroupBound:
 class GuaranteedCertificate:
     """Result of the set-membership certificate."""
 
-    status: str  # "certified", "inconsistent", "unbounded"
+    status: str  # "certified", "partial" (one group unbounded), "inconsistent", "unbounded",
+    #               "nonlinear" (the linearisation remainder cannot be bounded)
     instrument_bound: float  # ε [m]
     instrument: dict[str, Any]
     groups: dict[str, GroupBound] = field(default_factory=dict)
@@ -744,7 +759,19 @@ class GuaranteedCertificate:
     message: str = ""
 
     def bound(self, group: str) -> float:
+        """The certified bound of ``group`` (``position`` [m] or ``orientation`` [rad]);
+        ``inf`` when there is none."""
         return self.groups[group].bound if group in self.groups else float("inf")
+
+    def pointwise(self, poses: Array) -> Array:
+        """Proven bounds (N, 6) of each pose-error component at ``poses`` [m, rad]: the LP
+        worst case plus the workspace remainder allowance (12 LPs per pose)."""
+        if self.status not in ("certified", "partial"):
+            return np.full((np.atleast_2d(poses).shape[0], 6), np.inf)
+        vals, _, _ = self._evaluator.exact(np.atleast_2d(poses), chunk=16)
+        allow = np.array([self.groups["position"].remainder] * 3
+                         + [self.groups["orientation"].remainder] * 3)
+        return vals + allow
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         from pincal.units import from_si
@@ -775,7 +802,7 @@ class GuaranteedCertificate:
 class StatisticalCertificate:
     """Result of the simultaneous Gaussian (Scheffé) certificate."""
 
-    status: str  # "certified", "unbounded"
+    status: str  # "certified", "partial" (one group unbounded), "unbounded"
     confidence: float
     sigma: float  # [m] (for the instrument's length coordinates)
     sigma_estimated: bool
@@ -789,7 +816,25 @@ class StatisticalCertificate:
     message: str = ""
 
     def bound(self, group: str) -> float:
+        """The certified bound of ``group`` (``position`` [m] or ``orientation`` [rad])."""
         return self.groups[group].bound if group in self.groups else float("inf")
+
+    def pointwise(self, poses: Array, k: float | None = None) -> Array:
+        """The band (N, 6) at ``poses`` [m, rad], remainder allowance included; ``k``
+        replaces the Scheffé factor (e.g. 1.96 for a pointwise band, for comparison)."""
+        if self.status not in ("certified", "partial"):
+            return np.full((np.atleast_2d(poses).shape[0], 6), np.inf)
+        band = self._band
+        k0 = band.k
+        try:
+            if k is not None:
+                band.k = k
+            vals = band(self._directions(np.atleast_2d(poses)))
+        finally:
+            band.k = k0
+        allow = np.array([self.groups["position"].remainder] * 3
+                         + [self.groups["orientation"].remainder] * 3)
+        return vals + allow
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         from pincal.units import from_si
@@ -1031,6 +1076,25 @@ def _row_bch_allowance(problem: CertificationProblem, per_pose_rot_bound: Array)
     return out[:, comp].reshape(-1)
 
 
+def _leaking_groups(leakage: Callable[[Array], Array], C: Array) -> list[str]:
+    """Groups whose directions (N, 6, P) touch the unidentifiable subspace."""
+    lk = leakage(C.reshape(-1, C.shape[-1])).reshape(C.shape[0], 6)
+    return [g for g, idx in _GROUPS.items() if np.any(lk[:, list(idx)] > 1e-9)]
+
+
+def _unbounded_message(rank: int, P: int, leaking: Sequence[str], names: Sequence[str]) -> str:
+    what = " and ".join(leaking)
+    msg = (f"the measurements identify only {rank} of {P} parameter directions, and the "
+           f"unidentified ones change the {what} of the platform: no finite {what} bound holds")
+    if any("." in n for n in names):
+        msg += (". With unknown measurement frames, moving the base joints together with the "
+                "instrument frame is invisible to every measurement: the base frame itself is "
+                "undetermined (calibrate without --unknown-frames, or measure base references)")
+    else:
+        msg += ". Measure more, or more varied, poses"
+    return msg
+
+
 def _unbounded_report(poly: Polytope, names: Sequence[str], C: Array, Q: Array,
                       limit: int = 5) -> list[dict[str, Any]]:
     """Named unidentifiable combinations that move the pose, with a pose where they do."""
@@ -1196,35 +1260,47 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     C0 = problem.directions(S0)
     samples = sample_poses(problem.bounds, problem.feasible, opt.samples, rng)
     Cs = problem.directions(samples)
+    leaking: list[str] = []
     if poly.rank < poly.P:
-        unb = _unbounded_report(poly, problem.parameter_names, np.concatenate([C0, Cs]),
-                                np.vstack([S0, samples]))
-        if unb:
-            cert.status = "unbounded"
-            cert.unbounded = unb
-            cert.message = (
-                f"the measurements identify only {poly.rank} of {poly.P} parameter directions, "
-                "and the unidentified ones move the platform: no finite bound holds. Measure "
-                "more (or more varied) poses")
-            cert.search = {"time_s": time.perf_counter() - t0}
-            return cert
-        cert.message = (f"{poly.P - poly.rank} unidentified parameter direction(s) do not move "
-                        "the platform; the linearisation remainder ignores them")
+        leaking = _leaking_groups(poly.leakage, np.concatenate([C0, Cs]))
+        if leaking:
+            cert.unbounded = _unbounded_report(poly, problem.parameter_names,
+                                               np.concatenate([C0, Cs]), np.vstack([S0, samples]))
+            cert.message = _unbounded_message(poly.rank, poly.P, leaking, problem.parameter_names)
+            if len(leaking) == len(_GROUPS):
+                cert.status = "unbounded"
+                cert.search = {"time_s": time.perf_counter() - t0}
+                return cert
+            cert.status = "partial"
+        else:
+            cert.message = (f"{poly.P - poly.rank} unidentified parameter direction(s) do not "
+                            "move the platform; the linearisation remainder ignores them")
+    active = {g: idx for g, idx in _GROUPS.items() if g not in leaking}
     # Fixed point: every row's bound covers its own linearisation remainder.
     it = 0
+    settled = False
+    ratio = 0.0
     for it in range(1, 6):
         rho = row_rem(poly)
         need = base_rows + rho
+        ratio = float(np.max(rho / base_rows))
         if np.all(poly.eps >= need * (1 - 1e-12)):
+            settled = True
             break
-        if np.max(rho / base_rows) > 0.5:
-            raise NumericalError(
-                "the linearisation remainder of the measurement rows exceeds half the instrument "
-                f"bound (largest ratio {np.max(rho / base_rows):.3g}): the linear certificate is "
-                "not reliable here; calibrate to convergence or measure more poses")
+        if ratio > 0.5:
+            break
         poly = Polytope(problem.A, problem.b, base_rows + 1.25 * rho)
-    else:
-        raise NumericalError("the linearisation remainder of the measurement rows did not settle")
+    if not settled:
+        # Quadratic growth: rho(t eps) ~ t^2 rho(eps) has no fixed point t = 1 + ratio t^2
+        # once ratio > 1/4; the linear model is not accurate over the consistent set.
+        cert.status = "nonlinear"
+        cert.message = (
+            "the parameters consistent with the measurements spread so far that the linearised "
+            f"model's second-order remainder reaches {ratio:.2g} times the instrument bound on "
+            "some measured row: a linear certificate cannot be trusted. Measure more (or more "
+            "varied) poses, or full poses instead of positions")
+        cert.search = {"time_s": time.perf_counter() - t0}
+        return cert
     cert.row_remainder_max = float(np.max(poly.eps - base_rows))
     cert.remainder_iterations = it
     cert.rank = poly.rank
@@ -1232,7 +1308,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
 
     ev = _GuaranteedEvaluator(poly, problem.directions)
     v0, s0, z0 = ev.exact(S0, chunk=16, bounds=problem.bounds)
-    inc = {g: float(np.max(v0[:, list(idx)])) for g, idx in _GROUPS.items()}
+    inc = {g: float(np.max(v0[:, list(idx)])) for g, idx in active.items()}
     # Samples: skip those whose least-squares-dual bound is already below the incumbent.
     U_ls = ev.ls_dual_upper(Cs)
     vals = np.full((len(samples), 6), np.nan)
@@ -1240,7 +1316,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     signs_s = np.zeros((len(samples), 6))
     verts_s = np.zeros((len(samples), 6, poly.P))
     n_lp_before = poly.lp_count
-    for g, idx in _GROUPS.items():
+    for g, idx in active.items():
         idx_l = list(idx)
         ub = U_ls[:, idx_l].max(axis=1)
         cand = np.nonzero(ub > inc[g])[0]
@@ -1267,7 +1343,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     allZ = np.concatenate([z0, verts_s])
     worst: dict[str, tuple[Array, float]] = {}
     n_refine_evals = 0
-    for g, idx in _GROUPS.items():
+    for g, idx in active.items():
         idx_l = list(idx)
         gv = np.nan_to_num(allV[:, idx_l], nan=-np.inf)
         best_c = np.argmax(gv, axis=1)
@@ -1285,7 +1361,9 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     # Remainder of the workspace poses: Hessians at the worst poses, corners and samples.
     rem = _workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
                                [w[0] for w in worst.values()], opt.hessian_poses, rng)
-    for g, idx in _GROUPS.items():
+    for g in leaking:
+        cert.groups[g] = GroupBound.infinite(g)
+    for g, idx in active.items():
         q, lin = worst[g]
         if lin < inc[g]:  # a sample or corner stayed the maximum
             kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
@@ -1311,7 +1389,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     cert.search = {
         "structured_poses": int(len(S0)),
         "random_samples": int(len(samples)),
-        "samples_pruned_by_least_squares_dual": int(np.sum(proven)),
+        "samples_pruned_by_least_squares_dual": int(np.sum(proven[:, [0, 3]])),
         "lps_for_samples": int(n_lp_samples),
         "refinement_evaluations": int(n_refine_evals),
         "lps_total": int(poly.lp_count),
@@ -1365,6 +1443,8 @@ def _maps(evaluate: Callable[[Array], Array], problem: CertificationProblem,
     """Bounds on two planes through the worst poses: x-y (position) and roll-pitch (orientation)."""
     out: dict[str, Any] = {}
     for name, g, axes in (("xy", "position", (0, 1)), ("roll_pitch", "orientation", (3, 4))):
+        if groups[g].unbounded:
+            continue
         base = groups[g].worst_pose
         a = np.linspace(*problem.bounds[axes[0]], res)
         b = np.linspace(*problem.bounds[axes[1]], res)
@@ -1410,6 +1490,8 @@ def _maps_to_dict(maps: dict[str, Any], length_unit: str, angle_unit: str) -> di
             "axis_values": [[float(from_si(v, u)) for v in vals]
                             for vals, u in zip(m["axis_values_si"], units)],
             "through_pose_si": m["through_pose_si"],
+            "through_pose_display": [float(from_si(m["through_pose_si"][POSE_LABELS.index(ax)], u))
+                                     for ax, u in zip(m["axes"], units)],
             "position_bound": conv(m["position_bound_m"], length_unit),
             "position_unit": length_unit,
             "orientation_bound": conv(m["orientation_bound_rad"], angle_unit),
@@ -1507,19 +1589,24 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
     samples = sample_poses(problem.bounds, problem.feasible, opt.stat_samples, rng)
     C0 = problem.directions(S0)
     Cs = problem.directions(samples)
-    band.set_effective_rank(np.concatenate([C0, Cs[:2000]]))
-    cert.k = band.k
-    lk = band.leakage(np.concatenate([C0, Cs]).reshape(-1, C0.shape[-1]))
-    if np.any(lk > 1e-9):
-        cert.status = "unbounded"
-        cert.message = (f"the measurements identify only {band.rank} parameter directions and the "
-                        "others move the platform: no finite bound holds")
+    leaking = _leaking_groups(band.leakage, np.concatenate([C0, Cs]))
+    if leaking:
         fake = Polytope.__new__(Polytope)
         fake.N, fake.col, fake.P = band.N, band.col, band.col.size
         cert.unbounded = _unbounded_report(fake, problem.parameter_names,
                                            np.concatenate([C0, Cs]), np.vstack([S0, samples]))
-        cert.search = {"time_s": time.perf_counter() - t0}
-        return cert
+        cert.message = _unbounded_message(band.rank, band.col.size, leaking,
+                                          problem.parameter_names)
+        if len(leaking) == len(_GROUPS):
+            cert.status = "unbounded"
+            cert.search = {"time_s": time.perf_counter() - t0}
+            return cert
+        cert.status = "partial"
+    active = {g: idx for g, idx in _GROUPS.items() if g not in leaking}
+    comps = [i for idx in active.values() for i in idx]
+    # Scheffé over the subspace the certified directions span.
+    band.set_effective_rank(np.concatenate([C0, Cs[:2000]])[:, comps])
+    cert.k = band.k
     # Linearisation: measured rows (a bias of the GLS estimate) and workspace poses.
     R = band.radius()
     if problem.row_hessians is not None:
@@ -1537,7 +1624,7 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
     allV = np.vstack([v0, vs])
     worst: dict[str, Array] = {}
     sample_max: dict[str, float] = {}
-    for g, idx in _GROUPS.items():
+    for g, idx in active.items():
         idx_l = list(idx)
         score = allV[:, idx_l].max(axis=1)
         sample_max[g] = float(score.max())
@@ -1549,7 +1636,9 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
         worst[g] = q_r[int(np.argmax(v_r))]
     rem = _workspace_remainder(problem, band.V, band.col, np.zeros(0), S0, samples,
                                list(worst.values()), opt.hessian_poses, rng, ball=R, S=band.S)
-    for g, idx in _GROUPS.items():
+    for g in leaking:
+        cert.groups[g] = GroupBound.infinite(g)
+    for g, idx in active.items():
         q = worst[g]
         pv = band(problem.directions(q[None]))[0]
         lin = float(np.max(pv[list(idx)]))
@@ -1579,6 +1668,7 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
                      "maximum is found by search",
     }
     cert._band = band  # type: ignore[attr-defined]
+    cert._directions = problem.directions  # type: ignore[attr-defined]
     return cert
 
 

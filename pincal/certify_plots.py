@@ -42,7 +42,8 @@ def plot_certificate_maps(certificate: dict[str, Any], folder: str | os.PathLike
     planes = list(certificate[kinds[0]]["maps"])
     out = []
     for plane in planes:
-        fig, axes = plt.subplots(len(kinds), 2, figsize=(10, 4.2 * len(kinds)), squeeze=False)
+        fig, axes = plt.subplots(len(kinds), 2, figsize=(11.5, 4.6 * len(kinds)), squeeze=False,
+                                 constrained_layout=True)
         for r, kind in enumerate(kinds):
             m = certificate[kind]["maps"].get(plane)
             if m is None:
@@ -60,10 +61,14 @@ def plot_certificate_maps(certificate: dict[str, Any], folder: str | os.PathLike
                 title = "guaranteed" if kind == "guaranteed" else \
                     f"statistical ({100 * certificate[kind]['confidence']:g} %)"
                 ax.set_title(f"{title}: {label}", fontsize=10)
+                # The pose the plane goes through (the group's worst pose).
+                through = m.get("through_pose_display")
+                if through is not None:
+                    ax.plot(*through, marker="x", color="red", ms=9, mew=2)
         fig.suptitle(f"Accuracy certificate over the workspace: {planes and plane} plane "
                      "through the worst pose")
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+        fig.savefig(buf, format="png", dpi=100)
         plt.close(fig)
         out.append(atomic_write(Path(folder) / f"{prefix}_{plane}.png", buf.getvalue()))
     return out

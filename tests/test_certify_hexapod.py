@@ -88,12 +88,10 @@ def test_guaranteed_bound_is_never_exceeded_with_bounded_noise(seed_geometry, de
     assert violations == 0
     assert bp / pos < 15 and bo / rot < 20  # the bound is informative, not just valid
     # Pointwise: the LP bound at each fresh pose (plus the remainder allowance) covers it.
-    ev = g._evaluator
     sub = Q[:: max(1, len(Q) // 300)]
-    vals, _, _ = ev.exact(sub)
-    allow = np.array([g.groups["position"].remainder] * 3 + [g.groups["orientation"].remainder] * 3)
+    vals = g.pointwise(sub)
     es = np.abs(true_pose_errors(res.calibrated, actual, sub))
-    assert np.all(es <= vals + allow)
+    assert np.all(es <= vals)
     # And pointwise bounds are tight enough to be meaningful: not all far above the truth.
     assert np.median(vals[:, :3].max(axis=1) / es[:, :3].max(axis=1)) < 20
 
@@ -197,12 +195,9 @@ def _coverage_trial(seed_geometry, design48, trial, sigma, L, opts, lim, S0):
     Q = np.vstack([S0, np.random.default_rng([trial, 3]).uniform(lim[:, 0], lim[:, 1],
                                                                    size=(400, 6))])
     e = np.abs(true_pose_errors(res.calibrated, actual, Q))
-    band = cert._band(problem.directions(Q))
+    band = cert.pointwise(Q)
     pos, rot = max_components(e)
-    k = cert._band.k
-    cert._band.k = 1.959964  # what a pointwise 95 % band would use
-    pointwise = bool(np.all(e <= cert._band(problem.directions(Q))))
-    cert._band.k = k
+    pointwise = bool(np.all(e <= cert.pointwise(Q, k=1.959964)))  # a pointwise 95 % band
     return (bool(np.all(e <= band)),
             bool(pos <= cert.bound("position") and rot <= cert.bound("orientation")),
             pointwise)
@@ -247,3 +242,43 @@ def test_vectorised_hessians_match_finite_differences_of_the_model(seed_geometry
         dJ = (em.jacobian(d, s, em.predict(d, s, initial=Q))
               - em.jacobian(-d, s, em.predict(-d, s, initial=Q))) / (2 * h)
         np.testing.assert_allclose(H[..., k], dJ, rtol=0, atol=1e-7)
+
+
+def test_a_group_the_data_cannot_determine_is_unbounded_and_the_other_still_certified(
+        seed_geometry, design48):
+    """Positions of one target at the platform origin leave rotations of the platform joints
+    about it undetermined: orientation is unbounded, position is still certified."""
+    from pincal.measure import PositionInstrument
+
+    rng = np.random.default_rng(21)
+    actual = random_error_set(1e-4, rng).actual(seed_geometry)
+    sim = simulate_measurements(seed_geometry, actual, design48,
+                                PositionInstrument(np.zeros(3), 1e-5), rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate_hexapod(seed_geometry, sim.measurements, method="ls")
+    assert res.rank < 42
+    cert = certify_calibration(res, sim.measurements, instrument="position", confidence=0.95,
+                               options=FAST)
+    s = cert.statistical
+    assert s.status == "partial" and s.groups["orientation"].unbounded
+    assert s.bound("orientation") == np.inf and np.isfinite(s.bound("position"))
+    Q = fresh_poses(res.calibrated, 1000, 21)
+    pos, rot = max_components(true_pose_errors(res.calibrated, actual, Q))
+    assert pos <= s.bound("position")
+    d = s.to_dict()
+    assert d["orientation"]["bound"] is None and d["orientation"]["unbounded"]
+
+
+def test_unknown_measurement_frames_leave_the_base_frame_undetermined(seed_geometry, design48):
+    L = seed_geometry.characteristic_length()
+    actual, sim, _ = scenario(seed_geometry, design48, 22, PoseInstrument(EPS / np.sqrt(3), L))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate_hexapod(seed_geometry, sim.measurements, method="ls",
+                                unknown_frames=("instrument",))
+    cert = certify_calibration(res, sim.measurements, instrument="pose", bound=3 * EPS,
+                               confidence=0.95, options=FAST)
+    assert cert.guaranteed.status == "unbounded" and cert.statistical.status == "unbounded"
+    assert "base frame itself is undetermined" in cert.guaranteed.message
+    assert any(k.startswith("b") for k in cert.guaranteed.unbounded[0]["combination"])

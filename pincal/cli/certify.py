@@ -40,9 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "coordinate; pose = a 6-D tracker, EPS bounds each position component and "
             "--instrument-bound-deg each component of the rotation-vector error (default: EPS "
             "divided by the calibration's rot weight); position = one target, positions only.\n"
-            "Exit codes: 0 certified; 3 when the bound is inconsistent with the measurements or "
-            "the measurements leave pose-relevant parameters undetermined (the files are still "
-            "written and say why); 2 usage errors; 4 numerical failures."
+            "Exit codes: 0 certified (a group the measurements do not determine is reported as "
+            "UNBOUNDED); 3 when the bound is inconsistent with the measurements or nothing is "
+            "determined; 4 when the linearisation cannot be trusted over the consistent "
+            "parameters (the files are still written and say why); 2 usage errors."
         ),
     )
     p.add_argument("directory", metavar="CALIBRATED_DIR", help="output folder of pincal calibrate")
@@ -234,21 +235,39 @@ def run(args: argparse.Namespace) -> int:
             if instrument.targets_platform is not None else "points",
             "pose": "pose (each pose component measured)", "position": "position only"}
     print(f"instrument: {inst[args.instrument]}")
-    msgs = []
+    msgs: list[str] = []
+    numerical: list[str] = []
+
+    def group_lines(c, with_norm: bool) -> None:  # noqa: ANN001
+        for name, unit in (("position", "mm"), ("orientation", "deg")):
+            gb = c.groups[name]
+            if gb.unbounded:
+                print(f"  {name:<11s} UNBOUNDED (the measurements do not determine it)")
+                continue
+            v = gb.bound * 1e3 if unit == "mm" else np.degrees(gb.bound)
+            extra = ""
+            if with_norm:
+                n = gb.norm_bound * 1e3 if unit == "mm" else np.degrees(gb.norm_bound)
+                what = "length of the error vector" if unit == "mm" else "rotation angle"
+                extra = f"; {what} <= {n:.6g} {unit}"
+            print(f"  {name:<11s} <= {v:.6g} {unit}   (worst component {gb.worst_component}{extra})")
+
     g = cert.guaranteed
     if g is not None:
-        if g.status == "certified":
-            gp, go = g.groups["position"], g.groups["orientation"]
+        if g.status in ("certified", "partial"):
             print(f"guaranteed (every measured coordinate within {eps_mm:g} mm"
                   + (f", rotations within {ang_deg:g} deg" if ang_deg else "") + "):")
-            print(f"  position    <= {gp.bound * 1e3:.5f} mm     (worst {gp.worst_component}; "
-                  f"length of the error vector <= {gp.norm_bound * 1e3:.5f} mm)")
-            print(f"  orientation <= {np.degrees(go.bound):.6f} deg   (worst {go.worst_component}; "
-                  f"rotation angle <= {np.degrees(go.norm_bound):.6f} deg)")
-            print(f"  linearisation allowance {gp.remainder * 1e3:.2e} mm / "
-                  f"{np.degrees(go.remainder):.2e} deg; search: {g.search['structured_poses']} "
-                  f"corner/face poses + {g.search['random_samples']} random poses, "
-                  f"{g.search['lps_total']} LPs, {g.search['time_s']:.2f} s")
+            group_lines(g, True)
+            gp, go = g.groups["position"], g.groups["orientation"]
+            rem = [f"{gb.remainder * 1e3:.2e} mm" if k == "position" else
+                   f"{np.degrees(gb.remainder):.2e} deg"
+                   for k, gb in (("position", gp), ("orientation", go)) if not gb.unbounded]
+            print(f"  linearisation allowance {' / '.join(rem)}; search: "
+                  f"{g.search['structured_poses']} corner/face poses + "
+                  f"{g.search['random_samples']} random poses, {g.search['lps_total']} LPs, "
+                  f"{g.search['time_s']:.2f} s")
+            if g.status == "partial":
+                print(f"  note: {g.message}")
         else:
             print(f"guaranteed: {g.status.upper()}: {g.message}")
             if g.conflicts:
@@ -258,19 +277,21 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  smallest consistent bound: {g.min_consistent_bound * 1e3:.5g} mm")
             for u in g.unbounded[:3]:
                 print(f"  unidentified combination: {u['combination']}")
-            msgs.append(g.message + (f"; conflicting: "
-                                     f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:10])}"
-                                     f"; smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm"
-                                     if g.conflicts else ""))
+            detail = ""
+            if g.conflicts:
+                detail = (f"; conflicting: "
+                          f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:10])}"
+                          f"; smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm")
+            (numerical if g.status == "nonlinear" else msgs).append(g.message + detail)
     s = cert.statistical
     if s is not None:
-        if s.status == "certified":
-            sp, so = s.groups["position"], s.groups["orientation"]
+        if s.status in ("certified", "partial"):
             how = "estimated from the residuals" if s.sigma_estimated else "given"
             print(f"statistical ({100 * s.confidence:g} % simultaneous over the workspace, sigma "
                   f"{s.sigma * 1e3:.4g} mm {how}, k = {s.k:.3f}):")
-            print(f"  position    <= {sp.bound * 1e3:.5f} mm     (worst {sp.worst_component})")
-            print(f"  orientation <= {np.degrees(so.bound):.6f} deg   (worst {so.worst_component})")
+            group_lines(s, False)
+            if s.status == "partial":
+                print(f"  note: {s.message}")
         else:
             print(f"statistical: {s.status.upper()}: {s.message}")
             msgs.append(s.message)
@@ -278,4 +299,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {', '.join(str(folder / n) if i == 0 else n for i, n in enumerate(written))}")
     if msgs:
         raise InputError("no finite certificate: " + " | ".join(msgs))
+    if numerical:
+        from pincal.exceptions import NumericalError
+
+        raise NumericalError("no guaranteed certificate: " + " | ".join(numerical))
     return 0

@@ -19,7 +19,6 @@ below ``max_condition`` (as for pose design).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -43,7 +42,14 @@ from pincal.mechanisms.hexapod.error_models import PhysicalModel
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
 
-__all__ = ["certification_problem", "certify_hexapod", "certify_calibration", "instrument_model"]
+__all__ = [
+    "certification_problem",
+    "certify_hexapod",
+    "certify_calibration",
+    "instrument_model",
+    "physical_hessians",
+    "true_pose_errors",
+]
 
 Array = NDArray[np.float64]
 #: Finite-difference step of the Hessians [m or rad].
@@ -265,7 +271,3 @@ def true_pose_errors(calibrated: HexapodGeometry, actual: HexapodGeometry, poses
     poses = np.atleast_2d(poses)
     s = inverse_kinematics(calibrated, poses)
     return pose_error(forward_kinematics(actual, s, initial_poses=poses).poses, poses)
-
-
-def _unused(_: Sequence[Any]) -> None:  # pragma: no cover - keeps linters quiet on re-exports
-    return None
