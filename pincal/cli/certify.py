@@ -56,7 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="confidence of the statistical certificate (default 0.95)")
     p.add_argument("--sigma-mm", type=float, metavar="S",
                    help="Gaussian noise standard deviation per coordinate [mm] (default: "
-                        "estimated from the residuals)")
+                        "estimated from the residuals); a pose instrument's rotation components "
+                        "get S times the angle/length ratio of the bounds (default 1/rot weight)")
     p.add_argument("--instrument", choices=INSTRUMENTS, default="points",
                    help="what was measured (default points, as pincal simulate)")
     p.add_argument("--targets-mm", metavar="X,Y,Z;...",
