@@ -46,9 +46,22 @@ Linearisation remainder
     (rows scaled by ``ε_i``, columns by their norms) and ``w = Vᵀ z̃``,
     ``|ρ(z)| ≤ ½ Wᵀ |Vᵀ H̃ V| W`` where ``W_j = max_{z∈P} |w_j|`` (``2r``
     LPs). Measured rows' remainders widen ``ε_i`` (a fixed point, iterated
-    until it holds); the workspace remainder is added to the bound. For the
-    statistical certificate the same bound uses the confidence ellipsoid
-    (``|S w| ≤ |S ŵ| + σ k``).
+    until it holds; if it cannot hold the status is ``nonlinear``). The
+    workspace remainder -- the largest over the corners, the worst poses and
+    some samples, doubled to cover the poses in between -- is added to the
+    bound, with ``½ θ²`` more for orientation (rotation vector versus
+    integrated twist). Third-order terms are neglected. For the statistical
+    certificate the same bound uses the confidence ellipsoid
+    (``|S w| ≤ |S ŵ| + σ k``) and the spectral norm; the measured rows'
+    remainders enter as a bias of the GLS estimate.
+
+Speed
+    The support function is evaluated by a primal simplex batched across
+    directions, each warm-started at the cached vertex that is best for it,
+    with the poses visited in nearest-neighbour chunks so that consecutive
+    LPs start near their optimum; a direction stops as soon as its dual bound
+    is below the incumbent (it cannot change the maximum). BLAS runs
+    single-threaded (the matrices are small).
 
 What is and is not guaranteed about the workspace search
     The bound at any pose that pincal evaluates is proven (given the
@@ -79,22 +92,30 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from pincal.exceptions import InputError, NumericalError, UsageError
 
 __all__ = [
     "Polytope",
+    "SupportResult",
     "Consistency",
     "InstrumentModel",
     "CertificationProblem",
+    "SearchOptions",
+    "GroupBound",
     "GuaranteedCertificate",
     "StatisticalCertificate",
     "Certificate",
     "certify",
+    "certify_guaranteed",
+    "certify_statistical",
+    "structured_poses",
+    "sample_poses",
+    "path_order",
     "scheffe_factor",
     "box_remainder",
+    "ball_remainder",
     "COMPONENT_LABELS",
 ]
 
@@ -229,7 +250,7 @@ class Polytope:
     def _seed_vertex(self, start: Array | None) -> None:
         """A first vertex: from the L∞ centre, activate rows one by one (crash basis)."""
         r = self.rank
-        M, l, u = self.M, self.bh - 1.0, self.bh + 1.0
+        M, lo, hi = self.M, self.bh - 1.0, self.bh + 1.0
         w = self._w_center.copy()
         c0 = self._rng.normal(size=r) if start is None else np.asarray(start, dtype=float)
         active: list[int] = []
@@ -247,7 +268,7 @@ class Polytope:
             Mw = M @ w
             Md[active] = 0.0
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                t = np.where(Md > 1e-13, (u - Mw) / Md, np.where(Md < -1e-13, (l - Mw) / Md, np.inf))
+                t = np.where(Md > 1e-13, (hi - Mw) / Md, np.where(Md < -1e-13, (lo - Mw) / Md, np.inf))
             t = np.maximum(t, 0.0)
             k = int(np.argmin(t))
             if not np.isfinite(t[k]):
@@ -1277,10 +1298,11 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
                             "move the platform; the linearisation remainder ignores them")
     active = {g: idx for g, idx in _GROUPS.items() if g not in leaking}
     # Fixed point: every row's bound covers its own linearisation remainder.
-    it = 0
     settled = False
     ratio = 0.0
-    for it in range(1, 6):
+    iterations = 0
+    while iterations < 5:
+        iterations += 1
         rho = row_rem(poly)
         need = base_rows + rho
         ratio = float(np.max(rho / base_rows))
@@ -1302,7 +1324,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         cert.search = {"time_s": time.perf_counter() - t0}
         return cert
     cert.row_remainder_max = float(np.max(poly.eps - base_rows))
-    cert.remainder_iterations = it
+    cert.remainder_iterations = iterations
     cert.rank = poly.rank
     t_poly = time.perf_counter()
 
@@ -1488,10 +1510,10 @@ def _maps_to_dict(maps: dict[str, Any], length_unit: str, angle_unit: str) -> di
             "axes": m["axes"],
             "axis_units": units,
             "axis_values": [[float(from_si(v, u)) for v in vals]
-                            for vals, u in zip(m["axis_values_si"], units)],
+                            for vals, u in zip(m["axis_values_si"], units, strict=True)],
             "through_pose_si": m["through_pose_si"],
             "through_pose_display": [float(from_si(m["through_pose_si"][POSE_LABELS.index(ax)], u))
-                                     for ax, u in zip(m["axes"], units)],
+                                     for ax, u in zip(m["axes"], units, strict=True)],
             "position_bound": conv(m["position_bound_m"], length_unit),
             "position_unit": length_unit,
             "orientation_bound": conv(m["orientation_bound_rad"], angle_unit),

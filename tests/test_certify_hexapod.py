@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from pincal.certify import InstrumentModel, SearchOptions, certify, certify_statistical, structured_poses
+from pincal.certify import (
+    InstrumentModel,
+    SearchOptions,
+    certify,
+    certify_statistical,
+    structured_poses,
+)
 from pincal.design import make_design
 from pincal.measure import PointsInstrument, PoseInstrument, default_targets
 from pincal.measurements import Measurements

@@ -142,14 +142,13 @@ def _summary(cert_dict: dict[str, Any]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.certify import SearchOptions
+    from pincal.certify import SearchOptions, certify
     from pincal.certify_plots import plot_certificate_maps
     from pincal.io.atomic import atomic_write, check_writable
     from pincal.io.geometry_file import load_geometry
     from pincal.io.measurement_file import read_measurements
     from pincal.mechanisms.hexapod.certify import certification_problem, instrument_model
     from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
-    from pincal.certify import certify
     from pincal.provenance import sha256_file
     from pincal.units import to_si
 

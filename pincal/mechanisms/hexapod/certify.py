@@ -145,11 +145,13 @@ def certification_problem(
     em: ErrorModel = inner
     if frames and (frames.get("instrument_T_base") is not None
                    or frames.get("output_T_target") is not None):
-        I = frames.get("instrument_T_base")
-        T = frames.get("output_T_target")
-        em = WithMeasurementFrames(inner, instrument=I is not None, target=T is not None,
-                                   instrument_T_base=None if I is None else np.asarray(I, float),
-                                   output_T_target=None if T is None else np.asarray(T, float))
+        inst = frames.get("instrument_T_base")
+        targ = frames.get("output_T_target")
+        # The identified frames are the linearisation point; their deviations join z.
+        em = WithMeasurementFrames(
+            inner, instrument=inst is not None, target=targ is not None,
+            instrument_T_base=None if inst is None else np.asarray(inst, float),
+            output_T_target=None if targ is None else np.asarray(targ, float))
     P, P_in = em.n_params, inner.n_params
     zero = em.zero()
     s_meas = measurements.readings
