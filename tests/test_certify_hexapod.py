@@ -92,7 +92,7 @@ def test_guaranteed_bound_is_never_exceeded_with_bounded_noise(seed_geometry, de
           f"(ratio {bp / pos:.2f}); orientation ratio {bo / rot:.2f}; violations {violations} "
           f"at {len(Q)} poses")
     assert violations == 0
-    assert bp / pos < 15 and bo / rot < 20  # the bound is informative, not just valid
+    assert bp / pos < 12 and bo / rot < 12  # informative (issue: at most ~10x), not just valid
     # Pointwise: the LP bound at each fresh pose (plus the remainder allowance) covers it.
     sub = Q[:: max(1, len(Q) // 300)]
     vals = g.pointwise(sub)
