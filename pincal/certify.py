@@ -242,8 +242,17 @@ class Polytope:
         if scale > 1.0:
             r = self.bh - (self.M @ w if self.rank else 0.0)
             active = np.nonzero(np.abs(r) >= scale * (1 - 1e-6))[0]
-            order = active[np.argsort(-np.abs(r[active]))]
-            conflicts = [{"row": int(i), "residual_over_bound": float(abs(r[i]))} for i in order]
+            # The L-infinity optimum's dual: multipliers on the active rows with M^T lam = 0;
+            # their sizes say how much each conflicting row holds the optimum up.
+            weight = np.full(active.size, 1.0 / max(active.size, 1))
+            if self.rank and active.size > self.rank:
+                _, _, Vt = np.linalg.svd(self.M[active].T * np.sign(r[active]))
+                lam = np.abs(Vt[-1])
+                if lam.sum() > 0:
+                    weight = lam / lam.sum()
+            order = np.argsort(-weight)
+            conflicts = [{"row": int(active[k]), "residual_over_bound": float(abs(r[active[k]])),
+                          "weight": float(weight[k])} for k in order]
         return Consistency(scale, scale <= 1.0, conflicts)
 
     # -- simplex
@@ -1267,13 +1276,15 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
                     "residual_unit": "m" if k < 3 else "rad",
                     "bound": float(base_rows[i] / w),
                     "ratio": float(c["residual_over_bound"]),
+                    "weight": c["weight"],
                 })
             cert.message = (
                 f"the instrument bound is inconsistent with the measurements: no parameter set "
                 f"explains every measured coordinate within its bound (the smallest consistent "
                 f"bound is {scale:.4g} times the given one). Either the bound is too small or the "
                 f"error model misses an error source; the {len(raw.consistency.conflicts)} "
-                "measurement components active at the best L-infinity fit conflict")
+                "measurement components active at the best L-infinity fit conflict (listed by "
+                "their weight in the fit's dual, largest first)")
             cert.search = {"time_s": time.perf_counter() - t0}
             return cert
     # Directions the measurements cannot see, if they move the platform, leave no finite bound.

@@ -144,7 +144,9 @@ def test_an_inconsistent_bound_is_detected_with_the_conflicting_measurements(see
     g2 = certify_calibration(res2, bad, instrument="pose", bound=EPS, confidence=None,
                              options=FAST).guaranteed
     assert g2.status == "inconsistent"
-    assert bad.ids[13] in {c["measurement"] for c in g2.conflicts}
+    # Ranked by its weight in the L-infinity fit's dual, the blunder comes first.
+    assert (g2.conflicts[0]["measurement"], g2.conflicts[0]["component"]) == (bad.ids[13], "x")
+    assert g2.conflicts[0]["weight"] > 2 * g2.conflicts[1]["weight"]
 
 
 def test_too_few_poses_give_an_unbounded_certificate_not_a_number(seed_geometry, design48):

@@ -277,12 +277,17 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  smallest consistent bound: {g.min_consistent_bound * 1e3:.5g} mm")
             for u in g.unbounded[:3]:
                 print(f"  unidentified combination: {u['combination']}")
-            detail = ""
             if g.conflicts:
-                detail = (f"; conflicting: "
-                          f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:10])}"
-                          f"; smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm")
-            (numerical if g.status == "nonlinear" else msgs).append(g.message + detail)
+                short = (f"the instrument bound {eps_mm:g} mm is inconsistent with {meas_path} "
+                         f"(smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm; "
+                         f"conflicting: "
+                         f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:5])}"
+                         f"{' ...' if len(g.conflicts) > 5 else ''}); see certificate.json")
+            elif g.status == "unbounded":
+                short = "the measurements do not determine the pose error (see above)"
+            else:
+                short = g.message
+            (numerical if g.status == "nonlinear" else msgs).append(short)
     s = cert.statistical
     if s is not None:
         if s.status in ("certified", "partial"):
@@ -294,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  note: {s.message}")
         else:
             print(f"statistical: {s.status.upper()}: {s.message}")
-            msgs.append(s.message)
+            msgs.append("statistical certificate unbounded (see above)")
     written = [out_json.name, "report.json (certificate section)"] + [p.name for p in pngs]
     print(f"wrote {', '.join(str(folder / n) if i == 0 else n for i, n in enumerate(written))}")
     if msgs:
