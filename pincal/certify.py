@@ -71,7 +71,9 @@ What is and is not guaranteed about the workspace search
     box faces) and projected-gradient ascent from the best poses. Samples
     whose sound but cheap least-squares-dual bound is already below the
     incumbent are skipped without an LP, so the reported maximum is the exact
-    maximum over all samples; between samples nothing is proven. A Lipschitz
+    maximum over all samples; the worst pose is checked to be a local maximum
+    to first order (no feasible coordinate step increases the bound); between
+    samples nothing is proven. A Lipschitz
     covering of the 6-D box at this accuracy would need ~10⁶ cells of 12 LPs
     (the bound varies by about its own size across the workspace), which is
     not done; the report states the search's size and how much the local
@@ -1152,6 +1154,23 @@ def _unbounded_report(poly: Polytope, names: Sequence[str], C: Array, Q: Array,
     return out
 
 
+def _first_order_gain(value: Callable[[Array], Array], bounds: Array, q: Array,
+                      h: float = 1e-4) -> float:
+    """Largest first-order increase of ``value`` (poses (N, 6) -> (N,)) from ``q`` per unit
+    box-normalised step that stays inside the box, relative to ``value(q)``: ~0 at a local
+    maximum (every coordinate at a bound pushes outwards, the others are stationary)."""
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    span = np.where(hi > lo, hi - lo, 1.0)
+    E = np.eye(6) * (h * span)
+    up = value(np.minimum(q[None] + E, hi))
+    dn = value(np.maximum(q[None] - E, lo))
+    v0 = float(value(q[None])[0])
+    at_hi, at_lo = q >= hi - 1e-12, q <= lo + 1e-12
+    gain_up = np.where(at_hi, 0.0, (up - v0) / h)
+    gain_dn = np.where(at_lo, 0.0, (dn - v0) / h)
+    return float(max(np.max(gain_up), np.max(gain_dn), 0.0) / max(abs(v0), 1e-300))
+
+
 def _ascend(evaluate: Callable[[Array], tuple[Array, Array, Array]],
             directions: Callable[[Array], Array], bounds: Array,
             feasible: Callable[[Array], NDArray[np.bool_]], starts: Array, values: Array,
@@ -1394,6 +1413,7 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     # Remainder of the workspace poses: Hessians at the worst poses, corners and samples.
     rem = _workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
                                [w[0] for w in worst.values()], opt.hessian_poses, rng)
+    local_gain: dict[str, float] = {}
     for g in leaking:
         cert.groups[g] = GroupBound.infinite(g)
     for g, idx in active.items():
@@ -1403,6 +1423,9 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
             q, lin = allQ[kk], inc[g]
         pv, ps, _ = ev.exact(q[None])
         per_axis = {COMPONENT_LABELS[i]: float(pv[0, i]) for i in idx}
+        local_gain[g] = _first_order_gain(
+            lambda Q, gl=list(idx): np.max(ev.exact(Q, groups=gl)[0][:, gl], axis=1),
+            problem.bounds, q)
         r_g = rem[g]
         if g == "orientation":
             r_g += 0.5 * lin**2  # rotation vector vs integrated twist (second order)
@@ -1429,6 +1452,8 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         "pivots_total": int(poly.pivot_count),
         "lps_solved_to_optimality": int(ev.n_exact),
         "lps_stopped_below_incumbent": int(ev.n_pruned),
+        "worst_pose_first_order_gain": local_gain,
+        "worst_pose_is_local_maximum": {g: bool(v <= 1e-3) for g, v in local_gain.items()},
         "time_polytope_s": t_poly - t0,
         "time_search_s": t_search - t_poly,
         "time_maps_s": t_maps - t_search,
@@ -1669,6 +1694,7 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
         worst[g] = q_r[int(np.argmax(v_r))]
     rem = _workspace_remainder(problem, band.V, band.col, np.zeros(0), S0, samples,
                                list(worst.values()), opt.hessian_poses, rng, ball=R, S=band.S)
+    local_gain: dict[str, float] = {}
     for g in leaking:
         cert.groups[g] = GroupBound.infinite(g)
     for g, idx in active.items():
@@ -1681,6 +1707,9 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
             pv = band(problem.directions(q[None]))[0]
             lin = float(np.max(pv[list(idx)]))
         r_g = rem[g] + (0.5 * lin**2 if g == "orientation" else 0.0)
+        local_gain[g] = _first_order_gain(
+            lambda Q, gl=list(idx): np.max(band(problem.directions(Q))[:, gl], axis=1),
+            problem.bounds, q)
         wc = COMPONENT_LABELS[int(np.asarray(list(idx))[np.argmax(pv[list(idx)])])]
         cert.groups[g] = GroupBound(
             group=g, bound=lin + r_g, linear_max=lin, remainder=r_g, worst_pose=q,
@@ -1695,6 +1724,8 @@ def certify_statistical(problem: CertificationProblem, instrument: InstrumentMod
         "structured_poses": int(len(S0)),
         "random_samples": int(len(samples)),
         "effective_rank": int(getattr(band, "r_eff", band.rank)),
+        "worst_pose_first_order_gain": local_gain,
+        "worst_pose_is_local_maximum": {g: bool(v <= 1e-3) for g, v in local_gain.items()},
         "measured_row_bias_bound": band.rows_bias,
         "time_s": time.perf_counter() - t0,
         "guarantee": "the band holds at every pose simultaneously (Scheffe); its workspace "

@@ -266,6 +266,10 @@ def run(args: argparse.Namespace) -> int:
                   f"{g.search['structured_poses']} corner/face poses + "
                   f"{g.search['random_samples']} random poses, {g.search['lps_total']} LPs, "
                   f"{g.search['time_s']:.2f} s")
+            lm = g.search.get("worst_pose_is_local_maximum", {})
+            if lm:
+                print("  worst poses are local maxima (first-order check): "
+                      + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in lm.items()))
             if g.status == "partial":
                 print(f"  note: {g.message}")
         else:
