@@ -699,9 +699,6 @@ class CertificationProblem:
     row_hessians: Callable[[], Array] | None = None
     direction_hessians: Callable[[Array], Array] | None = None
 
-    def row_label(self, i: int) -> str:
-        return f"{self.pose_ids[int(self.row_pose[i])]} {COMPONENT_LABELS[int(self.row_component[i])]}"
-
 
 @dataclass
 class SearchOptions:
@@ -1083,9 +1080,6 @@ class _GuaranteedEvaluator:
 def _group_of(i: int) -> str:
     return "position" if i < 3 else "orientation"
 
-
-def _group_values(vals: Array) -> dict[str, Array]:
-    return {g: np.nanmax(vals[:, list(idx)], axis=1) for g, idx in _GROUPS.items()}
 
 
 # --------------------------------------------------------------------------- the guaranteed certificate
