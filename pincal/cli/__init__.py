@@ -26,6 +26,7 @@ COMMANDS: tuple[str, ...] = (
     "demo",
     "calibrate",
     "validate",
+    "certify",
     "report",
     "export",
     "plan",
