@@ -113,6 +113,20 @@ def run_demo(out_dir: str | Path = "pincal-demo", *, seed: int = 0, noise_mm: fl
                                    "validation": vd["after"], "fit": res.to_dict()["fit"]["after"]}
     summary["validation_before"] = results["linf"][1].to_dict()["before"]
 
+    # The accuracy each calibration can promise anywhere in the workspace (statistical:
+    # the CMM noise is Gaussian, so there is no hard bound for a guaranteed certificate).
+    from pincal.mechanisms.hexapod.certify import certify_folder
+
+    for method in ("linf", "ls"):
+        c = certify_folder(out / method, instrument="points", confidence=0.95, samples=200,
+                           map_resolution=9, force=True)
+        st = c.certificate.statistical
+        summary["runs"][method]["certificate_95"] = {
+            "position_mm": None if st.groups["position"].unbounded else st.groups["position"].bound * 1e3,
+            "orientation_deg": None if st.groups["orientation"].unbounded
+            else float(np.degrees(st.groups["orientation"].bound)),
+        }
+
     # Hand-off to a control stack, from the L∞ calibration file (as a user would).
     cal = load_geometry(out / "linf" / "calibrated.yaml")
     exp = out / "export"
@@ -149,5 +163,9 @@ def run_demo(out_dir: str | Path = "pincal-demo", *, seed: int = 0, noise_mm: fl
         r = summary["runs"][m]
         echo(f"{m}: {r['iterations']} iterations ({r['solver']}), rank {r['rank']}/42, parameter RMS "
              f"error vs the true robot {r['parameter_rms_error_mm']:.4f} mm")
+        c = r["certificate_95"]
+        if c["position_mm"] is not None:
+            echo(f"      certified (95 %, simultaneous over the whole workspace): position error "
+                 f"<= {c['position_mm']:.4f} mm, orientation <= {c['orientation_deg']:.5f} deg")
     echo(f"wrote {out}/ (report.html, linf/, ls/, export/, measurements) in {summary['elapsed_s']:.1f} s")
     return summary

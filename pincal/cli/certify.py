@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -88,69 +86,8 @@ def _positive(value: float | None, option: str, unit: str, required: bool = Fals
     return float(value)
 
 
-def _read_report(folder: Path) -> dict[str, Any]:
-    path = folder / "report.json"
-    if not folder.is_dir():
-        raise InputError(f"{folder}: not a folder; give the output folder of `pincal calibrate`")
-    if not path.is_file():
-        raise InputError(f"{path}: missing; CALIBRATED_DIR must be the output folder of "
-                         "`pincal calibrate` (calibrated.yaml and report.json)")
-    try:
-        report = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"cannot read the calibration report: {err}", source=str(path)) from err
-    for key in ("rot_weight_m_per_rad", "component_weights", "per_pose"):
-        if key not in report:
-            raise InputError(f"the calibration report has no {key!r}; was it written by "
-                             "`pincal calibrate`?", source=str(path))
-    return report
-
-
-def _measurement_path(report: dict[str, Any], folder: Path, given: str | None) -> Path:
-    if given is not None:
-        p = Path(given)
-        if not p.is_file():
-            raise InputError(f"--measurements {given}: no such file")
-        return p
-    entry = report.get("provenance", {}).get("inputs", {}).get("measurements")
-    if not entry or not entry.get("path"):
-        raise InputError("report.json does not name the measurement file; pass --measurements",
-                         source=str(folder / "report.json"))
-    p = Path(entry["path"])
-    if not p.is_file():
-        raise InputError(f"the measurement file {entry['path']!r} named in report.json is not found "
-                         "(paths are relative to where `pincal calibrate` ran); pass --measurements",
-                         source=str(folder / "report.json"))
-    return p
-
-
-def _targets(text: str | None) -> np.ndarray | None:
-    if text is None:
-        return None
-    from pincal.cli.simulate import _targets as parse
-
-    return parse(text)
-
-
-def _summary(cert_dict: dict[str, Any]) -> dict[str, Any]:
-    """The certificate without its maps (for report.json)."""
-    out = {k: v for k, v in cert_dict.items()}
-    for kind in ("guaranteed", "statistical"):
-        if out.get(kind):
-            out[kind] = {k: v for k, v in out[kind].items() if k != "maps"}
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
-    from pincal.certify import SearchOptions, certify
-    from pincal.certify_plots import plot_certificate_maps
-    from pincal.io.atomic import atomic_write, check_writable
-    from pincal.io.geometry_file import load_geometry
-    from pincal.io.measurement_file import read_measurements
-    from pincal.mechanisms.hexapod.certify import certification_problem, instrument_model
-    from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
-    from pincal.provenance import sha256_file
-    from pincal.units import to_si
+    from pincal.mechanisms.hexapod.certify import certify_folder
 
     eps_mm = _positive(args.instrument_bound_mm, "--instrument-bound-mm", "millimetres")
     ang_deg = _positive(args.instrument_bound_deg, "--instrument-bound-deg", "degrees")
@@ -164,67 +101,22 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--instrument-bound-deg applies to --instrument pose only")
     if ang_deg is not None and eps_mm is None:
         raise UsageError("--instrument-bound-deg needs --instrument-bound-mm too")
-    folder = Path(args.directory)
-    report = _read_report(folder)
-    out_json = check_writable(folder / "certificate.json", force=args.force)
-    cal_path = folder / "calibrated.yaml"
-    if not cal_path.is_file():
-        raise InputError(f"{cal_path}: missing; CALIBRATED_DIR must hold calibrated.yaml")
-    calibrated = load_geometry(str(cal_path))
-    meas_path = _measurement_path(report, folder, args.measurements)
-    recorded = report.get("provenance", {}).get("inputs", {}).get("measurements", {}).get("sha256")
-    if args.measurements is None and recorded and sha256_file(meas_path) != recorded:
-        raise InputError(f"{meas_path} changed since the calibration (SHA-256 differs from "
-                         "report.json); certify with the measurements that were calibrated")
-    meas = read_measurements(meas_path)
-    ids = report["per_pose"].get("ids")
-    if ids is not None and len(ids) != len(meas):
-        raise InputError(f"{meas_path}: {len(meas)} measurements, but the calibration used "
-                         f"{len(ids)}; pass the right --measurements", source=str(meas_path))
-    if meas.position_only and args.instrument != "position":
-        raise UsageError(f"{meas_path} holds positions only: use --instrument position")
-    if not meas.position_only and args.instrument == "position":
-        raise UsageError(f"{meas_path} holds full poses: --instrument position is for "
-                         "position-only measurements")
-    L = float(report["rot_weight_m_per_rad"])
-    w = np.asarray(report["component_weights"], dtype=float)
-    axis = w / np.array([1.0, 1.0, 1.0, L, L, L])
-    frames = (report.get("notes") or {}).get("measurement_frames")
-    kappa = None
-    if ang_deg is not None:
-        kappa = float(to_si(ang_deg, "deg")) / float(to_si(eps_mm, "mm"))
-    targets = _targets(args.targets_mm)
-    if args.instrument != "points" and targets is not None:
-        raise UsageError("--targets-mm applies to --instrument points only")
-    instrument = instrument_model(args.instrument, calibrated, targets_platform=targets,
-                                  angle_per_length=kappa)
-    max_cond = DEFAULT_MAX_CONDITION if args.max_condition is None else args.max_condition
-    problem = certification_problem(calibrated, meas, rot_weight=L,
-                                    axis_weights=None if np.allclose(axis, 1.0) else axis,
-                                    frames=frames, max_condition=max_cond)
-    options = SearchOptions(samples=args.samples, map_resolution=args.map_resolution,
-                            seed=args.seed)
-    cert = certify(problem, instrument,
-                   bound=None if eps_mm is None else float(to_si(eps_mm, "mm")),
-                   confidence=args.confidence,
-                   sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
-                   options=options)
-    d = cert.to_dict("mm", "deg")
-    d["inputs"] = {"calibrated_dir": str(folder), "measurements": str(meas_path),
-                   "measurements_sha256": sha256_file(meas_path),
-                   "calibration_model": report.get("model"),
-                   "calibration_method": report.get("method")}
-    d["options"] = {"instrument": args.instrument, "instrument_bound_mm": eps_mm,
-                    "instrument_bound_deg": ang_deg, "confidence": args.confidence,
-                    "sigma_mm": sigma_mm, "samples": args.samples, "seed": args.seed,
-                    "map_resolution": args.map_resolution, "max_condition": max_cond}
-    pngs = plot_certificate_maps(d, folder) if args.map_resolution else []
-    d["maps_png"] = [p.name for p in pngs]
-    atomic_write(out_json, json.dumps(d, indent=2, allow_nan=False) + "\n")
-    report["certificate"] = _summary(d)
-    report["certificate"]["file"] = out_json.name
-    atomic_write(folder / "report.json", json.dumps(report, indent=2, default=float) + "\n")
+    targets = None
+    if args.targets_mm is not None:
+        if args.instrument != "points":
+            raise UsageError("--targets-mm applies to --instrument points only")
+        from pincal.cli.simulate import _targets as parse
 
+        targets = parse(args.targets_mm)
+    folder = Path(args.directory)
+    out = certify_folder(
+        folder, instrument=args.instrument, eps_mm=eps_mm, ang_deg=ang_deg, sigma_mm=sigma_mm,
+        confidence=args.confidence, measurements=args.measurements, targets=targets,
+        samples=args.samples, map_resolution=args.map_resolution,
+        max_condition=args.max_condition, seed=args.seed, force=args.force)
+    cert, report, meas, meas_path = out.certificate, out.report, out.measurements, out.measurements_path
+    problem, instrument, pngs, out_json, cal_path = (out.problem, out.instrument, out.pngs,
+                                                    out.path, folder / "calibrated.yaml")
     print(f"pincal certify: {len(meas)} measurements of {meas_path}; the deployed geometry "
           f"{cal_path} re-linearised with the physical model "
           f"({problem.A.shape[1]} parameters)")

@@ -315,7 +315,7 @@ def _linf_cutting_plane(A_s: Array, b_s: Array, order: list[str], failures: list
     z = np.zeros(P)
     y_W = 0.0
     status, rep, info = "", 0.0, {}
-    for rnd in range(1, max_rounds + 1):
+    for rnd in range(1, max_rounds + 1):  # noqa: B007 - reported after the loop
         t0 = time.perf_counter()
         out = _run_backends("linf", A_s[W], b_s[W], None, None, order, failures)
         t1 = time.perf_counter()

@@ -94,6 +94,42 @@ def _fmt(v: Any, digits: int = 4) -> str:
         return str(v)
 
 
+def _certificate_html(cert: dict | None, run_dir: Path) -> str:
+    """The accuracy certificate of a run (``pincal certify``), if there is one."""
+    if not cert:
+        return ""
+    rows = []
+    for kind, label in (("guaranteed", "guaranteed (bounded instrument error)"),
+                        ("statistical", "statistical (simultaneous, Gaussian noise)")):
+        c = cert.get(kind)
+        if not c:
+            continue
+        cells = [label, c.get("status", "?")]
+        for group in ("position", "orientation"):
+            g = c.get(group)
+            if not g:
+                cells.append("-")
+            elif g.get("unbounded"):
+                cells.append("UNBOUNDED")
+            else:
+                cells.append(f"{g['bound']:.6g} {g.get('unit', '')}")
+        if kind == "guaranteed":
+            cells.append(f"instrument bound {c.get('instrument_bound')} {c.get('instrument_bound_unit', '')}")
+        else:
+            cells.append(f"{100 * c.get('confidence', 0):g} % confidence, sigma "
+                         f"{c.get('sigma', float('nan')):.4g} {c.get('sigma_unit', '')}, k = "
+                         f"{c.get('scheffe_factor_k', float('nan')):.3f}")
+        rows.append(cells)
+        if c.get("message"):
+            rows.append(["", c["message"], "", "", ""])
+    imgs = "".join(_img(run_dir / name, name) for name in cert.get("maps_png", [])
+                   if (run_dir / name).is_file())
+    return ("<h3>Accuracy certificate over the whole workspace</h3>"
+            + _table(["certificate", "status", "position bound", "orientation bound", "assumes"], rows,
+                     left=2)
+            + imgs)
+
+
 def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None,
                  scene: bool = True, scene_poses: np.ndarray | None = None) -> Path:
     """Write ``DIR/report.html`` and ``DIR/figures/*.png``; return the HTML path."""
@@ -220,7 +256,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
                  + _img(fv, "fit vs validation") + "</section>")
 
     # ---------------------------------------------------------------- per run details
-    for _, label, rep, _ in data:
+    for run_dir, label, rep, _ in data:
         ident = rep["identifiability"]
         sv = np.asarray(ident["singular_values_scaled"], dtype=float)
         fsv = plot_singular_values(sv, int(ident["rank"]), figdir / f"singular_values_{label}.png")
@@ -234,6 +270,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
             left = (f"<p class='warn'>Left out of calibrated.yaml: {_e(', '.join(notes['left_out']))}. "
                     f"{_e(notes.get('left_out_reason', ''))}</p>")
         prov = rep.get("provenance", {})
+        cert_html = _certificate_html(rep.get("certificate"), run_dir)
         parts.append(
             f"<section><h2>Run {_e(label)}: {_e(rep['model'])} model, {_e(rep['method'])} fit</h2>"
             + (f"<ul>{warn}</ul>" if warn else "") + left
@@ -242,6 +279,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
             + _img(fsv, "singular values")
             + (f"<details><summary>{len(ident['dropped'])} unidentifiable parameters (kept at nominal) "
                f"and what absorbs them</summary><ul>{rel}</ul></details>" if ident["dropped"] else "")
+            + cert_html
             + f"<details><summary>Identified parameters ({len(prm)})</summary>"
             + _table(["parameter", "value", "unit", "identifiable", "description"], prm) + "</details>"
             + f"<details><summary>Provenance</summary><pre>{_e(json.dumps(prov, indent=1))}</pre></details>"
