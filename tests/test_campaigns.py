@@ -267,3 +267,13 @@ def test_cli_campaign_with_revolutions_quaternions_frames_outliers(seed_geometry
     code, _, err = run_cli("fk", tmp_path / "rev.yaml", tmp_path / "s.csv", "-o", tmp_path / "x.csv",
                            "--frame", "instrument")
     assert code == 2 and "no measurement_frames" in err
+
+
+def test_placement_model_recovers_gains_noise_free(seed_geometry):
+    """--model placement --gains: the generic closed-chain model identifies the gains too."""
+    rng = np.random.default_rng(17)
+    nominal = rev_geometry(seed_geometry)
+    actual, meas = campaign(nominal, rng, n=40, noise=0.0, instrument=np.zeros(6), target=np.zeros(6))
+    res = calibrate_hexapod(nominal, meas, model="placement", method="ls", gains=True, outliers="off")
+    np.testing.assert_allclose(res.calibrated.gains, actual.gains, rtol=0, atol=1e-12)
+    assert np.abs(res.residuals_after).max() < 1e-10

@@ -134,3 +134,30 @@ def test_seed60_rank_is_36_of_60_on_random_pose_sets(seed_geometry, rng):
             prob = build_problem(np.zeros((n, 6)), J, weights=row_weights(1.4),
                                  parameter_names=model.parameter_names)
             assert analyse_identifiability(prob.A, model.parameter_names).rank == rank
+
+
+def test_placement_gains_equal_physical_gains_and_finite_differences(seed_geometry, rng):
+    """Actuator gains in the generic placement model (implicit-function-theorem sensitivity
+    of the closures to the actuated joints) against the hexapod's physical gain columns."""
+    from pincal.mechanisms.hexapod.actuators import WithGains
+
+    g = seed_geometry.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    s = inverse_kinematics(g, random_poses(g, 4, rng))
+    pm = WithGains(PhysicalModel(g))
+    lm = HexapodPlacementModel(g, estimate_gains=True)
+    assert list(lm.parameter_names[-6:]) == list(f"{n}.gain" for n in lm.chain.spec.actuated_joints)
+    assert {p.unit for p in lm.parameters[-6:]} == {"m/rev"}
+    n_geo = lm.n_params - 6
+    d_place = np.concatenate([rng.normal(0, 1e-3, n_geo), rng.normal(0, 2e-5, 6)])
+    idx = pm.index([PHYSICAL_NAME_OF[n] for n in lm.parameter_names[:n_geo]] +
+                   [f"k_{i}" for i in range(1, 7)])
+    d_phys = np.zeros(pm.n_params)
+    d_phys[idx] = d_place
+    p_phys, p_place = pm.predict(d_phys, s), lm.predict(d_place, s)
+    np.testing.assert_allclose(pose_error(p_phys, p_place), 0.0, rtol=0, atol=1e-11)
+    J_place = lm.jacobian(d_place, s, p_place)
+    np.testing.assert_allclose(J_place, pm.jacobian(d_phys, s, p_phys)[:, :, idx], rtol=0, atol=1e-8)
+    J_fd, _ = fd_jacobian(lm, d_place, s[:2], h=1e-8)
+    np.testing.assert_allclose(J_place[:2, :, n_geo:], J_fd[:, :, n_geo:], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(lm.geometry(d_place).gains, g.gain_values + d_place[n_geo:],
+                               rtol=0, atol=1e-15)

@@ -68,7 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="identify the instrument-to-base and/or platform-to-target transforms too "
                         "(a closed-form first estimate makes large offsets and rotations converge)")
     p.add_argument("--gains", action="store_true",
-                   help="identify the six actuator gains k_i (leg length = l0_i + k_i * reading_i)")
+                   help="identify the six actuator gains k_i (leg length = l0_i + k_i * reading_i); "
+                        "with --model placement, the actuated joints' transmissions")
     p.add_argument("--residual", choices=RESIDUALS, default="pose",
                    help="pose: measured pose vs forward kinematics of the readings (the paper's, "
                         "default); leg: each leg's length from the measured pose vs its reading "

@@ -119,9 +119,16 @@ class PlacementModel(ErrorModel):
     name = "placement"
 
     def __init__(self, chain: ClosedChainModel, select: Sequence[PlacementParameter] | None = None,
-                 *, fk_tol: float = 1e-12) -> None:
+                 *, fk_tol: float = 1e-12, gains: Array | None = None,
+                 estimate_gains: bool = False, gain_unit: str = "1") -> None:
         self.chain = chain
         self.fk_tol = fk_tol
+        n_act = len(chain.idx_q_actuated)
+        # Actuator transmission: actuated joint value = gain * reading.
+        self.gains = np.ones(n_act) if gains is None else np.asarray(gains, dtype=float).copy()
+        if self.gains.shape != (n_act,):
+            raise InputError(f"gains: expected {n_act} values, one per actuated joint")
+        self.estimate_gains = estimate_gains
         sel = list(select) if select is not None else all_placement_parameters(chain)
         names = list(chain.model.names)
         closures = [c.name for c in chain.spec.closures]
@@ -155,6 +162,12 @@ class PlacementModel(ErrorModel):
             Parameter(p.name, p.unit, p.kind, f"{p.kind} placement perturbation {p.name}")
             for p in sel
         )
+        self._n_place = len(sel)
+        if estimate_gains:
+            self._params += tuple(
+                Parameter(f"{name}.gain", gain_unit, "gain",
+                          f"transmission of actuated joint {name} (joint value per reading)")
+                for name in chain.spec.actuated_joints)
         # supports[j] = ancestors of joint j (itself included).
         self._ancestors = [set(chain.model.supports[j]) for j in range(chain.model.njoints)]
         self._cache: tuple[bytes, ClosedChainModel] | None = None
@@ -168,9 +181,15 @@ class PlacementModel(ErrorModel):
         return self._params
 
     # --------------------------------------------------------------- perturbation
+    def gain_values(self, delta: Array) -> Array:
+        """Actuator transmissions for ``delta`` (the nominal ones unless gains are estimated)."""
+        if not self.estimate_gains:
+            return self.gains
+        return self.gains + np.asarray(delta, dtype=float)[self._n_place:]
+
     def perturbed_chain(self, delta: Array) -> ClosedChainModel:
         """The closed-chain model with ``delta`` applied to its placements."""
-        delta = np.asarray(delta, dtype=float)
+        delta = np.asarray(delta, dtype=float)[: self._n_place]
         key = delta.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
@@ -207,7 +226,8 @@ class PlacementModel(ErrorModel):
         qs = []
         bad = []
         guesses = None if initial is None else np.asarray(initial)  # once, not per row
-        for n, s in enumerate(np.atleast_2d(readings)):
+        joint_values = np.atleast_2d(readings) * self.gain_values(delta)
+        for n, s in enumerate(joint_values):
             guess = None if guesses is None else guesses[n]
             sol = chain.forward(s, guess, tol=self.fk_tol)
             if not sol.converged:
@@ -252,7 +272,23 @@ class PlacementModel(ErrorModel):
                                  pin.SE3(pin.rpy.rpyToMatrix(p[3:]), p[:3].copy()))
                 for p in poses
             ])
-        return np.array([self.jacobian_at(chain, q) for q in qs])
+        J = np.array([self.jacobian_at(chain, q) for q in qs])
+        if self.estimate_gains:
+            k = self.gain_values(delta)
+            Jg = np.array([self.actuation_sensitivity(chain, q) for q in qs])  # (N, 6, n_act)
+            s = np.array([chain.actuated(q) for q in qs]) / k  # readings
+            J = np.concatenate([J, Jg * s[:, None, :]], axis=2)
+        return J
+
+    def actuation_sensitivity(self, chain: ClosedChainModel, q: Array) -> Array:
+        """(6, n_act) output pose change per unit actuated-joint value, by the implicit
+        function theorem on the closures: ``dq_passive = -J_passive^-1 J_actuated``."""
+        _, Jc = chain.closure_jacobian(q)
+        passive = chain.passive_v_forward
+        dv = -np.linalg.lstsq(Jc[:, passive], Jc[:, chain.idx_v_actuated], rcond=None)[0]
+        twist = dv[self._output_rows(chain)]
+        R_out = chain.data.oMi[chain.output_joint_id].rotation
+        return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])
 
     def _entries(self) -> dict[str, NDArray[Any]]:
         """Which (parameter, closure) pairs are coupled, and how: structure only, computed once.

@@ -67,12 +67,10 @@ def make_model(
     elif name == "placement":
         from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
 
-        model = HexapodPlacementModel(nominal)
+        model = HexapodPlacementModel(nominal, estimate_gains=gains)
     else:
         raise UsageError(f"model {name!r}: valid models are {', '.join(MODELS)}")
-    if gains:
-        if name == "placement":
-            raise UsageError("actuator gains are available with --model physical or seed60")
+    if gains and name != "placement":
         from pincal.mechanisms.hexapod.actuators import WithGains
 
         model = WithGains(model)

@@ -47,21 +47,23 @@ class HexapodPlacementModel(PlacementModel):
     """:class:`PlacementModel` of a hexapod geometry, mapping back to a geometry."""
 
     def __init__(self, nominal: HexapodGeometry, select: list[PlacementParameter] | None = None,
-                 chain: HexapodClosedChain | None = None) -> None:
+                 chain: HexapodClosedChain | None = None, *, estimate_gains: bool = False) -> None:
         self.nominal = nominal
         self.hexapod = chain or HexapodClosedChain(nominal)
         if select is None:
             entries = self.hexapod.chain.spec.extra.get("calibration_parameters",
                                                           physical_equivalent_parameters())
             select = parameters_from_spec(entries)
-        super().__init__(self.hexapod.chain, select)
+        unit = "1" if nominal.readings_are_lengths else f"m/{nominal.reading_unit}"
+        super().__init__(self.hexapod.chain, select, gains=nominal.gain_values,
+                         estimate_gains=estimate_gains, gain_unit=unit)
 
     def geometry(self, delta: Array) -> HexapodGeometry:
         """The geometry of the parameters that have a hexapod counterpart (others are dropped)."""
         da = np.zeros((N_LEGS, 3))
         db = np.zeros((N_LEGS, 3))
         dl0 = np.zeros(N_LEGS)
-        for p, d in zip(self.select, np.asarray(delta, dtype=float)):
+        for p, d in zip(self.select, np.asarray(delta, dtype=float)[: len(self.select)]):
             phys = PHYSICAL_NAME_OF.get(p.name)
             if phys is None:
                 continue
@@ -70,10 +72,14 @@ class HexapodPlacementModel(PlacementModel):
             else:
                 leg, axis = int(phys[1]) - 1, "xyz".index(phys[-1])
                 (da if phys[0] == "a" else db)[leg, axis] += d
-        return self.nominal.perturbed(da, db, dl0)
+        g = self.nominal.perturbed(da, db, dl0)
+        if self.estimate_gains:
+            g = g.replace(gains=self.gain_values(delta))
+        return g
 
     def describe(self, delta: Array) -> dict[str, Any]:
-        left = {p.name: float(d) for p, d in zip(self.select, delta) if p.name not in PHYSICAL_NAME_OF}
+        left = {p.name: float(d) for p, d in zip(self.select, delta[: len(self.select)])
+                if p.name not in PHYSICAL_NAME_OF}
         if not left:
             return {}
         return {"left_out": left,
