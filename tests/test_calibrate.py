@@ -199,3 +199,22 @@ def test_result_dict_has_units_and_names(seed_geometry, rng):
     import json
 
     json.dumps(d)  # serialisable
+
+
+@pytest.mark.parametrize("strategy", ["auto", "full"])
+def test_iterated_linf_converges_with_noise_and_repeated_poses(seed_geometry, strategy):
+    """The minimax optimum is a face with noisy data, and repeated poses make the LP
+    degenerate: the iteration must still converge, not wander along the face."""
+    rng = np.random.default_rng(77)
+    actual = load_error_set("table3").actual(seed_geometry)
+    poses = random_poses(seed_geometry, 24, rng)
+    poses = np.vstack([poses, poses[:8]])  # 8 repeated poses
+    meas = simulate(seed_geometry, actual, poses, 1e-5, rng)
+    res = calibrate_hexapod(seed_geometry, meas, method="linf", strategy=strategy, outliers="off")
+    assert res.converged and res.iterations <= 8
+    ls = calibrate_hexapod(seed_geometry, meas, method="ls", outliers="off")
+    assert res.objective_after <= fit_max(ls, res.weights) * (1 + 1e-9)
+
+
+def fit_max(result, weights):
+    return float(np.max(np.abs(result.residuals_after * weights)))

@@ -433,9 +433,11 @@ def test_calibration_with_exchange_steps_equals_full_lp_steps(seed_geometry, mod
     meas = forward_kinematics(actual, s).poses + rng.normal(0, 1e-5, (32, 6)) * [1, 1, 1, 1e-3, 1e-3, 1e-3]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PincalWarning)
-        fast = calibrate_hexapod(seed_geometry, Measurements(s, meas), model=model)
+        # Plain LP steps on both sides (the full strategy would otherwise add the
+        # least-squares tie-break, which gives up 1e-6 of the objective at each step).
+        fast = calibrate_hexapod(seed_geometry, Measurements(s, meas), model=model, tiebreak=False)
         full = calibrate_hexapod(seed_geometry, Measurements(s, meas), model=model, solver="highs",
-                                 strategy="full")
+                                 strategy="full", tiebreak=False)
     assert {r.solver for r in fast.history} == {"exchange"}
     # (HiGHS at 1e-10 tolerances sometimes ends "Not Set" on these near-degenerate LPs and
     # hands over to proxsuite.)

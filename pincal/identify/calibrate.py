@@ -204,7 +204,7 @@ def calibrate(
     rcond: float = DEFAULT_RCOND,
     regularization: float = 0.0,
     prior_sigma: Array | None = None,
-    tiebreak: bool = True,
+    tiebreak: bool | None = None,
     strategy: str = "auto",
 ) -> CalibrationResult:
     """Identify ``model``'s parameters from ``measurements``.
@@ -236,7 +236,12 @@ def calibrate(
     tiebreak:
         For ``linf``: take the least-squares point among the minimax solutions
         (unique, so the iteration converges; see :mod:`pincal.identify.minimax`).
-        Skipped above :data:`TIEBREAK_MAX_ROWS` rows (a dense QP would be too large).
+        Default (``None``): on with ``strategy="full"`` (interior-point and simplex
+        LP solvers return arbitrary points of the optimal face), and with the exchange
+        from the fourth iteration on: its vertices converge in 3-4 iterations on
+        ordinary data, but on degenerate data (repeated poses) they jump along the
+        optimal face and only the tie-break converged (4 iterations instead of 19).
+        Skipped above :data:`TIEBREAK_MAX_ROWS` rows.
     strategy:
         How L∞ steps are solved (:func:`~pincal.identify.solvers.solve`): ``"auto"``
         uses the exchange algorithm for every unpenalised L∞ step (the re-linearised
@@ -269,7 +274,7 @@ def _calibrate(
     rcond: float,
     regularization: float,
     prior_sigma: Array | None,
-    tiebreak: bool,
+    tiebreak: bool | None,
     strategy: str,
 ) -> CalibrationResult:
     t_start = time.perf_counter()
@@ -299,10 +304,20 @@ def _calibrate(
     sol: Solution | None = None
     model_time = solve_time = 0.0
     penalty_full = None
+    pending: tuple[Array, Array] | None = None  # residuals already evaluated by the line search
+    used_tiebreak = False
+    comp_mask = np.asarray(comps)
+
+    def weighted_objective(res: Array) -> float:
+        return fit_objective(method, res[:, comp_mask] * weights[comp_mask])
+
     for it in range(1, max_iter + 1):
         t0 = time.perf_counter()
         try:
-            r, predicted = model.residuals(delta, readings, measured, initial=predicted)
+            if pending is None:
+                r, predicted = model.residuals(delta, readings, measured, initial=predicted)
+            else:
+                (r, predicted), pending = pending, None
             J = model.jacobian(delta, readings, predicted)
         except NumericalError as err:
             if it == 1 or best is None:
@@ -380,8 +395,10 @@ def _calibrate(
                 sol.x = sol.x + ls.x
                 sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
                     else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
-                if method == "linf" and tiebreak and Ab.shape[0] <= TIEBREAK_MAX_ROWS:
+                use_tb = tiebreak if tiebreak is not None else (strat == "full" or it > 3)
+                if method == "linf" and use_tb and Ab.shape[0] <= TIEBREAK_MAX_ROWS:
                     sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
+                    used_tiebreak = True
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
@@ -396,15 +413,59 @@ def _calibrate(
         rot_max = float(np.max(np.linalg.norm(r[:, 3:], axis=1))) if any(comps[3:]) else 0.0
         history.append(IterationRecord(it, obj, pos_max, rot_max, change, sol.solver, sol.status,
                                        sol.time, t1 - t0))
-        delta = model.update(delta, step)
         if change <= xtol + 1e-9 * scale:
+            delta = model.update(delta, step)
             converged = True
             break
+        if max_iter == 1:
+            delta = model.update(delta, step)
+            break
+        # Safeguard: accept the step only if it lowers the (nonlinear) objective, halving it
+        # up to three times. Near a degenerate minimax optimum the linearised steps can jump
+        # along a flat face; without this the iteration wandered instead of converging.
+        accepted = False
+        for _ in range(4):
+            cand = model.update(delta, step)
+            t2 = time.perf_counter()
+            try:
+                r_c, pred_c = model.residuals(cand, readings, measured, initial=predicted)
+                f_c = weighted_objective(r_c)
+            except NumericalError:
+                f_c = float("inf")
+            model_time += time.perf_counter() - t2
+            if f_c < obj * (1 - 1e-12) or f_c <= xtol:
+                accepted = True
+                break
+            step = 0.5 * step
+        if not accepted:
+            # No step lowers the objective any more: a (local) optimum to rounding.
+            converged = True
+            break
+        delta, pending = cand, (r_c, pred_c)
 
     t0 = time.perf_counter()
-    r_after, _ = model.residuals(delta, readings, measured, initial=predicted)
+    r_after, pred_after = model.residuals(delta, readings, measured, initial=predicted)
     model_time += time.perf_counter() - t0
-    final_obj = fit_objective(method, r_after[:, np.asarray(comps)] * weights[np.asarray(comps)])
+    final_obj = weighted_objective(r_after)
+    if method == "linf" and used_tiebreak and base is not None and final_obj > xtol:
+        # The tie-break gives up up to a millionth of the minimax value for uniqueness;
+        # one plain minimax step from the converged point takes it back.
+        try:
+            J = model.jacobian(delta, readings, pred_after)
+            prob = build_problem(r_after, J, components=comps, weights=weights,
+                                 parameter_names=names, parameter_units=units)
+            Ab = prob.A[:, base]
+            ls = solve(Ab, prob.b, method="ls")
+            strat = "exchange" if strategy == "auto" else strategy
+            last = solve(Ab, prob.b - Ab @ ls.x, method="linf", solver=solver, strategy=strat)
+            step = np.zeros(len(names))
+            step[base] = last.x + ls.x
+            cand = model.update(delta, step)
+            r_c, _ = model.residuals(cand, readings, measured, initial=pred_after)
+            if weighted_objective(r_c) < final_obj:
+                delta, r_after, final_obj = cand, r_c, weighted_objective(r_c)
+        except NumericalError:
+            pass
     if best is not None and best[0] < final_obj * (1 - 1e-6) - xtol and max_iter > 1:
         # The iteration did not improve on an earlier iterate: keep the best one, say so.
         msg = (f"the {method} iteration ended at objective {final_obj:.4g} m above the best "

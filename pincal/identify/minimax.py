@@ -50,18 +50,31 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     y_cap = y_star * (1.0 + slack) / beta
     H = A_s.T @ A_s
     g = -A_s.T @ b_s
+    # Repeated rows (a pose measured twice) make the band degenerate for the QP solver:
+    # merge identical rows of A into one double-sided constraint, the intersection of
+    # their bands. The least-squares objective keeps every row.
+    key = np.round(A_s, 12)
+    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    lo = np.full(len(uniq), -np.inf)
+    hi = np.full(len(uniq), np.inf)
+    np.maximum.at(lo, inverse, b_s - y_cap)
+    np.minimum.at(hi, inverse, b_s + y_cap)
+    C = np.empty((len(uniq), P))
+    C[inverse] = A_s
+    m = len(uniq)
     qp = proxsuite.proxqp.dense.QP(P, 0, m)
     qp.settings.eps_abs = 1e-10
     qp.settings.eps_rel = 0.0
     qp.settings.eps_primal_inf = 1e-12
     # A thinner band (slack 1e-7) made proxsuite stall for seconds on some problems;
     # 1e-6 solves in ~40 iterations. Cap the work either way: a failure keeps the LP point.
-    qp.settings.max_iter = 200
+    qp.settings.max_iter = 1000  # a repeated pose pinned at both band edges took ~600
     qp.settings.max_iter_in = 100
     qp.settings.verbose = False
     # A cold start: warm-starting on the band's boundary (where the minimax point lies)
     # was seen to stall proxsuite's inner iterations for minutes.
-    qp.init(H, g, None, None, A_s, b_s - y_cap, b_s + y_cap)
+    qp.init(H, g, None, None, C, lo, hi)
     qp.solve()
     if qp.results.info.status != proxsuite.proxqp.PROXQP_SOLVED:
         return x_minimax
