@@ -79,3 +79,37 @@ def test_measurement_file_round_trip(meas_file):
     path, _ = meas_file
     m = read_measurements(path)
     assert len(m) == 32 and m.ids[0] == "row 1" and not m.position_only
+
+
+@pytest.mark.parametrize("instrument", ["points", "pose"])
+def test_simulate_then_calibrate_recovers_the_robot(instrument, tmp_path, run_cli, seed_geometry):
+    """plan -> perturb -> simulate (noise-free) -> calibrate: the actual robot comes back."""
+    assert run_cli("plan", "seed-hexapod", "--poses", "20", "--design", "random", "--seed", "5",
+                   "-o", tmp_path / "poses.csv")[0] == 0
+    assert run_cli("perturb", "seed-hexapod", "--errors", "table2", "-o", tmp_path / "actual.yaml")[0] == 0
+    code, out, err = run_cli("simulate", "seed-hexapod", tmp_path / "actual.yaml", tmp_path / "poses.csv",
+                             "--instrument", instrument, "-o", tmp_path / "meas.csv")
+    assert code == 0, err
+    assert f"({instrument}, noise 0.0 mm)" in out
+    code, _, err = run_cli("calibrate", "seed-hexapod", tmp_path / "meas.csv", "--method", "linf",
+                           "-o", tmp_path / "cal")
+    assert code == 0, err
+    actual = load_geometry(tmp_path / "actual.yaml")
+    assert load_geometry(tmp_path / "cal" / "calibrated.yaml").equals(actual, atol=1e-9)
+
+
+def test_simulated_pose_instrument_noise_has_the_stated_size(tmp_path, run_cli, seed_geometry):
+    run_cli("plan", "seed-hexapod", "--poses", "400", "--design", "random", "--seed", "6",
+            "-o", tmp_path / "poses.csv")
+    code, _, err = run_cli("simulate", "seed-hexapod", "seed-hexapod", tmp_path / "poses.csv",
+                           "--instrument", "pose", "--noise-mm", "0.05", "--noise-distribution", "uniform",
+                           "--seed", "1", "-o", tmp_path / "meas.csv")
+    assert code == 0, err
+    m = read_measurements(tmp_path / "meas.csv")
+    err6 = pose_error(m.poses, forward_kinematics(seed_geometry, m.readings).poses)
+    bound = 0.05e-3 * np.sqrt(3)  # uniform on +-sqrt(3) sigma
+    assert np.abs(err6[:, :3]).max() <= bound * (1 + 1e-6)
+    assert np.abs(err6[:, :3]).max() > 0.9 * bound
+    np.testing.assert_allclose(err6[:, :3].std(), 0.05e-3, rtol=0.1)
+    radius = seed_geometry.characteristic_length()
+    np.testing.assert_allclose(err6[:, 3:].std(), 0.05e-3 / radius, rtol=0.1)

@@ -9,11 +9,17 @@ import numpy as np
 from pincal.cli.common import add_output, geometry_arg, read_poses
 from pincal.exceptions import UsageError
 from pincal.io.measurement_file import write_measurements
-from pincal.measure import DistanceInstrument, PointsInstrument, PositionInstrument, default_targets
+from pincal.measure import (
+    DistanceInstrument,
+    PointsInstrument,
+    PoseInstrument,
+    PositionInstrument,
+    default_targets,
+)
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.units import to_si
 
-INSTRUMENTS = ("points", "position", "distances")
+INSTRUMENTS = ("points", "position", "distances", "pose")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="instrument noise, standard deviation per coordinate / distance [mm]")
     p.add_argument("--instrument", choices=INSTRUMENTS, default="points",
                    help="points: >=3 targets fitted by SVD (default); position: one target, "
-                        "position only; distances: CMM sphere-to-sphere distances (paper 5.3)")
+                        "position only; distances: CMM sphere-to-sphere distances (paper 5.3); "
+                        "pose: a 6-D tracker reporting the pose, SIGMA on each position "
+                        "coordinate and SIGMA / (platform radius) rad on each rotation component")
     p.add_argument("--targets-mm", metavar="X,Y,Z;...",
                    help="target positions on the platform [mm] (default: 3 at 120° on the "
                         "platform-joint radius plus one raised; for --instrument position the "
@@ -77,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     elif args.instrument == "position":
         instrument = PositionInstrument(np.zeros(3) if targets is None else targets[0], sigma,
                                         args.noise_distribution)
+    elif args.instrument == "pose":
+        instrument = PoseInstrument(sigma, radius, args.noise_distribution)
     else:
         instrument = DistanceInstrument.default(radius, 0.5 * float(nominal.home_pose[2]), sigma)
         instrument.distribution = args.noise_distribution
