@@ -13,17 +13,33 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
+from typing import Any
 
 __all__ = ["single_threaded_blas"]
+
+_CONTROLLER: Any = None  # threadpoolctl.ThreadpoolController, made once (it scans the loaded libraries)
+_UNAVAILABLE = False
+
+
+def _controller() -> Any:
+    global _CONTROLLER, _UNAVAILABLE
+    if _CONTROLLER is None and not _UNAVAILABLE:
+        try:
+            from threadpoolctl import ThreadpoolController
+
+            _CONTROLLER = ThreadpoolController()
+        except Exception:  # noqa: BLE001 - not installed, or no BLAS found
+            _UNAVAILABLE = True
+    return _CONTROLLER
 
 
 @contextlib.contextmanager
 def single_threaded_blas() -> Iterator[None]:
+    """BLAS limited to ``PINCAL_BLAS_THREADS`` (default 1) threads inside the block."""
     n = int(os.environ.get("PINCAL_BLAS_THREADS", "1") or 1)
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+    ctl = _controller()
+    if ctl is None:  # pragma: no cover - threadpoolctl is a dependency
         yield
         return
-    with threadpool_limits(limits=n, user_api="blas"):
+    with ctl.limit(limits=n, user_api="blas"):
         yield

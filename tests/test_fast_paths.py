@@ -67,6 +67,36 @@ def test_exchange_equals_full_lp_on_random_problems(seed):
     assert_same_optimum(A, b, exchange(A, b))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_exchange_warm_start_gives_the_same_optimum_in_fewer_steps(seed):
+    """An iterated fit re-solves a nearby LP: starting from the previous reference must
+    not change the optimum, and a stale or invalid reference must be ignored."""
+    rng = np.random.default_rng(seed)
+    m, P = 1200, 30
+    A = rng.normal(size=(m, P)) * 10.0 ** rng.uniform(-2, 1, P)
+    b = A @ rng.normal(size=P) * 1e-3 + rng.normal(0, 1e-4, m)
+    first = exchange(A, b)
+    assert first.reference is not None and len(first.reference[0]) == P + 1
+    A2 = A * (1 + 1e-4 * rng.normal(size=A.shape))  # the next linearisation
+    b2 = b + 1e-6 * rng.normal(size=m)
+    cold = exchange(A2, b2)
+    warm = exchange(A2, b2, warm_start=first.reference)
+    assert warm.info["warm_start"] and not cold.info["warm_start"]
+    assert_same_optimum(A2, b2, warm, dual=False)
+    np.testing.assert_allclose(warm.objective, cold.objective, rtol=1e-9)
+    assert warm.iterations < cold.iterations / 3
+    # Wrong length, out-of-range rows, repeated rows, a basis that is not dual feasible:
+    ref, sgn = first.reference
+    sgn = cold.reference[1]
+    flipped = sgn.copy()
+    flipped[np.argmax(np.abs(cold.reference[1]))] *= -1  # one multiplier turns negative
+    for bad in [(ref[:-1], sgn[:-1]), (ref + m, sgn), (np.full_like(ref, ref[0]), sgn),
+                (cold.reference[0], flipped)]:
+        sol = exchange(A2, b2, warm_start=bad)
+        assert not sol.info["warm_start"]
+        np.testing.assert_allclose(sol.objective, cold.objective, rtol=1e-9)
+
+
 def test_exchange_on_rank_deficient_problems(rng):
     A = rng.normal(size=(1500, 20))
     b = rng.normal(size=1500)
@@ -290,6 +320,7 @@ def test_fk_without_the_fast_setup_uses_the_plain_iteration(seed_geometry, rng, 
         raise np.linalg.LinAlgError("simulated")
 
     monkeypatch.setattr(K, "_FastSetup", singular)
+    monkeypatch.setattr(K, "_SETUPS", {})  # no cached setup either
     fk = forward_kinematics(seed_geometry, s)
     assert_fk_exact(seed_geometry, s, fk, poses)
     assert fk.iterations.min() >= 3  # plain Newton from home

@@ -307,6 +307,7 @@ def _calibrate(
     pending: tuple[Array, Array] | None = None  # residuals already evaluated by the line search
     used_tiebreak = False
     comp_mask = np.asarray(comps)
+    warm = None  # the exchange's last reference: the next step's LP is a nearby one
 
     def weighted_objective(res: Array) -> float:
         return fit_objective(method, res[:, comp_mask] * weights[comp_mask])
@@ -391,7 +392,9 @@ def _calibrate(
                 # near-degenerate LPs) unless a strategy is forced.
                 strat = "exchange" if strategy == "auto" and method == "linf" else (
                     "full" if strategy == "auto" else strategy)
-                sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat)
+                sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat,
+                            warm_start=warm)
+                warm = sol.reference
                 sol.x = sol.x + ls.x
                 sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
                     else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
@@ -457,7 +460,8 @@ def _calibrate(
             Ab = prob.A[:, base]
             ls = solve(Ab, prob.b, method="ls")
             strat = "exchange" if strategy == "auto" else strategy
-            last = solve(Ab, prob.b - Ab @ ls.x, method="linf", solver=solver, strategy=strat)
+            last = solve(Ab, prob.b - Ab @ ls.x, method="linf", solver=solver, strategy=strat,
+                         warm_start=warm)
             step = np.zeros(len(names))
             step[base] = last.x + ls.x
             cand = model.update(delta, step)

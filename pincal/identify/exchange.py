@@ -140,6 +140,7 @@ def chebyshev_exchange(
     rtol: float = 1e-12,
     batch: int | None = None,
     max_iter: int | None = None,
+    warm_start: tuple[NDArray[np.int64], Array] | None = None,
 ) -> ExchangeResult:
     """``argmin_x max_i |b_i - A_i x|`` by the exchange algorithm (see module docstring).
 
@@ -161,6 +162,11 @@ def chebyshev_exchange(
         growing with the working set).
     max_iter:
         Exchange steps at most (default ``max(5000, 200 (P + 1))``).
+    warm_start:
+        ``(reference, signs)`` of an earlier result on a nearby problem with the same rows
+        (the previous step of an iterated fit): the exchange starts from that reference if
+        it is still dual feasible (else from the usual start). The optimum does not depend
+        on it; the number of steps does (a handful instead of hundreds).
     """
     t_start = time.perf_counter()
     A = np.ascontiguousarray(A, dtype=float)
@@ -179,7 +185,7 @@ def chebyshev_exchange(
         # Consistent to rounding: the least-squares point is optimal.
         return ExchangeResult(x_ls, 0.0, beta1, 0, 0, 0, P, np.zeros(0, np.int64), np.zeros(0),
                               certified=True)
-    res = _exchange_core(A, r / beta1, rtol, batch, max_iter)
+    res = _exchange_core(A, r / beta1, rtol, batch, max_iter, warm_start)
     res.x = x_ls + beta1 * res.x
     res.lower *= beta1
     res.upper = float(np.max(np.abs(b - A @ res.x)))
@@ -197,13 +203,20 @@ def _exchange_core(
     rtol: float,
     batch: int | None,
     max_iter: int | None,
+    warm_start: tuple[NDArray[np.int64], Array] | None = None,
 ) -> ExchangeResult:
     """The exchange on a problem with ``max |b| = 1`` whose least-squares fit is ``x = 0``."""
     t_start = time.perf_counter()
     m, P = A.shape
     atol = 1e-2 * rtol
     seen: dict[bytes, int] = {}
-    W = _distinct(A, b, _initial_rows(A, b, 6 * (P + 1)), seen)
+    warm_rows = np.zeros(0, np.int64)
+    if warm_start is not None:
+        wr = np.asarray(warm_start[0], dtype=np.int64)
+        if wr.size == P + 1 and np.all((wr >= 0) & (wr < m)) and np.unique(wr).size == wr.size:
+            warm_rows = wr
+    # Warm-start rows first, so that they represent their duplicates in the working set.
+    W = _distinct(A, b, np.concatenate([warm_rows, _initial_rows(A, b, 6 * (P + 1))]), seen)
     # The reference starts from independent rows with large residuals (those of the optimal
     # reference usually are): ~20% fewer exchange steps than plain pivoting.
     S, rank = _independent_rows(A, W, np.abs(b[W]) + 0.1)
@@ -237,28 +250,41 @@ def _exchange_core(
     wpos = np.full(m, -1, dtype=np.int64)  # position of a row in W
     wpos[W] = np.arange(W.size)
 
-    # Initial reference: the independent rows S plus the row the fit through S misses most;
-    # the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).
-    AS = A[S]
-    x0 = np.linalg.solve(AS, b[S])
-    r0 = np.abs(b[W] - A[W] @ x0)
-    r0[np.isin(W, S)] = -1.0
-    j = int(W[np.argmax(r0)])
-    lam = np.empty(n)
-    lam[:Pr] = -np.linalg.solve(AS.T, A[j])
-    lam[Pr] = 1.0
-    ref = np.concatenate([S, [j]]).astype(np.int64)
-    if lam @ b[ref] < 0:
-        lam = -lam
-    sgn = np.where(lam >= 0, 1.0, -1.0)
-
     def reference_matrix() -> Array:
         B = np.empty((n, n))
         B[:Pr] = (sgn[:, None] * A[ref]).T
         B[Pr] = 1.0
         return B
 
-    Binv = np.linalg.inv(reference_matrix())
+    Binv: Array | None = None
+    warm = False
+    if warm_rows.size == n and V is None and np.all(np.isin(warm_rows, W)):
+        # The earlier reference, if it is still a dual feasible basis (multipliers >= 0).
+        ref = warm_rows.copy()
+        sgn = np.where(np.asarray(warm_start[1], dtype=float) >= 0, 1.0, -1.0)  # type: ignore[index]
+        try:
+            Bw = np.linalg.inv(reference_matrix())
+            mw = Bw[:, Pr]
+            if np.all(np.isfinite(Bw)) and mw.min() >= -1e-12 * np.abs(mw).max():
+                Binv, warm = Bw, True
+        except np.linalg.LinAlgError:
+            pass
+    if Binv is None:
+        # Initial reference: the independent rows S plus the row the fit through S misses
+        # most; the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).
+        AS = A[S]
+        x0 = np.linalg.solve(AS, b[S])
+        r0 = np.abs(b[W] - A[W] @ x0)
+        r0[np.isin(W, S)] = -1.0
+        j = int(W[np.argmax(r0)])
+        lam = np.empty(n)
+        lam[:Pr] = -np.linalg.solve(AS.T, A[j])
+        lam[Pr] = 1.0
+        ref = np.concatenate([S, [j]]).astype(np.int64)
+        if lam @ b[ref] < 0:
+            lam = -lam
+        sgn = np.where(lam >= 0, 1.0, -1.0)
+        Binv = np.linalg.inv(reference_matrix())
     mu = np.maximum(Binv[:, Pr], 0.0)
     fresh = True  # Binv from a factorisation, not from updates
     AW, bW = A[W], b[W]
@@ -403,7 +429,7 @@ def _exchange_core(
     dual_res = float(np.max(np.abs((sgn * mu_n) @ A[ref]))) if Pr else 0.0
     upper = float(np.max(np.abs(r)))
     xf = x if V is None else V @ x
-    info: dict[str, float] = {"stalls": stalls, "refactorizations": refactors,
+    info: dict[str, float] = {"stalls": stalls, "refactorizations": refactors, "warm_start": warm,
                               "dual_residual": dual_res, "check_time": t_check,
                               "time": time.perf_counter() - t_start}
     return ExchangeResult(xf, lower, upper, iters, rounds, int(W.size), rank, ref.copy(),

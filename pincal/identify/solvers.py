@@ -37,7 +37,6 @@ uses the exchange for every unpenalised L∞ step (``strategy="auto"`` there).
 
 from __future__ import annotations
 
-import contextlib
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -45,27 +44,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._threads import single_threaded_blas
 from pincal.exceptions import PincalWarning, SolverError, UsageError
 from pincal.identify.exchange import ExchangeError, _initial_rows, chebyshev_exchange
-
-try:  # optional: with it, solve() runs its small dense LAPACK/BLAS calls on one thread
-    from threadpoolctl import ThreadpoolController
-
-    _THREADPOOLS: ThreadpoolController | None = ThreadpoolController()
-except Exception:  # noqa: BLE001 - not installed, or no BLAS found
-    _THREADPOOLS = None
-
-
-def _one_blas_thread() -> contextlib.AbstractContextManager[object]:
-    """Limit BLAS to one thread (if threadpoolctl is there).
-
-    The problems solve() sees are small (tens of columns): threads cannot help, and on a
-    loaded machine OpenBLAS threads waiting for a busy core made lstsq, QR and SVD of
-    some 400 x 42 matrices 20-80x slower (seen on the 2-core benchmark machine).
-    """
-    if _THREADPOOLS is None:
-        return contextlib.nullcontext()
-    return _THREADPOOLS.limit(limits=1, user_api="blas")
 
 __all__ = ["METHODS", "SOLVERS", "STRATEGIES", "EXCHANGE_MIN_ROWS", "Solution", "solve",
            "scale_problem"]
@@ -106,6 +87,9 @@ class Solution:
     info: dict[str, float] = field(default_factory=dict)
     #: ``"full"`` (one LP over all rows) or ``"exchange"`` (constraint generation).
     strategy: str = "full"
+    #: The exchange algorithm's final reference ``(rows, signs)``: pass it as ``warm_start``
+    #: to the next :func:`solve` of a nearby problem with the same rows.
+    reference: tuple[NDArray[np.int64], Array] | None = None
 
     def residual(self, A: Array, b: Array) -> Array:
         return b - A @ self.x
@@ -359,6 +343,7 @@ def solve(
     penalty_center: Array | None = None,
     fallback: bool = True,
     strategy: str = "auto",
+    warm_start: tuple[NDArray[np.int64], Array] | None = None,
 ) -> Solution:
     """Solve ``A x ≈ b`` (see module docstring).
 
@@ -367,14 +352,21 @@ def solve(
     ``strategy`` (L∞ only): ``"full"`` solves one LP over all rows, ``"exchange"`` by
     constraint generation on a working set of rows (same optimum, far faster on many
     rows), ``"auto"`` picks exchange from :data:`EXCHANGE_MIN_ROWS` rows on (unpenalised).
+    ``warm_start``: an earlier exchange's ``Solution.reference`` on the same rows (the
+    exchange starts from it; same optimum, fewer steps).
     """
-    with _one_blas_thread():
+    # Small dense LAPACK/BLAS calls: threads cannot help, and on a loaded machine OpenBLAS
+    # threads waiting for a busy core made lstsq, QR and SVD of ~400 x 42 matrices 20-80x
+    # slower (seen on the 2-core benchmark machine).
+    with single_threaded_blas():
         return _solve(A, b, method=method, solver=solver, penalty=penalty,
-                      penalty_center=penalty_center, fallback=fallback, strategy=strategy)
+                      penalty_center=penalty_center, fallback=fallback, strategy=strategy,
+                      warm_start=warm_start)
 
 
 def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | None,
-           penalty_center: Array | None, fallback: bool, strategy: str) -> Solution:
+           penalty_center: Array | None, fallback: bool, strategy: str,
+           warm_start: tuple[NDArray[np.int64], Array] | None = None) -> Solution:
     if method not in METHODS:
         raise UsageError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
     if solver not in SOLVERS and solver != "lapack":
@@ -427,7 +419,7 @@ def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | Non
     failures: list[str] = []
     if exchange:
         try:
-            ex = chebyshev_exchange(A_s, b_s)
+            ex = chebyshev_exchange(A_s, b_s, warm_start=warm_start)
             # Optimal when its bounds agree (1e-9 relative, or at the rounding floor).
             if ex.certified and np.all(np.isfinite(ex.x)):
                 x = unscale(ex.x)
@@ -437,7 +429,7 @@ def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | Non
                         "gap": ex.gap, **ex.info}
                 return Solution(x, method, "exchange", "optimal", True, obj, ex.lower * beta,
                                 ex.iterations, time.perf_counter() - t0, None, info,
-                                strategy="exchange")
+                                strategy="exchange", reference=(ex.reference, ex.signs))
             failures.append(f"exchange: stopped with bounds [{ex.lower:.6g}, {ex.upper:.6g}] "
                             "that do not agree")
         except ExchangeError as err:

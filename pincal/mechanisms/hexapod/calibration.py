@@ -130,15 +130,11 @@ def _frames_of(model: ErrorModel, delta: np.ndarray) -> tuple[np.ndarray | None,
 def _pose_residuals(geometry: HexapodGeometry, measurements: Measurements, I: np.ndarray | None,
                     T: np.ndarray | None) -> np.ndarray:
     """Measured minus predicted instrument pose, through the frames (pose space)."""
-    from pincal.error_models.frames import compose_poses
+    from pincal.error_models.frames import observed_poses
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
     from pincal.rotations import pose_error
 
-    P = forward_kinematics(geometry, measurements.readings).poses
-    if I is not None:
-        P = compose_poses(np.broadcast_to(I, P.shape), P)
-    if T is not None:
-        P = compose_poses(P, np.broadcast_to(T, P.shape))
+    P = observed_poses(forward_kinematics(geometry, measurements.readings).poses, I, T)
     e = pose_error(measurements.poses, P)
     e[:, ~np.asarray(measurements.components)] = 0.0
     return e
@@ -160,7 +156,10 @@ def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_i
             warnings.simplefilter("ignore")
             fit = calibrate(em, measurements.subset(keep), method="ls", rot_weight=L,
                             max_iter=min(max_iter, 4), **fit_opts)
-        r, _ = em.residuals(fit.delta, measurements.readings, measurements.poses)
+        if keep.all():  # the fit's own residuals are those of every pose
+            r = fit.residuals_after
+        else:
+            r, _ = em.residuals(fit.delta, measurements.readings, measurements.poses)
         w = fit.weights if getattr(em, "residual_space", "pose") == "pose" else np.ones(6)
         report = detect_outliers(r[:, comps] * w[comps], measurements.ids, threshold, clean=keep)
         new_keep = np.ones(len(measurements), dtype=bool)

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pincal.exceptions import ConvergenceError, InputError, SingularityError
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
-from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, so3_exp
 
 __all__ = [
     "FKResult",
@@ -287,11 +287,16 @@ class _FastSetup:
         self.PT = np.ascontiguousarray(self.P.T)
         # Second-order Taylor coefficients of the pose x = (dt, dw) in the length change dL:
         # l(x) = l + J0 x + 1/2 x^T H_i x  =>  x = P dL - 1/2 P [x1^T H_i x1]_i,  x1 = P dL.
-        H = np.zeros((6, 6, 6))
-        for i in range(6):
-            B = np.hstack([np.eye(3), -skew(c[i])])  # d v_i / d x
-            H[i] = B.T @ (np.eye(3) - np.outer(u[i], u[i])) @ B / lh[i]
-            H[i, 3:, 3:] += 0.5 * (np.outer(u[i], c[i]) + np.outer(c[i], u[i])) - (u[i] @ c[i]) * np.eye(3)
+        B = np.zeros((6, 3, 6))  # d v_i / d x = [I, -skew(c_i)]
+        B[:, [0, 1, 2], [0, 1, 2]] = 1.0
+        B[:, 0, 4], B[:, 0, 5] = c[:, 2], -c[:, 1]
+        B[:, 1, 3], B[:, 1, 5] = -c[:, 2], c[:, 0]
+        B[:, 2, 3], B[:, 2, 4] = c[:, 1], -c[:, 0]
+        proj = np.eye(3) - u[:, :, None] * u[:, None, :]
+        H = np.einsum("iak,iab,ibl->ikl", B, proj, B) / lh[:, None, None]
+        uc = u[:, :, None] * c[:, None, :]
+        H[:, 3:, 3:] += 0.5 * (uc + uc.transpose(0, 2, 1)) \
+            - np.einsum("ij,ij->i", u, c)[:, None, None] * np.eye(3)
         # Constants of the bound on how a step (dt, dw) changes M = J P (eps_margin).
         self._a_max = float(np.max(np.linalg.norm(self.a, axis=1)))
         self._P_norm = float(np.linalg.norm(self.P, 2))
@@ -312,6 +317,23 @@ class _FastSetup:
         du = 2.0 * dv / l_min
         per_leg = np.hypot(du, dw * A + A * du)
         return self._P_norm * np.sqrt(6.0) * per_leg
+
+
+_SETUPS: dict[bytes, _FastSetup] = {}
+
+
+def _fast_setup(geometry: HexapodGeometry) -> _FastSetup:
+    """:class:`_FastSetup` of ``geometry``, cached by the numbers it depends on (an
+    iterated calibration, a validation and a report evaluate the same geometries again)."""
+    key = b"".join(np.ascontiguousarray(v, dtype=float).tobytes()
+                   for v in (geometry.a_platform, geometry.b_base, geometry.home_pose))
+    setup = _SETUPS.get(key)
+    if setup is None:
+        setup = _FastSetup(geometry)
+        if len(_SETUPS) >= 32:
+            _SETUPS.pop(next(iter(_SETUPS)))
+        _SETUPS[key] = setup
+    return setup
 
 
 class _Work:
@@ -602,7 +624,7 @@ def forward_kinematics(
     if initial_poses is not None:
         q0 = np.broadcast_to(np.asarray(initial_poses, dtype=float), (n, 6))
     try:
-        setup: _FastSetup | None = _FastSetup(geometry)
+        setup: _FastSetup | None = _fast_setup(geometry)
     except np.linalg.LinAlgError:
         setup = None  # singular home pose: the plain iteration from home
     if setup is not None:
