@@ -277,3 +277,20 @@ def test_placement_model_recovers_gains_noise_free(seed_geometry):
     res = calibrate_hexapod(nominal, meas, model="placement", method="ls", gains=True, outliers="off")
     np.testing.assert_allclose(res.calibrated.gains, actual.gains, rtol=0, atol=1e-12)
     assert np.abs(res.residuals_after).max() < 1e-10
+
+
+def test_simulation_measures_in_the_actual_robots_frames(seed_geometry):
+    """An actual geometry with instrument / target frames is seen through them."""
+    from pincal.mechanisms.hexapod.simulate import simulate_measurements
+
+    actual = load_error_set("table2").actual(seed_geometry).replace(
+        instrument_T_base=INSTRUMENT, platform_T_target=TARGET)
+    poses = random_poses(seed_geometry, 10, np.random.default_rng(3))
+    sim = simulate_measurements(seed_geometry, actual, poses, PoseInstrument(0.0, 1.0),
+                                np.random.default_rng(4))
+    expected = compose_poses(compose_poses(np.broadcast_to(INSTRUMENT, poses.shape), sim.true_poses),
+                             np.broadcast_to(TARGET, poses.shape))
+    np.testing.assert_allclose(pose_error(sim.measurements.poses, expected), 0.0, rtol=0, atol=1e-12)
+    # and the robot's own pose, in the base frame, is what forward kinematics says
+    np.testing.assert_allclose(pose_error(sim.true_poses, forward_kinematics(actual, sim.readings).poses),
+                               0.0, rtol=0, atol=1e-12)

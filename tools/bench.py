@@ -427,10 +427,9 @@ def case_study(run: bool) -> list[Row]:
     """The default ``pincal study`` grid on all cores, if this pincal has it."""
     try:
         from pincal.study import StudyConfig, run_study
-    except ImportError:
+    except ImportError as err:
         return [Row("pincal study, default grid", "default", None, "-", None,
-                    "pending: `pincal study` is being added on main", False, None, None,
-                    target="≤60 s wall", met="pending")]
+                    f"not run: {err}", False, None, None, target="≤60 s wall", met="NO")]
     if not run:
         return [Row("pincal study, default grid", "default", None, "-", None,
                     "not run in --quick mode", False, None, None, target="≤60 s wall")]

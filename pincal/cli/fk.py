@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
 from pincal.cli.common import (
     add_frame,
     add_geometry,
@@ -61,11 +59,9 @@ def run(args: argparse.Namespace) -> int:
         poses = forward_kinematics(geometry, readings).poses
     check_poses_in_workspace(geometry, poses, source=args.readings)
     if args.frame == "instrument":
-        from pincal.error_models.frames import compose_poses
+        from pincal.error_models.frames import observed_poses
 
-        I, T = frames_or_error(geometry)
-        poses = compose_poses(compose_poses(np.broadcast_to(I, poses.shape), poses),
-                              np.broadcast_to(T, poses.shape))
+        poses = observed_poses(poses, *frames_or_error(geometry))
     lu = length_unit or (table.units["readings"] if geometry.readings_are_lengths
                          else geometry.metadata.get("units", {}).get("length", "mm"))
     au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")

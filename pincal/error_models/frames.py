@@ -53,6 +53,18 @@ def compose_poses(A: Array, B: Array) -> Array:
     return np.concatenate([t, matrix_to_rpy(Ra @ Rb)], axis=-1)
 
 
+def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
+                   output_T_target: Array | None = None) -> Array:
+    """What an instrument sees: ``instrument_T_base . base_T_output . output_T_target``
+    for poses (N, 6) of the output in the base frame; a ``None`` frame is the identity."""
+    P = np.asarray(base_poses, dtype=float)
+    if instrument_T_base is not None:
+        P = compose_poses(np.broadcast_to(instrument_T_base, P.shape), P)
+    if output_T_target is not None:
+        P = compose_poses(P, np.broadcast_to(output_T_target, P.shape))
+    return P
+
+
 def _perturb_left(pose: Array, d: Array) -> Array:
     R = so3_exp(d[3:]) @ rpy_to_matrix(pose[3:])
     return np.concatenate([pose[:3] + d[:3], matrix_to_rpy(R)])
@@ -120,8 +132,7 @@ class WithMeasurementFrames(ErrorModel):
         inner, _, _ = self.split(delta)
         I, T = self.frames(delta)
         base_poses = self.inner.predict(inner, readings)
-        return compose_poses(compose_poses(np.broadcast_to(I, base_poses.shape), base_poses),
-                             np.broadcast_to(T, base_poses.shape))
+        return observed_poses(base_poses, I, T)
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
         inner, _, _ = self.split(delta)
@@ -137,8 +148,7 @@ class WithMeasurementFrames(ErrorModel):
         out_t = np.einsum("ij,njp->nip", R_I, Jt - skew(lever) @ Jw)
         out_w = np.einsum("ij,njp->nip", R_I, Jw)
         blocks = [np.concatenate([out_t, out_w], axis=1)]
-        pred = compose_poses(compose_poses(np.broadcast_to(I, base_poses.shape), base_poses),
-                             np.broadcast_to(T, base_poses.shape))
+        pred = observed_poses(base_poses, I, T)
         if self.estimate_instrument:
             Ji = np.zeros((n, 6, 6))
             Ji[:, :3, :3] = np.eye(3)

@@ -105,11 +105,10 @@ class LegSpaceModel(ErrorModel):
     # ------------------------------------------------------------------ model
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
         """Instrument readings of the target predicted by forward kinematics (for reports)."""
-        from pincal.error_models.frames import compose_poses
+        from pincal.error_models.frames import observed_poses
 
         P = forward_kinematics(self.geometry(delta), readings).poses
-        I, T = self.frames(delta)
-        return compose_poses(compose_poses(np.broadcast_to(I, P.shape), P), np.broadcast_to(T, P.shape))
+        return observed_poses(P, *self.frames(delta))
 
     def residuals(self, delta: Array, readings: Array, measured: Array, *,
                   initial: Array | None = None) -> tuple[Array, Array]:

@@ -4,7 +4,8 @@ The controller believes the *nominal* geometry: to reach a desired pose it
 commands the readings of the nominal inverse kinematics. The real robot has
 the *actual* geometry, so it goes to the forward kinematics of those readings
 on the actual geometry. An instrument then measures that true pose with its
-own noise. The result is a :class:`~pincal.measurements.Measurements` that
+own noise, in its own frame when the actual geometry has an
+``instrument_T_base`` / ``platform_T_target``. The result is a :class:`~pincal.measurements.Measurements` that
 ``pincal calibrate`` reads as it is.
 """
 
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal.error_models.frames import observed_poses
 from pincal.measure import Instrument, InstrumentReading
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
@@ -52,7 +54,10 @@ def simulate_measurements(
     readings = inverse_kinematics(nominal, poses)
     check_readings_in_stroke(nominal, readings, source=source)
     true = forward_kinematics(actual, readings, initial_poses=poses).poses
-    reading = instrument.measure(true, rng, commanded=poses)
+    # The instrument sees the target in its own frame: the actual robot's frames, if it
+    # has them (a geometry calibrated with --unknown-frames, or one written by hand).
+    seen = observed_poses(true, actual.instrument_T_base, actual.platform_T_target)
+    reading = instrument.measure(seen, rng, commanded=poses)
     meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,
                         source=source)
     return Simulation(poses, readings, true, reading, meas)

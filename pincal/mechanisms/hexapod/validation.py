@@ -76,17 +76,14 @@ class ValidationResult:
 def validate(calibrated: HexapodGeometry, nominal: HexapodGeometry,
              measurements: Measurements) -> ValidationResult:
     """Prediction errors of ``nominal`` and ``calibrated`` on ``measurements``."""
-    from pincal.error_models.frames import compose_poses
+    from pincal.error_models.frames import observed_poses
 
     comps = np.asarray(measurements.components)
     I, T = calibrated.instrument_T_base, calibrated.platform_T_target
     errs = []
     for g in (nominal, calibrated):
-        fk = forward_kinematics(g, measurements.readings, initial_poses=None).poses
-        if I is not None:
-            fk = compose_poses(np.broadcast_to(I, fk.shape), fk)
-        if T is not None:
-            fk = compose_poses(fk, np.broadcast_to(T, fk.shape))
+        fk = observed_poses(forward_kinematics(g, measurements.readings, initial_poses=None).poses,
+                            I, T)
         e = pose_error(measurements.poses, fk)
         if not np.all(comps):
             # Position-only data: the measured point is the platform origin.
