@@ -30,6 +30,8 @@ from pincal.metrics import Indicators, indicators
 
 #: Above this many residual rows the L∞ tie-break QP is skipped (dense QP too large).
 TIEBREAK_MAX_ROWS = 20_000
+#: How much the final tie-break step may raise the largest (nonlinear) residual, relative.
+TIEBREAK_TOLERANCE = 1e-3
 
 __all__ = ["ParameterEstimate", "IterationRecord", "CalibrationResult", "calibrate", "fit_objective"]
 
@@ -234,13 +236,12 @@ def calibrate(
         Optional Gaussian prior standard deviations per parameter [SI]; with
         ``regularization`` = the noise variance [m²] this is a MAP estimate.
     tiebreak:
-        For ``linf``: take the least-squares point among the minimax solutions
-        (unique, so the iteration converges; see :mod:`pincal.identify.minimax`).
-        Default (``None``): on with ``strategy="full"`` (interior-point and simplex
-        LP solvers return arbitrary points of the optimal face), and with the exchange
-        from the fourth iteration on: its vertices converge in 3-4 iterations on
-        ordinary data, but on degenerate data (repeated poses) they jump along the
-        optimal face and only the tie-break converged (4 iterations instead of 19).
+        For ``linf``, the estimate is the least-squares point among the minimax solutions
+        (unique; see :mod:`pincal.identify.minimax`). ``None`` (default): exchange
+        vertices while iterating (fast, warm-started), the tie-break once at the
+        converged point -- and at every step with ``strategy="full"``, whose LP solvers
+        return arbitrary points of the optimal face. ``True``: the tie-break at every
+        step. ``False``: never (the estimate is then one vertex of the optimal face).
         Skipped above :data:`TIEBREAK_MAX_ROWS` rows.
     strategy:
         How L∞ steps are solved (:func:`~pincal.identify.solvers.solve`): ``"auto"``
@@ -305,7 +306,7 @@ def _calibrate(
     model_time = solve_time = 0.0
     penalty_full = None
     pending: tuple[Array, Array] | None = None  # residuals already evaluated by the line search
-    used_tiebreak = False
+    used_tiebreak = settled_tiebreak = False
     comp_mask = np.asarray(comps)
     warm = None  # the exchange's last reference: the next step's LP is a nearby one
 
@@ -376,6 +377,7 @@ def _calibrate(
             break
         pen = None if penalty_full is None else penalty_full[base]
         sol = None
+        used_tiebreak = False
         Ab = prob.A[:, base]
         if pen is None and method != "ls":
             ls = solve(Ab, prob.b, method="ls")
@@ -398,10 +400,10 @@ def _calibrate(
                 sol.x = sol.x + ls.x
                 sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
                     else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
-                use_tb = tiebreak if tiebreak is not None else (strat == "full" or it > 3)
-                if method == "linf" and use_tb and Ab.shape[0] <= TIEBREAK_MAX_ROWS:
+                use_tb = tiebreak if tiebreak is not None else strat == "full"
+                used_tiebreak = method == "linf" and use_tb and Ab.shape[0] <= TIEBREAK_MAX_ROWS
+                if used_tiebreak:
                     sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
-                    used_tiebreak = True
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
@@ -419,6 +421,7 @@ def _calibrate(
         if change <= xtol + 1e-9 * scale:
             delta = model.update(delta, step)
             converged = True
+            settled_tiebreak = used_tiebreak  # the estimate is already the tie-break point
             break
         if max_iter == 1:
             delta = model.update(delta, step)
@@ -450,9 +453,12 @@ def _calibrate(
     r_after, pred_after = model.residuals(delta, readings, measured, initial=predicted)
     model_time += time.perf_counter() - t0
     final_obj = weighted_objective(r_after)
-    if method == "linf" and used_tiebreak and base is not None and final_obj > xtol:
-        # The tie-break gives up up to a millionth of the minimax value for uniqueness;
-        # one plain minimax step from the converged point takes it back.
+    compare_obj = final_obj  # what the iterates are compared with (before the tie-break)
+    if method == "linf" and tiebreak is not False and base is not None and final_obj > xtol \
+            and not settled_tiebreak and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS:
+        # The estimate: the least-squares point among the minimax solutions of the converged
+        # linearisation (unique; an exchange vertex is one arbitrary point of the optimal
+        # face, and on the demo data it had 2.3x the parameter error of this point).
         try:
             J = model.jacobian(delta, readings, pred_after)
             prob = build_problem(r_after, J, components=comps, weights=weights,
@@ -463,14 +469,18 @@ def _calibrate(
             last = solve(Ab, prob.b - Ab @ ls.x, method="linf", solver=solver, strategy=strat,
                          warm_start=warm)
             step = np.zeros(len(names))
-            step[base] = last.x + ls.x
+            step[base] = least_squares_among_minimax(Ab, prob.b, last.x + ls.x)
             cand = model.update(delta, step)
             r_c, _ = model.residuals(cand, readings, measured, initial=pred_after)
-            if weighted_objective(r_c) < final_obj:
-                delta, r_after, final_obj = cand, r_c, weighted_objective(r_c)
+            f_c = weighted_objective(r_c)
+            # The tie-break gives up <= 1e-6 of the linearised minimax value; its step along
+            # the optimal face (~0.3 mm of parameters on the demo data) adds a second-order
+            # change of the nonlinear one (+7e-5 relative there). Accept up to 0.1 %.
+            if f_c <= final_obj * (1 + TIEBREAK_TOLERANCE) + xtol:
+                delta, r_after, final_obj, compare_obj = cand, r_c, f_c, final_obj
         except NumericalError:
             pass
-    if best is not None and best[0] < final_obj * (1 - 1e-6) - xtol and max_iter > 1:
+    if best is not None and best[0] < compare_obj * (1 - 1e-6) - xtol and max_iter > 1:
         # The iteration did not improve on an earlier iterate: keep the best one, say so.
         msg = (f"the {method} iteration ended at objective {final_obj:.4g} m above the best "
                f"iterate's {best[0]:.4g} m; returning the best iterate")

@@ -125,8 +125,12 @@ def _distinct(A: Array, b: Array, rows: NDArray[np.int64], seen: dict[bytes, int
     Two identical rows in a reference make it singular; one of them represents both.
     """
     keep = []
-    for i in rows.tolist():
-        key = A[i].tobytes() + b[i].tobytes()
+    if rows.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    raw = np.ascontiguousarray(np.column_stack([A[rows], b[rows]])).tobytes()  # one copy
+    w = len(raw) // rows.size
+    for k, i in enumerate(rows.tolist()):
+        key = raw[k * w:(k + 1) * w]
         if key not in seen:
             seen[key] = i
             keep.append(i)
@@ -217,10 +221,29 @@ def _exchange_core(
             warm_rows = wr
     # Warm-start rows first, so that they represent their duplicates in the working set.
     W = _distinct(A, b, np.concatenate([warm_rows, _initial_rows(A, b, 6 * (P + 1))]), seen)
-    # The reference starts from independent rows with large residuals (those of the optimal
-    # reference usually are): ~20% fewer exchange steps than plain pivoting.
-    S, rank = _independent_rows(A, W, np.abs(b[W]) + 0.1)
+    Binv: Array | None = None
+    warm = False
+    if warm_rows.size == P + 1 and np.all(np.isin(warm_rows, W)):
+        # The earlier reference, if it is still a dual feasible basis (multipliers >= 0);
+        # an invertible reference matrix also proves that A has full column rank.
+        ref = warm_rows.copy()
+        sgn = np.where(np.asarray(warm_start[1], dtype=float) >= 0, 1.0, -1.0)  # type: ignore[index]
+        Bw = np.empty((P + 1, P + 1))
+        Bw[:P] = (sgn[:, None] * A[ref]).T
+        Bw[P] = 1.0
+        try:
+            Bw = np.linalg.inv(Bw)
+            mw = Bw[:, P]
+            if np.all(np.isfinite(Bw)) and mw.min() >= -1e-12 * np.abs(mw).max():
+                Binv, warm = Bw, True
+        except np.linalg.LinAlgError:
+            pass
     V: Array | None = None
+    rank = P
+    if not warm:
+        # The reference starts from independent rows with large residuals (those of the
+        # optimal reference usually are): ~20% fewer exchange steps than plain pivoting.
+        S, rank = _independent_rows(A, W, np.abs(b[W]) + 0.1)
     if rank < P:
         # The sample may miss directions: take the rank from all rows, and reduce the
         # columns to a basis of the row space if A itself is rank-deficient.
@@ -256,19 +279,6 @@ def _exchange_core(
         B[Pr] = 1.0
         return B
 
-    Binv: Array | None = None
-    warm = False
-    if warm_rows.size == n and V is None and np.all(np.isin(warm_rows, W)):
-        # The earlier reference, if it is still a dual feasible basis (multipliers >= 0).
-        ref = warm_rows.copy()
-        sgn = np.where(np.asarray(warm_start[1], dtype=float) >= 0, 1.0, -1.0)  # type: ignore[index]
-        try:
-            Bw = np.linalg.inv(reference_matrix())
-            mw = Bw[:, Pr]
-            if np.all(np.isfinite(Bw)) and mw.min() >= -1e-12 * np.abs(mw).max():
-                Binv, warm = Bw, True
-        except np.linalg.LinAlgError:
-            pass
     if Binv is None:
         # Initial reference: the independent rows S plus the row the fit through S misses
         # most; the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).

@@ -34,7 +34,6 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
 
     Falls back to ``x_minimax`` if the QP is not solved or is not feasible.
     """
-    import proxsuite
 
     from pincal.identify.solvers import scale_problem
 
@@ -62,7 +61,40 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     np.minimum.at(hi, inverse, b_s + y_cap)
     C = np.empty((len(uniq), P))
     C[inverse] = A_s
-    m = len(uniq)
+    # Constraint generation: most rows are far inside the band at the solution. Start with
+    # the rows near the band's edge at the minimax point (|b_s| is its residual there) and
+    # those the unconstrained least-squares point violates; add violated rows until none is
+    # left. With all its constraints satisfied, the sub-QP's solution solves the full QP
+    # (same objective, larger feasible set). ~4x fewer rows on 32-pose calibrations.
+    mid = 0.5 * (lo + hi)  # centre of each merged band (b_s for an unrepeated row)
+    half = 0.5 * (hi - lo)
+    z_ls = np.linalg.lstsq(A_s, b_s, rcond=None)[0]
+    work = (np.abs(C @ z_ls - mid) > half) | (np.abs(mid) >= 0.5 * y_cap)
+    z = None
+    for _ in range(20):
+        rows = np.nonzero(work)[0]
+        z = _band_qp(H, g, C[rows], lo[rows], hi[rows])
+        if z is None:
+            return x_minimax
+        viol = (np.abs(C @ z - mid) > half * (1 + 1e-9) + 1e-12) & ~work
+        if not viol.any():
+            break
+        work |= viol
+    else:
+        return x_minimax
+    x = x_minimax + z * beta / col
+    y_new = float(np.max(np.abs(b - A @ x)))
+    # Accept only if the minimax value is kept (the QP's tolerance can overshoot slightly).
+    if y_new <= y_star * (1.0 + 10 * slack) + 1e-15:
+        return x
+    return x_minimax
+
+
+def _band_qp(H: Array, g: Array, C: Array, lo: Array, hi: Array) -> Array | None:
+    """``argmin ½ zᵀHz + gᵀz`` subject to ``lo <= C z <= hi`` by proxsuite (None if unsolved)."""
+    import proxsuite
+
+    P, m = H.shape[0], C.shape[0]
     qp = proxsuite.proxqp.dense.QP(P, 0, m)
     qp.settings.eps_abs = 1e-10
     qp.settings.eps_rel = 0.0
@@ -77,10 +109,5 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     qp.init(H, g, None, None, C, lo, hi)
     qp.solve()
     if qp.results.info.status != proxsuite.proxqp.PROXQP_SOLVED:
-        return x_minimax
-    x = x_minimax + np.array(qp.results.x) * beta / col
-    y_new = float(np.max(np.abs(b - A @ x)))
-    # Accept only if the minimax value is kept (the QP's tolerance can overshoot slightly).
-    if y_new <= y_star * (1.0 + 10 * slack) + 1e-15:
-        return x
-    return x_minimax
+        return None
+    return np.array(qp.results.x)
