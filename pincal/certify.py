@@ -222,11 +222,7 @@ class Polytope:
 
     def leakage(self, C: Array) -> Array:
         """Relative size of each direction's unidentifiable component (0 when bounded)."""
-        Cs = np.atleast_2d(C) / self.col
-        if self.N.shape[1] == 0:
-            return np.zeros(Cs.shape[0])
-        nrm = np.linalg.norm(Cs, axis=1)
-        return np.linalg.norm(Cs @ self.N, axis=1) / np.where(nrm > 0, nrm, 1.0)
+        return _leakage(C, self.col, self.N)
 
     # -- consistency
     def _consistency(self) -> Consistency:
@@ -1007,6 +1003,16 @@ def path_order(Q: Array, bounds: Array, start: int = 0) -> NDArray[np.int64]:
 
 
 # --------------------------------------------------------------------------- evaluation helpers
+def _leakage(C: Array, col: Array, N: Array) -> Array:
+    """Relative size of each direction's component along the unidentifiable directions
+    ``N`` (orthonormal columns, in column-scaled coordinates; 0 when none)."""
+    Cs = np.atleast_2d(C) / col
+    if N.shape[1] == 0:
+        return np.zeros(Cs.shape[0])
+    nrm = np.linalg.norm(Cs, axis=1)
+    return np.linalg.norm(Cs @ N, axis=1) / np.where(nrm > 0, nrm, 1.0)
+
+
 def _signed(C: Array) -> Array:
     """(N, 6, P) -> (N*6*2, P): every component with both signs, index (n, i, s)."""
     N, six, P = C.shape
@@ -1606,11 +1612,7 @@ class _StatisticalBand:
         self.r_eff = min(r_eff, self.rank) if r_eff else self.rank
 
     def leakage(self, C: Array) -> Array:
-        Cs = np.atleast_2d(C) / self.col
-        if self.N.shape[1] == 0:
-            return np.zeros(Cs.shape[0])
-        nrm = np.linalg.norm(Cs, axis=1)
-        return np.linalg.norm(Cs @ self.N, axis=1) / np.where(nrm > 0, nrm, 1.0)
+        return _leakage(C, self.col, self.N)
 
     def radius(self) -> float:
         """Radius of the confidence region in the principal coordinates ``S w`` (about 0)."""

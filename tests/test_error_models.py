@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from pincal.error_models.base import finite_difference_jacobian
 from pincal.error_models.frames import WithMeasurementFrames
 from pincal.error_models.placement import PlacementModel, all_placement_parameters
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
@@ -14,16 +15,8 @@ from tests.conftest import random_poses
 
 def fd_jacobian(model, delta, readings, h=1e-7, initial=None):
     """Central differences of the predicted pose, along the model's own update rule."""
-    P = model.n_params
     base = model.predict(delta, readings, initial=initial)
-    J = np.zeros((len(readings), 6, P))
-    for j in range(P):
-        e = np.zeros(P)
-        e[j] = h
-        plus = model.predict(model.update(delta, e), readings, initial=base)
-        minus = model.predict(model.update(delta, -e), readings, initial=base)
-        J[:, :, j] = pose_error(plus, minus) / (2 * h)
-    return J, base
+    return finite_difference_jacobian(model, delta, readings, h=h, poses=base), base
 
 
 @pytest.fixture()

@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from pincal.error_models.base import finite_difference_jacobian
 from pincal.exceptions import PincalWarning
 from pincal.identify.problem import build_problem, row_weights
 from pincal.identify.solvers import solve
@@ -319,15 +320,7 @@ def case_linf(sizes: list[int], repeats: int, trajectory: bool) -> list[Row]:
 
 def fd_jacobian(model: Any, delta: np.ndarray, readings: np.ndarray, base: np.ndarray,
                 h: float = 1e-7) -> np.ndarray:
-    P = model.n_params
-    J = np.empty((len(readings), 6, P))
-    for j in range(P):
-        e = np.zeros(P)
-        e[j] = h
-        plus = model.predict(model.update(delta, e), readings, initial=base)
-        minus = model.predict(model.update(delta, -e), readings, initial=base)
-        J[:, :, j] = pose_error(plus, minus) / (2 * h)
-    return J
+    return finite_difference_jacobian(model, delta, readings, h=h, poses=base)
 
 
 def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:

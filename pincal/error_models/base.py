@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from pincal.rotations import pose_error
 
-__all__ = ["Parameter", "ErrorModel"]
+__all__ = ["Parameter", "ErrorModel", "finite_difference_jacobian"]
 
 Array = NDArray[np.float64]
 
@@ -106,3 +106,23 @@ class ErrorModel(ABC):
         if missing:
             raise KeyError(f"unknown parameter(s) {missing}; valid: {list(lookup)[:12]}...")
         return [lookup[n] for n in names]
+
+
+def finite_difference_jacobian(model: ErrorModel, delta: Array, readings: Array, *,
+                               h: float = 1e-7, poses: Array | None = None) -> Array:
+    """(N, 6, P) central differences of ``model.predict`` along ``model.update``.
+
+    The check of a model's analytic :meth:`ErrorModel.jacobian` (``h`` in each
+    parameter's SI unit; truncation and rounding leave ~1e-8). ``poses``: the
+    predictions at ``delta``, used as starting guesses of the perturbed predictions.
+    """
+    delta = np.asarray(delta, dtype=float)
+    P = model.n_params
+    J = np.empty((len(readings), 6, P))
+    for j in range(P):
+        e = np.zeros(P)
+        e[j] = h
+        plus = model.predict(model.update(delta, e), readings, initial=poses)
+        minus = model.predict(model.update(delta, -e), readings, initial=poses)
+        J[:, :, j] = pose_error(plus, minus) / (2 * h)
+    return J
