@@ -25,6 +25,9 @@ def _controller() -> Any:
     global _CONTROLLER, _UNAVAILABLE
     if _CONTROLLER is None and not _UNAVAILABLE:
         try:
+            # The controller sees only the libraries loaded when it is made: load SciPy's
+            # LAPACK/BLAS (a separate OpenBLAS from numpy's) first, or it would never be limited.
+            import scipy.linalg  # noqa: F401
             from threadpoolctl import ThreadpoolController
 
             _CONTROLLER = ThreadpoolController()

@@ -218,3 +218,36 @@ def test_iterated_linf_converges_with_noise_and_repeated_poses(seed_geometry, st
 
 def fit_max(result, weights):
     return float(np.max(np.abs(result.residuals_after * weights)))
+
+
+def test_penalised_linf_fit_is_not_undone_by_the_tie_break(seed_geometry):
+    """The final tie-break step is unpenalised: it must not run after a regularised fit."""
+    rng = np.random.default_rng(12)
+    actual = load_error_set("table3").actual(seed_geometry)
+    meas = simulate(seed_geometry, actual, random_poses(seed_geometry, 32, rng), 1e-5, rng)
+    kw = dict(method="linf", outliers="off")
+    free = calibrate_hexapod(seed_geometry, meas, **kw)
+    reg = calibrate_hexapod(seed_geometry, meas, regularization=1.0, **kw)
+    plain = calibrate_hexapod(seed_geometry, meas, regularization=1.0, tiebreak=False, **kw)
+    np.testing.assert_array_equal(reg.delta, plain.delta)
+    assert np.linalg.norm(reg.delta) < 0.5 * np.linalg.norm(free.delta)  # the penalty acts
+
+
+def test_one_linearisation_is_the_tie_break_point_of_that_linearisation(seed_geometry):
+    """max_iter=1 (seed60, as the paper): exactly one linear problem is solved."""
+    from pincal.identify.minimax import least_squares_among_minimax
+    from pincal.identify.solvers import solve
+
+    rng = np.random.default_rng(13)
+    actual = load_error_set("table2").actual(seed_geometry)
+    meas = simulate(seed_geometry, actual, random_poses(seed_geometry, 32, rng), 1e-5, rng)
+    res = calibrate_hexapod(seed_geometry, meas, model="physical", method="linf", max_iter=1,
+                            outliers="off")
+    assert res.iterations == 1
+    m = PhysicalModel(seed_geometry)
+    r, pred = m.residuals(m.zero(), meas.readings, meas.poses)
+    prob = build_problem(r, m.jacobian(m.zero(), meas.readings, pred), weights=res.weights,
+                         parameter_names=m.parameter_names)
+    x = least_squares_among_minimax(prob.A, prob.b, solve(prob.A, prob.b, method="linf").x)
+    # (to the tie-break QP's accuracy: calibrate solves the scaled correction to the LS point)
+    np.testing.assert_allclose(res.delta, x, rtol=0, atol=1e-6 * np.abs(x).max())

@@ -294,3 +294,18 @@ def test_simulation_measures_in_the_actual_robots_frames(seed_geometry):
     # and the robot's own pose, in the base frame, is what forward kinematics says
     np.testing.assert_allclose(pose_error(sim.true_poses, forward_kinematics(actual, sim.readings).poses),
                                0.0, rtol=0, atol=1e-12)
+
+
+def test_distance_instrument_in_a_rotated_instrument_frame(seed_geometry):
+    """The distance solver starts from the commanded pose in the instrument's frame."""
+    from pincal.measure import DistanceInstrument
+    from pincal.mechanisms.hexapod.simulate import simulate_measurements
+
+    actual = load_error_set("table2").actual(seed_geometry).replace(
+        instrument_T_base=np.array([0.0, 0.0, 0.0, np.pi, 0.0, 0.0]))
+    poses = random_poses(seed_geometry, 5, np.random.default_rng(3))
+    inst = DistanceInstrument.default(seed_geometry.characteristic_length(),
+                                      0.5 * float(seed_geometry.home_pose[2]), 0.0)
+    sim = simulate_measurements(seed_geometry, actual, poses, inst, np.random.default_rng(4))
+    expected = compose_poses(np.broadcast_to(actual.instrument_T_base, poses.shape), sim.true_poses)
+    np.testing.assert_allclose(sim.measurements.poses[:, :3], expected[:, :3], rtol=0, atol=1e-9)

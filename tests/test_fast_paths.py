@@ -91,10 +91,30 @@ def test_exchange_warm_start_gives_the_same_optimum_in_fewer_steps(seed):
     flipped = sgn.copy()
     flipped[np.argmax(np.abs(cold.reference[1]))] *= -1  # one multiplier turns negative
     for bad in [(ref[:-1], sgn[:-1]), (ref + m, sgn), (np.full_like(ref, ref[0]), sgn),
-                (cold.reference[0], flipped)]:
+                (cold.reference[0], flipped),  # a multiplier turns negative
+                (cold.reference[0], -cold.reference[1])]:  # dual feasible, negative level
         sol = exchange(A2, b2, warm_start=bad)
         assert not sol.info["warm_start"]
         np.testing.assert_allclose(sol.objective, cold.objective, rtol=1e-9)
+
+
+def test_exchange_warm_start_from_a_nearly_singular_reference_is_refused():
+    """A column that became a copy of another (to 1e-12): the old reference is nearly
+    singular now; the warm start must not skip the rank reduction the cold start does."""
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        A = rng.standard_normal((40, 3))
+        b = rng.standard_normal(40)
+        A2 = A.copy()
+        A2[:, 2] = A2[:, 1] + 1e-12 * rng.standard_normal(40)
+        A1 = A2.copy()
+        A1[:, 2] = A2[:, 1] + 1e-3 * rng.standard_normal(40)
+        prev = chebyshev_exchange(A1, b)
+        cold = chebyshev_exchange(A2, b)
+        warm = chebyshev_exchange(A2, b, warm_start=(prev.reference, prev.signs))
+        assert not warm.info["warm_start"]
+        assert warm.certified and warm.rank == cold.rank == 2
+        np.testing.assert_allclose(warm.upper, cold.upper, rtol=1e-9)
 
 
 def test_exchange_on_rank_deficient_problems(rng):

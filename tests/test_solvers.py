@@ -122,3 +122,25 @@ def test_failures_are_errors_with_status(rng, monkeypatch):
     with pytest.raises(SolverError, match="PROXQP_PRIMAL_INFEASIBLE") as info:
         solve(A, b, method="linf", solver="proxsuite")
     assert "proxsuite" in info.value.status and "highs" in info.value.status
+
+
+def test_single_threaded_blas_limits_scipys_blas_too():
+    """SciPy ships its own OpenBLAS; the limit must reach it even when nothing had imported
+    scipy.linalg before the first limited block (checked in a fresh process)."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("threadpoolctl")
+    code = (
+        "import sys, threadpoolctl\n"
+        "from pincal._threads import single_threaded_blas\n"
+        "assert 'scipy.linalg' not in sys.modules\n"
+        "with single_threaded_blas():\n"
+        "    import scipy.linalg\n"
+        "    blas = [i for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas']\n"
+        "    print(sorted({i['num_threads'] for i in blas}), len(blas))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    threads, n = out.stdout.split("]")[0] + "]", int(out.stdout.split("]")[1])
+    assert threads == "[1]" and n >= 1, out.stdout

@@ -307,7 +307,7 @@ def _calibrate(
     penalty_full = None
     pending: tuple[Array, Array] | None = None  # residuals already evaluated by the line search
     used_tiebreak = settled_tiebreak = False
-    comp_mask = np.asarray(comps)
+    comp_mask = np.asarray(comps) & (np.asarray(weights) > 0)  # the rows build_problem keeps
     warm = None  # the exchange's last reference: the next step's LP is a nearby one
 
     def weighted_objective(res: Array) -> float:
@@ -400,7 +400,7 @@ def _calibrate(
                 sol.x = sol.x + ls.x
                 sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
                     else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
-                use_tb = tiebreak if tiebreak is not None else strat == "full"
+                use_tb = tiebreak if tiebreak is not None else (strat == "full" or max_iter == 1)
                 used_tiebreak = method == "linf" and use_tb and Ab.shape[0] <= TIEBREAK_MAX_ROWS
                 if used_tiebreak:
                     sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
@@ -423,9 +423,13 @@ def _calibrate(
             converged = True
             settled_tiebreak = used_tiebreak  # the estimate is already the tie-break point
             break
-        if max_iter == 1:
+        if max_iter == 1 or penalty_full is not None:
+            # One linearisation only (seed60, as the paper), or a penalised fit, whose merit
+            # function would need the penalty too: take the step as it is.
             delta = model.update(delta, step)
-            break
+            if max_iter == 1:
+                break
+            continue
         # Safeguard: accept the step only if it lowers the (nonlinear) objective, halving it
         # up to three times. Near a degenerate minimax optimum the linearised steps can jump
         # along a flat face; without this the iteration wandered instead of converging.
@@ -444,8 +448,14 @@ def _calibrate(
                 break
             step = 0.5 * step
         if not accepted:
-            # No step lowers the objective any more: a (local) optimum to rounding.
-            converged = True
+            # No step lowers the objective any more: a (local) optimum to rounding -- unless
+            # it happens at the first step, where the linearisation should always help.
+            converged = it > 1
+            if it == 1:
+                msg = (f"the first {method} step did not lower the objective ({obj:.4g} m); "
+                       "the nominal model may be too far from the data for a linearised fit")
+                warn_list.append(msg)
+                warnings.warn(msg, PincalWarning, stacklevel=2)
             break
         delta, pending = cand, (r_c, pred_c)
 
@@ -455,7 +465,7 @@ def _calibrate(
     final_obj = weighted_objective(r_after)
     compare_obj = final_obj  # what the iterates are compared with (before the tie-break)
     if method == "linf" and tiebreak is not False and base is not None and final_obj > xtol \
-            and not settled_tiebreak and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS:
+            and penalty_full is None and max_iter > 1 and not settled_tiebreak and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS:
         # The estimate: the least-squares point among the minimax solutions of the converged
         # linearisation (unique; an exchange vertex is one arbitrary point of the optimal
         # face, and on the demo data it had 2.3x the parameter error of this point).
@@ -482,7 +492,7 @@ def _calibrate(
             pass
     if best is not None and best[0] < compare_obj * (1 - 1e-6) - xtol and max_iter > 1:
         # The iteration did not improve on an earlier iterate: keep the best one, say so.
-        msg = (f"the {method} iteration ended at objective {final_obj:.4g} m above the best "
+        msg = (f"the {method} iteration ended at objective {compare_obj:.4g} m above the best "
                f"iterate's {best[0]:.4g} m; returning the best iterate")
         warn_list.append(msg)
         warnings.warn(msg, PincalWarning, stacklevel=2)

@@ -232,10 +232,14 @@ def _exchange_core(
         Bw[:P] = (sgn[:, None] * A[ref]).T
         Bw[P] = 1.0
         try:
-            Bw = np.linalg.inv(Bw)
-            mw = Bw[:, P]
-            if np.all(np.isfinite(Bw)) and mw.min() >= -1e-12 * np.abs(mw).max():
-                Binv, warm = Bw, True
+            Bi = np.linalg.inv(Bw)
+            mw = Bi[:, P]
+            # Dual feasible (multipliers >= 0), a non-negative levelled value (else the signs
+            # are the wrong way round), and well conditioned: it replaces the rank check.
+            cond1 = np.linalg.norm(Bw, 1) * np.linalg.norm(Bi, 1)
+            if (np.all(np.isfinite(Bi)) and mw.min() >= -1e-12 * np.abs(mw).max()
+                    and mw @ (sgn * b[ref]) >= 0 and cond1 < 1.0 / _RANK_RTOL):
+                Binv, warm = Bi, True
         except np.linalg.LinAlgError:
             pass
     V: Array | None = None

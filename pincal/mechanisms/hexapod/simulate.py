@@ -56,8 +56,10 @@ def simulate_measurements(
     true = forward_kinematics(actual, readings, initial_poses=poses).poses
     # The instrument sees the target in its own frame: the actual robot's frames, if it
     # has them (a geometry calibrated with --unknown-frames, or one written by hand).
-    seen = observed_poses(true, actual.instrument_T_base, actual.platform_T_target)
-    reading = instrument.measure(seen, rng, commanded=poses)
+    frames = (actual.instrument_T_base, actual.platform_T_target)
+    seen = observed_poses(true, *frames)
+    # The instrument's starting guess (the distance solver's) in its own frame too.
+    reading = instrument.measure(seen, rng, commanded=observed_poses(poses, *frames))
     meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,
                         source=source)
     return Simulation(poses, readings, true, reading, meas)
