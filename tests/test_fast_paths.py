@@ -85,14 +85,13 @@ def test_exchange_warm_start_gives_the_same_optimum_in_fewer_steps(seed):
     assert_same_optimum(A2, b2, warm, dual=False)
     np.testing.assert_allclose(warm.objective, cold.objective, rtol=1e-9)
     assert warm.iterations < cold.iterations / 3
-    # Wrong length, out-of-range rows, repeated rows, a basis that is not dual feasible:
-    ref, sgn = first.reference
-    sgn = cold.reference[1]
-    flipped = sgn.copy()
-    flipped[np.argmax(np.abs(cold.reference[1]))] *= -1  # one multiplier turns negative
+    # Wrong length, out-of-range rows, repeated rows; the optimal reference with one sign
+    # flipped (a multiplier turns negative) or all of them (dual feasible, negative level):
+    ref, sgn = cold.reference
+    one_flipped = sgn.copy()
+    one_flipped[0] *= -1
     for bad in [(ref[:-1], sgn[:-1]), (ref + m, sgn), (np.full_like(ref, ref[0]), sgn),
-                (cold.reference[0], flipped),  # a multiplier turns negative
-                (cold.reference[0], -cold.reference[1])]:  # dual feasible, negative level
+                (ref, one_flipped), (ref, -sgn)]:
         sol = exchange(A2, b2, warm_start=bad)
         assert not sol.info["warm_start"]
         np.testing.assert_allclose(sol.objective, cold.objective, rtol=1e-9)

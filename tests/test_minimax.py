@@ -1,5 +1,5 @@
-"""The L∞ tie-break: the least-squares point among the minimax solutions, checked by its
-optimality conditions (independently of the QP solver) and against the full-band QP."""
+"""The L∞ tie-break: the least-squares point among the minimax solutions, checked against
+a general-purpose solver (SciPy's SLSQP) and against the QP over every row."""
 
 import numpy as np
 import pytest
@@ -36,18 +36,17 @@ def test_tiebreak_is_the_least_squares_point_of_the_optimal_face(seed):
     r = b - A @ x
     assert np.abs(r).max() <= y_cap * (1 + 1e-9)  # still minimax, to the slack
     assert np.sum(r**2) < np.sum((b - A @ mm.x) ** 2)  # strictly better than the vertex
-    # Not worse than a general-purpose solver's answer to the same problem (which must be
-    # feasible too for the comparison to mean anything).
+    # Not worse than a general-purpose solver's (feasible) answer to the same problem.
     x_sq = slsqp_least_squares_in_band(A, b, mm.x, y_cap)
-    if np.abs(b - A @ x_sq).max() <= y_cap * (1 + 1e-9):
-        assert np.sum(r**2) <= np.sum((b - A @ x_sq) ** 2) * (1 + 1e-9)
+    assert np.abs(b - A @ x_sq).max() <= y_cap * (1 + 1e-9)
+    assert np.sum(r**2) <= np.sum((b - A @ x_sq) ** 2) * (1 + 1e-9)
     # The same point as the QP over every row (no constraint generation).
     b_c = b - A @ mm.x
     A_s, b_s, col, beta = scale_problem(A, b_c)
     z = _band_qp(A_s.T @ A_s, -A_s.T @ b_s, A_s, b_s - y_cap / beta, b_s + y_cap / beta)
-    if z is not None:  # (proxsuite cannot always do the degenerate full band)
-        x_full = mm.x + z * beta / col
-        np.testing.assert_allclose(np.sum((b - A @ x) ** 2), np.sum((b - A @ x_full) ** 2), rtol=1e-9)
+    assert z is not None
+    x_full = mm.x + z * beta / col
+    np.testing.assert_allclose(np.sum((b - A @ x) ** 2), np.sum((b - A @ x_full) ** 2), rtol=1e-9)
 
 
 def test_tiebreak_of_a_consistent_system_is_the_minimax_point(rng):

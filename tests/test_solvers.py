@@ -1,5 +1,7 @@
 """LP/QP backends: optimality, agreement, scaling, failures."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -138,9 +140,10 @@ def test_single_threaded_blas_limits_scipys_blas_too():
         "with single_threaded_blas():\n"
         "    import scipy.linalg\n"
         "    blas = [i for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas']\n"
-        "    print(sorted({i['num_threads'] for i in blas}), len(blas))\n"
+        "    print(json.dumps([i['num_threads'] for i in blas]))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", "import json\n" + code], capture_output=True,
+                         text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    threads, n = out.stdout.split("]")[0] + "]", int(out.stdout.split("]")[1])
-    assert threads == "[1]" and n >= 1, out.stdout
+    threads = json.loads(out.stdout)
+    assert len(threads) >= 2 and set(threads) == {1}, out.stdout  # numpy's and SciPy's BLAS

@@ -318,11 +318,6 @@ def case_linf(sizes: list[int], repeats: int, trajectory: bool) -> list[Row]:
     return rows
 
 
-def fd_jacobian(model: Any, delta: np.ndarray, readings: np.ndarray, base: np.ndarray,
-                h: float = 1e-7) -> np.ndarray:
-    return finite_difference_jacobian(model, delta, readings, h=h, poses=base)
-
-
 def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:
     rng = np.random.default_rng(3)
     m = PhysicalModel(GEOMETRY)
@@ -336,7 +331,8 @@ def case_jacobian_physical(sizes: list[int], repeats: int) -> list[Row]:
         sub = min(n, 2000)
         (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
             lambda s=s, pred=pred: m.jacobian(delta, s, pred),
-            lambda s=s, pred=pred, sub=sub: fd_jacobian(m, delta, s[:sub], pred[:sub]), repeats,
+            lambda s=s, pred=pred, sub=sub: finite_difference_jacobian(
+                m, delta, s[:sub], poses=pred[:sub]), repeats,
             repeats_b=max(1, repeats // 2))
         err = float(np.max(np.abs(J[:sub] - Jfd)))
         big = n == max(sizes)
@@ -366,7 +362,8 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
 
         (tp, tpm, J), (tb, tbm, Jfd) = interleaved(
             cold,
-            lambda s=s, pred=pred, sub=sub: fd_jacobian(hp, delta, s[:sub], pred[:sub]), repeats,
+            lambda s=s, pred=pred, sub=sub: finite_difference_jacobian(
+                hp, delta, s[:sub], poses=pred[:sub]), repeats,
             repeats_b=1,
             warmup=False)
         err = float(np.max(np.abs(J[:sub] - Jfd)))

@@ -274,10 +274,9 @@ class PlacementModel(ErrorModel):
             ])
         J = np.array([self.jacobian_at(chain, q) for q in qs])
         if self.estimate_gains:
-            k = self.gain_values(delta)
+            # d(pose)/d(gain_k) = d(pose)/d(joint_k) * reading_k
             Jg = np.array([self.actuation_sensitivity(chain, q) for q in qs])  # (N, 6, n_act)
-            s = np.array([chain.actuated(q) for q in qs]) / k  # readings
-            J = np.concatenate([J, Jg * s[:, None, :]], axis=2)
+            J = np.concatenate([J, Jg * np.atleast_2d(readings)[:, None, :]], axis=2)
         return J
 
     def actuation_sensitivity(self, chain: ClosedChainModel, q: Array) -> Array:

@@ -310,8 +310,38 @@ def _calibrate(
     comp_mask = np.asarray(comps) & (np.asarray(weights) > 0)  # the rows build_problem keeps
     warm = None  # the exchange's last reference: the next step's LP is a nearby one
 
+    # The L∞ tie-break at every step: with the full-LP strategy (its solvers return arbitrary
+    # points of the optimal face) and when there is only one step; else once at the end.
+    tiebreak_each_step = tiebreak if tiebreak is not None else (strategy == "full" or max_iter == 1)
+
     def weighted_objective(res: Array) -> float:
         return fit_objective(method, res[:, comp_mask] * weights[comp_mask])
+
+    def unpenalised_step(Ab: Array, b: Array, use_tiebreak: bool) -> tuple[Solution, bool]:
+        """An L∞ / L1 step, and whether the tie-break was applied to it."""
+        nonlocal warm
+        ls = solve(Ab, b, method="ls")
+        r_ls = b - Ab @ ls.x
+        if float(np.max(np.abs(r_ls))) <= xtol:
+            # A (numerically) consistent system: every method's optimum is below the
+            # floor, and interior-point LP solvers struggle with such degenerate problems.
+            return ls, False
+        # Solve for the correction to the least-squares point: the LP then sees
+        # residual-sized numbers, so solver tolerances are relative to the fit's
+        # residuals rather than to the (possibly much larger) initial errors.
+        # L∞ steps: the exchange algorithm (exact, and fastest on these
+        # near-degenerate LPs) unless a strategy is forced.
+        strat = "exchange" if strategy == "auto" and method == "linf" else (
+            "full" if strategy == "auto" else strategy)
+        sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat, warm_start=warm)
+        warm = sol.reference
+        sol.x = sol.x + ls.x
+        sol.objective = fit_objective("linf", b - Ab @ sol.x) if method == "linf" \
+            else float(np.sum(np.abs(b - Ab @ sol.x)))
+        tb = method == "linf" and use_tiebreak and Ab.shape[0] <= TIEBREAK_MAX_ROWS
+        if tb:
+            sol.x = least_squares_among_minimax(Ab, b, sol.x)
+        return sol, tb
 
     for it in range(1, max_iter + 1):
         t0 = time.perf_counter()
@@ -380,30 +410,7 @@ def _calibrate(
         used_tiebreak = False
         Ab = prob.A[:, base]
         if pen is None and method != "ls":
-            ls = solve(Ab, prob.b, method="ls")
-            r_ls = prob.b - Ab @ ls.x
-            if float(np.max(np.abs(r_ls))) <= xtol:
-                # A (numerically) consistent system: every method's optimum is below the
-                # floor, and interior-point LP solvers struggle with such degenerate problems.
-                sol = ls
-            else:
-                # Solve for the correction to the least-squares point: the LP then sees
-                # residual-sized numbers, so solver tolerances are relative to the fit's
-                # residuals rather than to the (possibly much larger) initial errors.
-                # L∞ steps: the exchange algorithm (exact, and fastest on these
-                # near-degenerate LPs) unless a strategy is forced.
-                strat = "exchange" if strategy == "auto" and method == "linf" else (
-                    "full" if strategy == "auto" else strategy)
-                sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat,
-                            warm_start=warm)
-                warm = sol.reference
-                sol.x = sol.x + ls.x
-                sol.objective = fit_objective("linf", prob.b - Ab @ sol.x) if method == "linf" \
-                    else float(np.sum(np.abs(prob.b - Ab @ sol.x)))
-                use_tb = tiebreak if tiebreak is not None else (strat == "full" or max_iter == 1)
-                used_tiebreak = method == "linf" and use_tb and Ab.shape[0] <= TIEBREAK_MAX_ROWS
-                if used_tiebreak:
-                    sol.x = least_squares_among_minimax(Ab, prob.b, sol.x)
+            sol, used_tiebreak = unpenalised_step(Ab, prob.b, tiebreak_each_step)
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
             center = None if pen is None else -np.asarray(delta)[base]
@@ -464,8 +471,9 @@ def _calibrate(
     model_time += time.perf_counter() - t0
     final_obj = weighted_objective(r_after)
     compare_obj = final_obj  # what the iterates are compared with (before the tie-break)
-    if method == "linf" and tiebreak is not False and base is not None and final_obj > xtol \
-            and penalty_full is None and max_iter > 1 and not settled_tiebreak and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS:
+    if (method == "linf" and tiebreak is not False and base is not None and final_obj > xtol
+            and penalty_full is None and max_iter > 1 and not settled_tiebreak
+            and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS):
         # The estimate: the least-squares point among the minimax solutions of the converged
         # linearisation (unique; an exchange vertex is one arbitrary point of the optimal
         # face, and on the demo data it had 2.3x the parameter error of this point).
@@ -473,13 +481,9 @@ def _calibrate(
             J = model.jacobian(delta, readings, pred_after)
             prob = build_problem(r_after, J, components=comps, weights=weights,
                                  parameter_names=names, parameter_units=units)
-            Ab = prob.A[:, base]
-            ls = solve(Ab, prob.b, method="ls")
-            strat = "exchange" if strategy == "auto" else strategy
-            last = solve(Ab, prob.b - Ab @ ls.x, method="linf", solver=solver, strategy=strat,
-                         warm_start=warm)
+            last, _ = unpenalised_step(prob.A[:, base], prob.b, True)
             step = np.zeros(len(names))
-            step[base] = least_squares_among_minimax(Ab, prob.b, last.x + ls.x)
+            step[base] = last.x
             cand = model.update(delta, step)
             r_c, _ = model.residuals(cand, readings, measured, initial=pred_after)
             f_c = weighted_objective(r_c)

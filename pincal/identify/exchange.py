@@ -119,6 +119,16 @@ def _independent_rows(A: Array, rows: NDArray[np.int64],
     return rows[piv[:rank]], rank
 
 
+def _reference_matrix(A: Array, ref: NDArray[np.int64], sgn: Array) -> Array:
+    """The (P+1) x (P+1) matrix of the reference's dual system: columns ``s_k A_k`` over a
+    row of ones (``sum mu_k s_k A_k = 0``, ``sum mu_k = 1``)."""
+    P = A.shape[1]
+    B = np.empty((P + 1, P + 1))
+    B[:P] = (sgn[:, None] * A[ref]).T
+    B[P] = 1.0
+    return B
+
+
 def _distinct(A: Array, b: Array, rows: NDArray[np.int64], seen: dict[bytes, int]) -> NDArray[np.int64]:
     """``rows`` without exact duplicates (of each other or of rows in ``seen``, updated).
 
@@ -228,9 +238,7 @@ def _exchange_core(
         # an invertible reference matrix also proves that A has full column rank.
         ref = warm_rows.copy()
         sgn = np.where(np.asarray(warm_start[1], dtype=float) >= 0, 1.0, -1.0)  # type: ignore[index]
-        Bw = np.empty((P + 1, P + 1))
-        Bw[:P] = (sgn[:, None] * A[ref]).T
-        Bw[P] = 1.0
+        Bw = _reference_matrix(A, ref, sgn)
         try:
             Bi = np.linalg.inv(Bw)
             mw = Bi[:, P]
@@ -277,12 +285,6 @@ def _exchange_core(
     wpos = np.full(m, -1, dtype=np.int64)  # position of a row in W
     wpos[W] = np.arange(W.size)
 
-    def reference_matrix() -> Array:
-        B = np.empty((n, n))
-        B[:Pr] = (sgn[:, None] * A[ref]).T
-        B[Pr] = 1.0
-        return B
-
     if Binv is None:
         # Initial reference: the independent rows S plus the row the fit through S misses
         # most; the signs make the reference dual feasible (mu = |lambda| / |lambda|_1 >= 0).
@@ -298,7 +300,7 @@ def _exchange_core(
         if lam @ b[ref] < 0:
             lam = -lam
         sgn = np.where(lam >= 0, 1.0, -1.0)
-        Binv = np.linalg.inv(reference_matrix())
+        Binv = np.linalg.inv(_reference_matrix(A, ref, sgn))
     mu = np.maximum(Binv[:, Pr], 0.0)
     fresh = True  # Binv from a factorisation, not from updates
     AW, bW = A[W], b[W]
@@ -337,7 +339,7 @@ def _exchange_core(
             # Solved by the updated inverse: confirm with a fresh factorisation first (the
             # eta updates drift on ill-conditioned references).
             try:
-                Binv = np.linalg.inv(reference_matrix())
+                Binv = np.linalg.inv(_reference_matrix(A, ref, sgn))
             except np.linalg.LinAlgError:
                 raise ExchangeError("the reference matrix became singular") from None
             mu = np.maximum(Binv[:, Pr], 0.0)
@@ -413,7 +415,7 @@ def _exchange_core(
         refpos[k] = jj
         if refactor_now or iters % REFACTOR_EVERY == 0 or abs(d[k]) < 1e-6 * dmax:
             try:
-                Binv = np.linalg.inv(reference_matrix())
+                Binv = np.linalg.inv(_reference_matrix(A, ref, sgn))
             except np.linalg.LinAlgError:
                 raise ExchangeError("the reference matrix became singular") from None
             if not np.all(np.isfinite(Binv)):
@@ -426,7 +428,7 @@ def _exchange_core(
     # dual residual |sum mu s A| (zero in exact arithmetic) as a check; from a fresh
     # factorisation, so that the point is the exact vertex of the reference.
     try:
-        B = reference_matrix()
+        B = _reference_matrix(A, ref, sgn)
         lu = sla.lu_factor(B, check_finite=False)
         z = sla.lu_solve(lu, sgn * b[ref], trans=1, check_finite=False)
         z += sla.lu_solve(lu, sgn * b[ref] - B.T @ z, trans=1, check_finite=False)

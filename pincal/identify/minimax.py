@@ -34,7 +34,6 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
 
     Falls back to ``x_minimax`` if the QP is not solved or is not feasible.
     """
-
     from pincal.identify.solvers import scale_problem
 
     m, P = A.shape
@@ -70,7 +69,6 @@ def least_squares_among_minimax(A: Array, b: Array, x_minimax: Array, *,
     half = 0.5 * (hi - lo)
     z_ls = np.linalg.lstsq(A_s, b_s, rcond=None)[0]
     work = (np.abs(C @ z_ls - mid) > half) | (np.abs(mid) >= 0.5 * y_cap)
-    z = None
     for _ in range(20):
         rows = np.nonzero(work)[0]
         z = _band_qp(H, g, C[rows], lo[rows], hi[rows])

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pincal.exceptions import ConvergenceError, InputError, SingularityError
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
-from pincal.rotations import matrix_to_rpy, rpy_to_matrix, so3_exp
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
 
 __all__ = [
     "FKResult",
@@ -287,11 +287,7 @@ class _FastSetup:
         self.PT = np.ascontiguousarray(self.P.T)
         # Second-order Taylor coefficients of the pose x = (dt, dw) in the length change dL:
         # l(x) = l + J0 x + 1/2 x^T H_i x  =>  x = P dL - 1/2 P [x1^T H_i x1]_i,  x1 = P dL.
-        B = np.zeros((6, 3, 6))  # d v_i / d x = [I, -skew(c_i)]
-        B[:, [0, 1, 2], [0, 1, 2]] = 1.0
-        B[:, 0, 4], B[:, 0, 5] = c[:, 2], -c[:, 1]
-        B[:, 1, 3], B[:, 1, 5] = -c[:, 2], c[:, 0]
-        B[:, 2, 3], B[:, 2, 4] = c[:, 1], -c[:, 0]
+        B = np.concatenate([np.broadcast_to(np.eye(3), (6, 3, 3)), -skew(c)], axis=2)  # d v_i / d x
         proj = np.eye(3) - u[:, :, None] * u[:, None, :]
         H = np.einsum("iak,iab,ibl->ikl", B, proj, B) / lh[:, None, None]
         uc = u[:, :, None] * c[:, None, :]

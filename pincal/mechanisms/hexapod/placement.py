@@ -63,7 +63,7 @@ class HexapodPlacementModel(PlacementModel):
         da = np.zeros((N_LEGS, 3))
         db = np.zeros((N_LEGS, 3))
         dl0 = np.zeros(N_LEGS)
-        for p, d in zip(self.select, np.asarray(delta, dtype=float)[: len(self.select)]):
+        for p, d in zip(self.select, np.asarray(delta, dtype=float)[: self._n_place]):
             phys = PHYSICAL_NAME_OF.get(p.name)
             if phys is None:
                 continue
@@ -78,7 +78,7 @@ class HexapodPlacementModel(PlacementModel):
         return g
 
     def describe(self, delta: Array) -> dict[str, Any]:
-        left = {p.name: float(d) for p, d in zip(self.select, delta[: len(self.select)])
+        left = {p.name: float(d) for p, d in zip(self.select, delta[: self._n_place])
                 if p.name not in PHYSICAL_NAME_OF}
         if not left:
             return {}

@@ -5,8 +5,8 @@ commands the readings of the nominal inverse kinematics. The real robot has
 the *actual* geometry, so it goes to the forward kinematics of those readings
 on the actual geometry. An instrument then measures that true pose with its
 own noise, in its own frame when the actual geometry has an
-``instrument_T_base`` / ``platform_T_target``. The result is a :class:`~pincal.measurements.Measurements` that
-``pincal calibrate`` reads as it is.
+``instrument_T_base`` / ``platform_T_target``. The result is a
+:class:`~pincal.measurements.Measurements` that ``pincal calibrate`` reads as it is.
 """
 
 from __future__ import annotations
@@ -54,12 +54,12 @@ def simulate_measurements(
     readings = inverse_kinematics(nominal, poses)
     check_readings_in_stroke(nominal, readings, source=source)
     true = forward_kinematics(actual, readings, initial_poses=poses).poses
-    # The instrument sees the target in its own frame: the actual robot's frames, if it
-    # has them (a geometry calibrated with --unknown-frames, or one written by hand).
+    # The instrument sees the target in its own frame -- the actual robot's frames, if it
+    # has them (a geometry calibrated with --unknown-frames, or one written by hand) -- and
+    # so does its starting guess (the distance solver's commanded pose).
     frames = (actual.instrument_T_base, actual.platform_T_target)
-    seen = observed_poses(true, *frames)
-    # The instrument's starting guess (the distance solver's) in its own frame too.
-    reading = instrument.measure(seen, rng, commanded=observed_poses(poses, *frames))
+    reading = instrument.measure(observed_poses(true, *frames), rng,
+                                 commanded=observed_poses(poses, *frames))
     meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,
                         source=source)
     return Simulation(poses, readings, true, reading, meas)
