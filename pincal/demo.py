@@ -32,14 +32,14 @@ from pincal.export import (
     export_ros2_params,
     export_urdf,
 )
+from pincal.instruments import PointsInstrument, default_targets
 from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.geometry_file import load_geometry, write_geometry
 from pincal.io.measurement_file import write_measurements
 from pincal.io.tables import write_table
-from pincal.measure import PointsInstrument, default_targets
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod, write_calibration
 from pincal.mechanisms.hexapod.design import hexapod_design_space
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
+from pincal.mechanisms.hexapod.geometry_file import load_geometry, write_geometry
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.mechanisms.hexapod.validation import validate
 from pincal.provenance import provenance
@@ -115,7 +115,7 @@ def run_demo(out_dir: str | Path = "pincal-demo", *, seed: int = 0, noise_mm: fl
 
     # The accuracy each calibration can promise anywhere in the workspace (statistical:
     # the CMM noise is Gaussian, so there is no hard bound for a guaranteed certificate).
-    from pincal.mechanisms.hexapod.certify import certify_folder
+    from pincal.mechanisms.hexapod.certification import certify_folder
 
     for method in ("linf", "ls"):
         c = certify_folder(out / method, instrument="points", confidence=0.95, samples=200,

@@ -44,11 +44,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.design import make_design
-from pincal.measure import Instrument, PointsInstrument, PoseInstrument, default_targets
+from pincal.instruments import Instrument, PointsInstrument, PoseInstrument, default_targets
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
 from pincal.mechanisms.hexapod.design import hexapod_design_space
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
-from pincal.mechanisms.hexapod.errors import ErrorSet, load_error_set, random_error_set
+from pincal.mechanisms.hexapod.error_tables import ErrorSet, load_error_set, random_error_set
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.simulate import simulate_measurements

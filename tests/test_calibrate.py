@@ -9,7 +9,7 @@ from pincal.identify.problem import build_problem, row_weights
 from pincal.measurements import POSITION_ONLY, Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod, make_model
 from pincal.mechanisms.hexapod.error_models import PhysicalModel
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.rotations import pose_error
 from tests.conftest import random_poses

@@ -5,11 +5,11 @@ import pytest
 
 from pincal.error_models.frames import compose_poses
 from pincal.exceptions import PincalWarning
+from pincal.instruments import PoseInstrument
 from pincal.io.measurement_file import read_measurements
-from pincal.measure import PoseInstrument
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.validation import validate
 from pincal.rotations import pose_error, rpy_to_matrix
@@ -222,7 +222,7 @@ def _write_quaternion_measurements(path, meas, unit="rev"):
 def test_cli_campaign_with_revolutions_quaternions_frames_outliers(seed_geometry, tmp_path, run_cli):
     import json
 
-    from pincal.io.geometry_file import load_geometry, write_geometry
+    from pincal.mechanisms.hexapod.geometry_file import load_geometry, write_geometry
 
     nominal = rev_geometry(seed_geometry)
     write_geometry(tmp_path / "rev.yaml", nominal)
@@ -298,7 +298,7 @@ def test_simulation_measures_in_the_actual_robots_frames(seed_geometry):
 
 def test_distance_instrument_in_a_rotated_instrument_frame(seed_geometry):
     """The distance solver starts from the commanded pose in the instrument's frame."""
-    from pincal.measure import DistanceInstrument
+    from pincal.instruments import DistanceInstrument
     from pincal.mechanisms.hexapod.simulate import simulate_measurements
 
     actual = load_error_set("table2").actual(seed_geometry).replace(

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from pincal.certify import InstrumentModel, Polytope, box_remainder, scheffe_factor
-from pincal.measure import default_targets, fit_pose_to_points
+from pincal.certificate import InstrumentModel, Polytope, box_remainder, scheffe_factor
+from pincal.instruments import default_targets, fit_pose_to_points
 from pincal.rotations import pose_error, pose_to_transform
 
 

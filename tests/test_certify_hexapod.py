@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from pincal.certify import (
+from pincal.certificate import (
     InstrumentModel,
     SearchOptions,
     certify,
@@ -18,10 +18,10 @@ from pincal.certify import (
     structured_poses,
 )
 from pincal.design import make_design
-from pincal.measure import PointsInstrument, PoseInstrument, default_targets
+from pincal.instruments import PointsInstrument, PoseInstrument, default_targets
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
-from pincal.mechanisms.hexapod.certify import (
+from pincal.mechanisms.hexapod.certification import (
     certification_problem,
     certify_calibration,
     physical_hessians,
@@ -29,7 +29,7 @@ from pincal.mechanisms.hexapod.certify import (
 )
 from pincal.mechanisms.hexapod.design import hexapod_design_space
 from pincal.mechanisms.hexapod.error_models import PhysicalModel
-from pincal.mechanisms.hexapod.errors import random_error_set
+from pincal.mechanisms.hexapod.error_tables import random_error_set
 from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 
@@ -259,7 +259,7 @@ def test_a_group_the_data_cannot_determine_is_unbounded_and_the_other_still_cert
         seed_geometry, design48):
     """Positions of one target at the platform origin leave rotations of the platform joints
     about it undetermined: orientation is unbounded, position is still certified."""
-    from pincal.measure import PositionInstrument
+    from pincal.instruments import PositionInstrument
 
     rng = np.random.default_rng(21)
     actual = random_error_set(1e-4, rng).actual(seed_geometry)

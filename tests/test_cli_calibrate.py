@@ -3,10 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from pincal.io.geometry_file import load_geometry
 from pincal.io.measurement_file import read_measurements, write_measurements
 from pincal.measurements import Measurements
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.rotations import pose_error
 from tests.conftest import random_poses

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from pincal.io.geometry_file import load_geometry
-from pincal.mechanisms.hexapod.certify import true_pose_errors
+from pincal.mechanisms.hexapod.certification import true_pose_errors
 from pincal.mechanisms.hexapod.design import hexapod_design_space
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from tests.conftest import random_poses
 
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pincal.io.geometry_file import geometry_to_dict
 from pincal.io.tables import ORIENTATION, POSITION, READINGS, read_table, write_table
 from pincal.io.yaml_safe import dump_yaml
+from pincal.mechanisms.hexapod.geometry_file import geometry_to_dict
 from pincal.rotations import pose_error
 from tests.conftest import random_poses
 

@@ -8,7 +8,8 @@ from pincal.error_models.frames import WithMeasurementFrames
 from pincal.error_models.placement import PlacementModel, all_placement_parameters
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
 from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
-from pincal.mechanisms.hexapod.placement import PHYSICAL_NAME_OF, HexapodPlacementModel
+from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
+from pincal.mechanisms.hexapod.urdf import PHYSICAL_NAME_OF
 from pincal.rotations import pose_error, rpy_to_matrix, so3_exp
 from tests.conftest import random_poses
 

@@ -267,6 +267,7 @@ def test_proxsuite_refuses_lps_it_would_crash_on(rng):
 
 # --------------------------------------------------------------------------- forward kinematics
 
+import pincal.mechanisms.hexapod.batched_fk as B  # noqa: E402
 import pincal.mechanisms.hexapod.kinematics as K  # noqa: E402
 from pincal.mechanisms.hexapod.kinematics import (  # noqa: E402
     forward_kinematics,
@@ -316,7 +317,7 @@ def test_fast_fk_across_chunk_boundaries(seed_geometry, rng, monkeypatch, chunk)
     poses = random_poses(seed_geometry, 150, rng)
     s = inverse_kinematics(seed_geometry, poses)
     whole = forward_kinematics(seed_geometry, s)
-    monkeypatch.setattr(K, "_CHUNK", chunk)
+    monkeypatch.setattr(B, "_CHUNK", chunk)
     fk = forward_kinematics(seed_geometry, s)
     assert_fk_exact(seed_geometry, s, fk, poses)
     np.testing.assert_allclose(fk.poses, whole.poses, rtol=0, atol=1e-12)
@@ -326,8 +327,8 @@ def test_fast_fk_across_chunk_boundaries(seed_geometry, rng, monkeypatch, chunk)
 def test_fast_fk_with_its_lapack_fallback_forced(seed_geometry, rng, monkeypatch):
     poses = random_poses(seed_geometry, 200, rng)
     s = inverse_kinematics(seed_geometry, poses)
-    monkeypatch.setattr(K, "_SAFE_EPS", -1.0)  # every unpivoted LU is rejected
-    monkeypatch.setattr(K, "_MIN_PIVOT", np.inf)
+    monkeypatch.setattr(B, "_SAFE_EPS", -1.0)  # every unpivoted LU is rejected
+    monkeypatch.setattr(B, "_MIN_PIVOT", np.inf)
     assert_fk_exact(seed_geometry, s, forward_kinematics(seed_geometry, s), poses)
 
 
@@ -338,8 +339,8 @@ def test_fk_without_the_fast_setup_uses_the_plain_iteration(seed_geometry, rng, 
     def singular(*args, **kw):  # noqa: ARG001
         raise np.linalg.LinAlgError("simulated")
 
-    monkeypatch.setattr(K, "_FastSetup", singular)
-    monkeypatch.setattr(K, "_SETUPS", {})  # no cached setup either
+    monkeypatch.setattr(B, "FastSetup", singular)
+    monkeypatch.setattr(B, "_SETUPS", {})  # no cached setup either
     fk = forward_kinematics(seed_geometry, s)
     assert_fk_exact(seed_geometry, s, fk, poses)
     assert fk.iterations.min() >= 3  # plain Newton from home
@@ -366,14 +367,14 @@ def test_fk_condition_numbers_are_exact_and_the_bound_is_valid(seed_geometry, rn
     exact = jacobian_condition(seed_geometry, leg_jacobian(seed_geometry, fk.poses))
     np.testing.assert_allclose(fk.condition, exact, rtol=1e-12, atol=0)
     # The certificate used instead of an SVD per pose: cond <= cond0 (1 + e) / (1 - e).
-    setup = K._FastSetup(seed_geometry)
+    setup = B.FastSetup(seed_geometry)
     J = leg_jacobian(seed_geometry, fk.poses)
     e = np.linalg.norm(J @ setup.P - np.eye(6), axis=(1, 2))
     assert e.max() < 1
     assert np.all(setup.kappa0 * (1 + e) / (1 - e) >= exact)
     # What the iteration carries to the final pose (last iterate + step margin) bounds e there.
     target = seed_geometry.lengths_from_readings(s)
-    X, t, _, resid, eps_iter = K._forward_fast(setup, target, None, 1e-12, 30)
+    X, t, _, resid, eps_iter = B.forward_fast(setup, target, None, 1e-12, 30)
     R = np.transpose(X, (2, 1, 0))
     Jf, _ = K._jacobian_from(np.ascontiguousarray(R), np.ascontiguousarray(t.T), seed_geometry)
     e_final = np.linalg.norm(Jf @ setup.P - np.eye(6), axis=(1, 2))
@@ -474,7 +475,7 @@ def test_physical_jacobian_equals_the_solve_with_42_right_hand_sides(seed_geomet
 def test_calibration_with_exchange_steps_equals_full_lp_steps(seed_geometry, model):
     from pincal.measurements import Measurements
     from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
-    from pincal.mechanisms.hexapod.errors import load_error_set
+    from pincal.mechanisms.hexapod.error_tables import load_error_set
 
     rng = np.random.default_rng(11)
     actual = load_error_set("table4").actual(seed_geometry)

@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 
 from pincal.exceptions import InputError
-from pincal.io.geometry_file import (
+from pincal.io.yaml_safe import dump_yaml
+from pincal.mechanisms.hexapod.geometry_file import (
     geometry_from_dict,
     geometry_to_dict,
     load_geometry,
     preset_names,
     write_geometry,
 )
-from pincal.io.yaml_safe import dump_yaml
-from pincal.mechanisms.hexapod.checks import validate_geometry
+from pincal.mechanisms.hexapod.input_checks import validate_geometry
 
 
 @pytest.fixture()

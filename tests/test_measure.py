@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pincal.exceptions import InputError
-from pincal.measure import (
+from pincal.instruments import (
     DistanceInstrument,
     PointsInstrument,
     PositionInstrument,
@@ -10,7 +10,7 @@ from pincal.measure import (
     fit_pose_to_points,
     pose_from_distances,
 )
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.rotations import pose_error, pose_to_transform

@@ -16,11 +16,11 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from pincal.exceptions import ConvergenceError, InputError, PincalWarning, SingularityError  # noqa: E402
-from pincal.io.geometry_file import geometry_from_dict  # noqa: E402
 from pincal.io.tables import ORIENTATION, POSITION, read_table  # noqa: E402
 from pincal.io.yaml_safe import load_yaml_text  # noqa: E402
-from pincal.mechanisms.hexapod.checks import same_branch_as_home, validate_geometry  # noqa: E402
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry  # noqa: E402
+from pincal.mechanisms.hexapod.geometry_file import geometry_from_dict  # noqa: E402
+from pincal.mechanisms.hexapod.input_checks import same_branch_as_home, validate_geometry  # noqa: E402
 from pincal.mechanisms.hexapod.kinematics import (  # noqa: E402
     forward_kinematics,
     inverse_kinematics,
@@ -126,7 +126,7 @@ VALUES = st.recursive(
        keep_valid=st.sets(st.sampled_from(["schema", "units", "platform_joints", "base_joints",
                                           "home_pose", "name"])))
 def test_geometry_loader_never_crashes(doc, keep_valid):
-    from pincal.io.geometry_file import geometry_to_dict, load_geometry
+    from pincal.mechanisms.hexapod.geometry_file import geometry_to_dict, load_geometry
 
     base = geometry_to_dict(load_geometry("seed-hexapod"))
     data = dict(doc)

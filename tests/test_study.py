@@ -5,7 +5,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.study import (
     DEFAULT_POSE_SETS,
     PoseSetSpec,

@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from pincal.io.geometry_file import geometry_from_dict, geometry_to_dict
+from pincal.mechanisms.hexapod.geometry_file import geometry_from_dict, geometry_to_dict
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.urdf import geometry_from_urdf, render_urdf, write_urdf
 from pincal.model.closed_chain import ClosedChainModel

@@ -11,7 +11,7 @@ import pytest
 
 from pincal.export import control_model
 from pincal.io.atomic import atomic_open, atomic_write
-from pincal.io.geometry_file import load_geometry
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.model.closed_chain import ClosedChainModel
 from pincal.rotations import matrix_to_rpy, pose_error

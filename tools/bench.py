@@ -57,11 +57,11 @@ from pincal.error_models.base import finite_difference_jacobian
 from pincal.exceptions import PincalWarning
 from pincal.identify.problem import build_problem, row_weights
 from pincal.identify.solvers import solve
-from pincal.io.geometry_file import load_geometry
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
 from pincal.mechanisms.hexapod.closed_chain import HexapodClosedChain
 from pincal.mechanisms.hexapod.error_models import PhysicalModel
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics, leg_lengths
 from pincal.mechanisms.hexapod.placement import HexapodPlacementModel
 from pincal.rotations import pose_error
@@ -386,7 +386,7 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
 
 def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
     rng = np.random.default_rng(5)
-    from pincal.mechanisms.hexapod.errors import load_error_set
+    from pincal.mechanisms.hexapod.error_tables import load_error_set
 
     actual = load_error_set("table4").actual(GEOMETRY)
     rows = []

@@ -5,7 +5,7 @@ Scenario: the seed hexapod with random geometric errors (sigma 0.1 mm), 48 poses
 (``--design``: random, or coordinate-exchange on the D criterion as ``pincal plan``
 makes them), a pose instrument with uniformly bounded errors (|error| <= 0.01 mm
 per position component, 0.01 mm / rot_weight per rotation component), the
-L-infinity calibration. What is timed is ``pincal.certify.certify``: both
+L-infinity calibration. What is timed is ``pincal.certificate.certify_problem``: both
 certificates with the default search (77 corner/face poses, 600 random poses,
 local ascent, two 11 x 11 maps), ``--repeats`` times on fresh Polytope objects.
 
@@ -42,18 +42,18 @@ def main() -> int:
     from scipy.optimize import linprog
     from threadpoolctl import threadpool_limits
 
-    from pincal.certify import SearchOptions, certify
+    from pincal.certificate import SearchOptions, certify_problem
     from pincal.design import make_design
-    from pincal.io.geometry_file import load_geometry
-    from pincal.measure import PoseInstrument
+    from pincal.instruments import PoseInstrument
     from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
-    from pincal.mechanisms.hexapod.certify import (
+    from pincal.mechanisms.hexapod.certification import (
         certification_problem,
         instrument_model,
         true_pose_errors,
     )
     from pincal.mechanisms.hexapod.design import hexapod_design_space
-    from pincal.mechanisms.hexapod.errors import random_error_set
+    from pincal.mechanisms.hexapod.error_tables import random_error_set
+    from pincal.mechanisms.hexapod.geometry_file import load_geometry
     from pincal.mechanisms.hexapod.simulate import simulate_measurements
 
     warnings.simplefilter("ignore")
@@ -79,7 +79,7 @@ def main() -> int:
     for r in range(args.repeats):
         problem = certification_problem(res.calibrated, sim.measurements, rot_weight=L)
         t0 = time.perf_counter()
-        cert = certify(problem, inst, bound=eps, confidence=0.95, options=opts)
+        cert = certify_problem(problem, inst, bound=eps, confidence=0.95, options=opts)
         times.append(time.perf_counter() - t0)
         last = cert
         print(f"  repeat {r + 1}: {times[-1]:.2f} s (guaranteed {cert.timings['guaranteed']:.2f} s, "
@@ -101,7 +101,7 @@ def main() -> int:
     Q = np.vstack([poses, np.random.default_rng(9).uniform(*g.workspace_absolute().T,
                                                            size=(3000, 6))])
     Q = Q[space.feasible(Q)]
-    from pincal.certify import structured_poses
+    from pincal.certificate import structured_poses
 
     Q = np.vstack([structured_poses(g.workspace_absolute(), space.feasible), Q])
     e = true_pose_errors(res.calibrated, actual, Q)

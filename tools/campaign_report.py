@@ -28,11 +28,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pincal.exceptions import PincalWarning  # noqa: E402
-from pincal.io.geometry_file import load_geometry  # noqa: E402
-from pincal.measure import PoseInstrument  # noqa: E402
+from pincal.instruments import PoseInstrument  # noqa: E402
 from pincal.measurements import Measurements  # noqa: E402
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod  # noqa: E402
-from pincal.mechanisms.hexapod.errors import load_error_set  # noqa: E402
+from pincal.mechanisms.hexapod.error_tables import load_error_set  # noqa: E402
+from pincal.mechanisms.hexapod.geometry_file import load_geometry  # noqa: E402
 from pincal.mechanisms.hexapod.simulate import simulate_measurements  # noqa: E402
 from pincal.mechanisms.hexapod.validation import validate  # noqa: E402
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pincal.io.geometry_file import load_geometry, preset_names
+from pincal.mechanisms.hexapod.geometry_file import load_geometry, preset_names
 from pincal.mechanisms.hexapod.urdf import write_urdf
 
 URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"

@@ -16,11 +16,11 @@ import numpy as np
 
 from pincal.identify.identifiability import analyse_identifiability
 from pincal.identify.problem import build_problem, row_weights
-from pincal.io.geometry_file import load_geometry
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.rotations import pose_error
 

@@ -20,7 +20,7 @@ from pincal.mechanisms.hexapod.calibration import (
     calibrate_hexapod,
     write_calibration,
 )
-from pincal.mechanisms.hexapod.checks import check_measurements, check_readings_in_stroke
+from pincal.mechanisms.hexapod.input_checks import check_measurements, check_readings_in_stroke
 from pincal.provenance import provenance
 from pincal.units import LENGTH_UNITS, to_si
 

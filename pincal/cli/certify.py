@@ -87,7 +87,7 @@ def _positive(value: float | None, option: str, unit: str, required: bool = Fals
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.mechanisms.hexapod.certify import certify_folder
+    from pincal.mechanisms.hexapod.certification import certify_folder
 
     eps_mm = _positive(args.instrument_bound_mm, "--instrument-bound-mm", "millimetres")
     ang_deg = _positive(args.instrument_bound_deg, "--instrument-bound-deg", "degrees")

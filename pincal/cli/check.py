@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{path}: closure sidecar for {spec.robot!r}: {len(spec.closures)} closures, "
                   f"{len(spec.actuated_joints)} actuated joints, output joint {spec.output_joint}")
             return 0
-        from pincal.io.geometry_file import load_geometry
+        from pincal.mechanisms.hexapod.geometry_file import load_geometry
 
         g = load_geometry(path)
         unit = g.reading_unit_si if not g.readings_are_lengths else "length"
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             t = read_table(path, required=[POSITION, ORIENTATION])
             print(f"{path}: {t.n_rows} poses in {t.units['position']}, {t.units['orientation']}")
         elif has("da_x"):
-            from pincal.mechanisms.hexapod.errors import read_error_set
+            from pincal.mechanisms.hexapod.error_tables import read_error_set
 
             e = read_error_set(path)
             print(f"{path}: error set {e.name!r}, RMS {e.rms() * 1e3:.4f} mm")

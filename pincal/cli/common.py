@@ -7,9 +7,9 @@ import argparse
 import numpy as np
 
 from pincal.exceptions import UsageError
-from pincal.io.geometry_file import load_geometry
 from pincal.io.tables import ORIENTATION, POSITION, READINGS, Table, read_table
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.units import ANGLE_UNITS, LENGTH_UNITS, from_si
 
 __all__ = [

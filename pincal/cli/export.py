@@ -13,7 +13,7 @@ from pincal.export import (
     export_urdf,
 )
 from pincal.io.atomic import check_writable
-from pincal.io.geometry_file import load_geometry
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 
 
 def register(sub: argparse._SubParsersAction) -> None:

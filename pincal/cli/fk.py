@@ -16,7 +16,10 @@ from pincal.cli.common import (
     read_readings,
 )
 from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.checks import check_poses_in_workspace, check_readings_in_stroke
+from pincal.mechanisms.hexapod.input_checks import (
+    check_poses_in_workspace,
+    check_readings_in_stroke,
+)
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 
 

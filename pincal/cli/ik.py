@@ -19,7 +19,7 @@ from pincal.cli.common import (
 )
 from pincal.exceptions import SingularityError
 from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.checks import (
+from pincal.mechanisms.hexapod.input_checks import (
     check_poses_in_workspace,
     check_readings_in_stroke,
     same_branch_as_home,

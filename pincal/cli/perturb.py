@@ -9,13 +9,13 @@ import numpy as np
 from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
 from pincal.io.atomic import check_writable
-from pincal.io.geometry_file import write_geometry
-from pincal.mechanisms.hexapod.errors import (
+from pincal.mechanisms.hexapod.error_tables import (
     PAPER_TABLES,
     load_error_set,
     random_error_set,
     write_error_set,
 )
+from pincal.mechanisms.hexapod.geometry_file import write_geometry
 from pincal.units import to_si
 
 

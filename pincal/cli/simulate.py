@@ -8,14 +8,14 @@ import numpy as np
 
 from pincal.cli.common import add_output, geometry_arg, read_poses
 from pincal.exceptions import UsageError
-from pincal.io.measurement_file import write_measurements
-from pincal.measure import (
+from pincal.instruments import (
     DistanceInstrument,
     PointsInstrument,
     PoseInstrument,
     PositionInstrument,
     default_targets,
 )
+from pincal.io.measurement_file import write_measurements
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 from pincal.units import to_si
 

@@ -13,7 +13,7 @@ from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
 from pincal.io.atomic import atomic_write, check_writable
 from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.errors import load_error_set
+from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.provenance import provenance
 from pincal.study import (
     DEFAULT_POSE_SETS,

@@ -11,8 +11,8 @@ import numpy as np
 from pincal.cli.common import geometry_arg
 from pincal.exceptions import InputError
 from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.geometry_file import load_geometry
 from pincal.io.measurement_file import read_measurements
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.validation import ValidationResult, validate
 
 

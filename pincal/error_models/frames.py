@@ -227,7 +227,7 @@ def initial_frames(
     (``instrument`` / ``target`` False) keep the given (or identity) values.
     Needs poses that rotate about at least two different axes.
     """
-    from pincal.measure import fit_pose_to_points
+    from pincal.instruments import fit_pose_to_points
     from pincal.rotations import pose_to_transform, so3_log
 
     I0 = np.zeros(6) if instrument_T_base is None else np.asarray(instrument_T_base, float)

@@ -133,7 +133,7 @@ def _certificate_html(cert: dict | None, run_dir: Path) -> str:
 def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None,
                  scene: bool = True, scene_poses: np.ndarray | None = None) -> Path:
     """Write ``DIR/report.html`` and ``DIR/figures/*.png``; return the HTML path."""
-    from pincal.io.geometry_file import load_geometry
+    from pincal.mechanisms.hexapod.geometry_file import load_geometry
     from pincal.report.plots import (
         _plt,
         plot_error_bars,

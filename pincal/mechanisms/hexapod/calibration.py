@@ -96,7 +96,7 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
     platform_T_target`` is invariant.
     """
     from pincal.error_models.frames import compose_poses
-    from pincal.measure import fit_pose_to_points
+    from pincal.instruments import fit_pose_to_points
     from pincal.rotations import pose_to_transform
 
     def inverse(P: np.ndarray) -> np.ndarray:
@@ -315,7 +315,7 @@ def write_calibration(result: CalibrationResult, out_dir: str | os.PathLike[str]
     from pathlib import Path
 
     from pincal.io.atomic import atomic_write, check_writable
-    from pincal.io.geometry_file import write_geometry
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():

@@ -10,8 +10,8 @@ from pincal.design import DesignSpace
 from pincal.exceptions import InputError
 from pincal.identify.problem import row_weights
 from pincal.mechanisms.hexapod.calibration import make_model
-from pincal.mechanisms.hexapod.checks import same_branch_as_home
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.input_checks import same_branch_as_home
 from pincal.mechanisms.hexapod.kinematics import (
     inverse_kinematics,
     jacobian_condition,

@@ -19,28 +19,11 @@ from numpy.typing import NDArray
 from pincal.error_models.placement import PlacementModel, PlacementParameter, parameters_from_spec
 from pincal.mechanisms.hexapod.closed_chain import HexapodClosedChain
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
+from pincal.mechanisms.hexapod.urdf import PHYSICAL_NAME_OF, physical_equivalent_parameters
 
-__all__ = ["HexapodPlacementModel", "physical_equivalent_parameters", "PHYSICAL_NAME_OF"]
+__all__ = ["HexapodPlacementModel"]
 
 Array = NDArray[np.float64]
-
-
-def physical_equivalent_parameters() -> list[dict[str, Any]]:
-    """The ``calibration_parameters`` sidecar entries equivalent to ``physical``."""
-    out: list[dict[str, Any]] = []
-    for i in range(1, N_LEGS + 1):
-        out.append({"joint": f"leg{i}_prismatic", "components": ["tz"]})
-        out.append({"anchor": f"leg{i}_spherical", "side": 2, "components": ["x", "y", "z"]})
-        out.append({"joint": f"leg{i}_u1", "components": ["tx", "ty", "tz"]})
-    return out
-
-
-#: Placement parameter name -> physical parameter name.
-PHYSICAL_NAME_OF = {
-    **{f"leg{i}_prismatic.tz": f"l0_{i}" for i in range(1, N_LEGS + 1)},
-    **{f"leg{i}_spherical.anchor2.{c}": f"a{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
-    **{f"leg{i}_u1.t{c}": f"b{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
-}
 
 
 class HexapodPlacementModel(PlacementModel):

@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.error_models.frames import observed_poses
-from pincal.measure import Instrument, InstrumentReading
+from pincal.instruments import Instrument, InstrumentReading
 from pincal.measurements import Measurements
-from pincal.mechanisms.hexapod.checks import check_readings_in_stroke
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 
 __all__ = ["Simulation", "simulate_measurements"]

@@ -22,10 +22,10 @@ import numpy as np
 
 from pincal.exceptions import InputError
 from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.geometry_file import geometry_to_dict
 from pincal.io.xml_safe import check_xml_safe, read_xml_text
 from pincal.io.yaml_safe import dump_yaml
 from pincal.mechanisms.hexapod.geometry import N_LEGS, POSE_NAMES, HexapodGeometry
+from pincal.mechanisms.hexapod.geometry_file import geometry_to_dict
 from pincal.model.closed_chain import (
     Closure,
     ClosureSpec,
@@ -41,6 +41,8 @@ __all__ = [
     "write_urdf",
     "geometry_from_urdf",
     "ACTUATED_JOINTS",
+    "physical_equivalent_parameters",
+    "PHYSICAL_NAME_OF",
     "OUTPUT_JOINT",
 ]
 
@@ -93,10 +95,26 @@ def render_urdf(geometry: HexapodGeometry) -> str:
     return text
 
 
+def physical_equivalent_parameters() -> list[dict[str, Any]]:
+    """The ``calibration_parameters`` sidecar entries equivalent to ``physical``."""
+    out: list[dict[str, Any]] = []
+    for i in range(1, N_LEGS + 1):
+        out.append({"joint": f"leg{i}_prismatic", "components": ["tz"]})
+        out.append({"anchor": f"leg{i}_spherical", "side": 2, "components": ["x", "y", "z"]})
+        out.append({"joint": f"leg{i}_u1", "components": ["tx", "ty", "tz"]})
+    return out
+
+
+#: Placement parameter name -> physical parameter name.
+PHYSICAL_NAME_OF = {
+    **{f"leg{i}_prismatic.tz": f"l0_{i}" for i in range(1, N_LEGS + 1)},
+    **{f"leg{i}_spherical.anchor2.{c}": f"a{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
+    **{f"leg{i}_u1.t{c}": f"b{i}_{c}" for i in range(1, N_LEGS + 1) for c in "xyz"},
+}
+
+
 def closure_spec(geometry: HexapodGeometry, urdf_name: str) -> ClosureSpec:
     """The sidecar for a generated hexapod URDF."""
-    from pincal.mechanisms.hexapod.placement import physical_equivalent_parameters
-
     closures = tuple(
         Closure(f"leg{i}_spherical", "spherical", f"leg{i}_tip", f"platform_anchor{i}")
         for i in range(1, N_LEGS + 1)

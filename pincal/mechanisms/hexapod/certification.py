@@ -1,4 +1,4 @@
-"""Accuracy certificates of a calibrated hexapod (the glue to :mod:`pincal.certify`).
+"""Accuracy certificates of a calibrated hexapod (the glue to :mod:`pincal.certificate`).
 
 What is certified is the *deployed* robot: the controller uses the calibrated
 geometry (``calibrated.yaml``) to turn a desired pose ``q`` into readings
@@ -28,18 +28,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pincal.certify import (
+from pincal.certificate import (
     Certificate,
     CertificationProblem,
     InstrumentModel,
     SearchOptions,
-    certify,
+    certify_problem,
 )
 from pincal.error_models.base import ErrorModel
 from pincal.error_models.frames import WithMeasurementFrames
 from pincal.exceptions import InputError, UsageError
 from pincal.identify.problem import build_problem, row_weights
-from pincal.measure import default_targets
+from pincal.instruments import default_targets
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION, hexapod_design_space
 from pincal.mechanisms.hexapod.error_models import PhysicalModel
@@ -253,7 +253,7 @@ def certify_hexapod(
     problem = certification_problem(calibrated, measurements, rot_weight=L,
                                     axis_weights=axis_weights, frames=frames,
                                     max_condition=max_condition)
-    return certify(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
+    return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
                    options=options)
 
 
@@ -366,13 +366,13 @@ def certify_folder(
     """
     import json
 
-    from pincal.certify import SearchOptions, certify
-    from pincal.certify_plots import plot_certificate_maps
+    from pincal.certificate import SearchOptions, certify_problem
     from pincal.io.atomic import atomic_write, check_writable
-    from pincal.io.geometry_file import load_geometry
     from pincal.io.measurement_file import read_measurements
     from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
+    from pincal.mechanisms.hexapod.geometry_file import load_geometry
     from pincal.provenance import sha256_file
+    from pincal.report.certificate_maps import plot_certificate_maps
     from pincal.units import to_si
 
     folder = Path(folder)
@@ -410,7 +410,7 @@ def certify_folder(
                                     axis_weights=None if np.allclose(axis, 1.0) else axis,
                                     frames=frames, max_condition=max_cond)
     options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
-    cert = certify(problem, model,
+    cert = certify_problem(problem, model,
                    bound=None if eps_mm is None else float(to_si(eps_mm, "mm")),
                    confidence=confidence,
                    sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),

@@ -251,7 +251,7 @@ def load_geometry(spec: str | os.PathLike[str]) -> HexapodGeometry:
             p = preset_path(str(spec))
     data = load_yaml_file(p)
     geometry = geometry_from_dict(data, source=str(p))
-    from pincal.mechanisms.hexapod.checks import validate_geometry
+    from pincal.mechanisms.hexapod.input_checks import validate_geometry
 
     validate_geometry(geometry, source=str(p))
     return geometry

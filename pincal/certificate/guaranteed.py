@@ -1,0 +1,333 @@
+"""The guaranteed (set-membership) certificate: worst case of every pose-error component
+over the polytope of consistent parameters, maximised over the workspace."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.certificate.instrument_errors import InstrumentModel
+from pincal.certificate.polytope import (
+    Polytope,
+    leaking_groups,
+    unbounded_message,
+    unbounded_report,
+)
+from pincal.certificate.problem import CertificationProblem, SearchOptions
+from pincal.certificate.remainder import box_remainder, row_bch_allowance, workspace_remainder
+from pincal.certificate.results import (
+    COMPONENT_LABELS,
+    GROUPS,
+    GroupBound,
+    GuaranteedCertificate,
+    group_of,
+)
+from pincal.certificate.search import (
+    ascend,
+    bound_maps,
+    first_order_gain,
+    path_order,
+    sample_poses,
+    structured_poses,
+)
+from pincal.exceptions import UsageError
+
+Array = NDArray[np.float64]
+
+def signed_directions(C: Array) -> Array:
+    """(N, 6, P) -> (N*6*2, P): every component with both signs, index (n, i, s)."""
+    N, six, P = C.shape
+    return np.stack([C, -C], axis=2).reshape(N * six * 2, P)
+
+
+class _GuaranteedEvaluator:
+    """Exact worst cases ``max_{z∈P} |c^T z|`` per pose and component, with bookkeeping."""
+
+    def __init__(self, poly: Polytope, directions: Callable[[Array], Array]) -> None:
+        self.poly = poly
+        self.directions = directions
+        self.n_exact = 0
+        self.n_pruned = 0
+
+    def exact(self, Q: Array, groups: Sequence[int] = range(6),
+              stop_below: dict[str, float] | None = None, chunk: int | None = None,
+              bounds: Array | None = None) -> tuple[Array, Array, Array]:
+        """(N, 6) bounds (NaN for components not asked), (N, 6) sign of the worst case,
+        (N, 6, P) worst-case vertex. With ``stop_below`` per group, values proven below it
+        are returned as that proven upper bound (not exact). With ``chunk``, the poses are
+        solved ``chunk`` at a time along a nearest-neighbour tour (``bounds`` normalise the
+        distances), so every chunk warm-starts from the vertices of the previous ones."""
+        Q = np.atleast_2d(Q)
+        if chunk is not None and len(Q) > chunk:
+            order = path_order(Q, bounds) if bounds is not None else np.arange(len(Q))
+            out = [self.exact(Q[order[s:s + chunk]], groups, stop_below)
+                   for s in range(0, len(Q), chunk)]
+            inv = np.empty_like(order)
+            inv[order] = np.arange(len(order))
+            return tuple(np.concatenate([o[i] for o in out])[inv] for i in range(3))
+        C = self.directions(Q)
+        N = Q.shape[0]
+        comps = list(groups)
+        sub = C[:, comps, :]
+        S = signed_directions(sub)
+        thr = None
+        if stop_below is not None:
+            t = np.array([stop_below.get(group_of(i), -np.inf) for i in comps])
+            thr = np.repeat(np.tile(t, N)[:, None], 2, axis=1).reshape(-1)
+        res = self.poly.support(S, stop_below=thr)
+        self.n_exact += int(np.sum(res.exact))
+        self.n_pruned += int(np.sum(~res.exact))
+        up = res.upper.reshape(N, len(comps), 2)
+        vx = res.vertex.reshape(N, len(comps), 2, -1)
+        out = np.full((N, 6), np.nan)
+        sign = np.zeros((N, 6))
+        vert = np.zeros((N, 6, self.poly.P))
+        k = np.argmax(up, axis=2)
+        out[:, comps] = np.take_along_axis(up, k[..., None], axis=2)[..., 0]
+        sign[:, comps] = np.where(k == 0, 1.0, -1.0)
+        vert[:, comps] = np.take_along_axis(vx, k[..., None, None], axis=2)[:, :, 0]
+        return out, sign, vert
+
+    def ls_dual_upper(self, C: Array) -> Array:
+        """Sound, cheap upper bounds of ``max |c^T z|`` from the least-squares dual (N, 6)."""
+        poly = self.poly
+        N = C.shape[0]
+        Cw = poly.to_w(C.reshape(-1, poly.P))
+        s = poly.singular_values
+        U = poly.M / s  # (m, r) = U_r
+        lam = (Cw / s) @ U.T  # (K, m): M^T lam = c
+        centre = lam @ poly.bh
+        spread = np.abs(lam).sum(axis=1)
+        up = np.abs(centre) + spread
+        lk = poly.leakage(C.reshape(-1, poly.P))
+        up[lk > 1e-9] = np.inf
+        return up.reshape(N, 6)
+
+def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentModel, eps: float,
+                       options: SearchOptions | None = None) -> GuaranteedCertificate:
+    """The set-membership certificate for instrument bound ``eps`` [m] (see module docstring)."""
+    opt = options or SearchOptions()
+    rng = np.random.default_rng([opt.seed, 1])
+    if not (eps > 0 and np.isfinite(eps)):
+        raise UsageError(f"instrument bound {eps!r}: expected a positive length")
+    t0 = time.perf_counter()
+    eps_rows = instrument.row_bounds(eps, problem.measured_poses, problem.components,
+                                     problem.weights, problem.rot_weight)
+    n = problem.measured_poses.shape[0]
+    per_pose = np.zeros((n, 6))
+    comp = np.nonzero(np.asarray(problem.components, dtype=bool) & (problem.weights > 0))[0]
+    per_pose[:, comp] = eps_rows.reshape(n, len(comp)) / problem.weights[comp]
+    if instrument.kind == "points":
+        G = instrument.pose_error_map(problem.measured_poses)
+        per_pose[:, 3:] = eps * np.abs(G[:, 3:]).sum(axis=2)
+    base_rows = eps_rows + row_bch_allowance(problem, per_pose[:, 3:])
+    cert = GuaranteedCertificate("certified", eps, instrument.describe(),
+                                 n_parameters=problem.A.shape[1])
+    H_rows = problem.row_hessians() if problem.row_hessians is not None else None
+
+    def row_rem(poly: Polytope) -> Array:
+        if H_rows is None or poly.rank == 0:
+            return np.zeros(problem.A.shape[0])
+        W, _ = poly.box()
+        return box_remainder(H_rows, poly.V, poly.col, W)
+
+    poly = Polytope(problem.A, problem.b, base_rows)
+    raw = poly
+    cert.rank = poly.rank
+    cert.consistency = raw.consistency
+    if not raw.consistency.consistent:
+        scale = raw.consistency.scale
+        probe = Polytope(problem.A, problem.b, base_rows * scale * (1 + 1e-6))
+        rho = row_rem(probe)
+        poly = Polytope(problem.A, problem.b, base_rows + rho)
+        if not poly.consistency.consistent:
+            cert.status = "inconsistent"
+            cert.min_consistent_bound = float(eps * scale)
+            for c in raw.consistency.conflicts[:50]:
+                i = c["row"]
+                k = int(problem.row_component[i])
+                w = problem.weights[k]
+                need = abs(problem.b[i] - problem.A[i] @ _w_to_z(raw)) / w
+                cert.conflicts.append({
+                    "measurement": problem.pose_ids[int(problem.row_pose[i])],
+                    "component": COMPONENT_LABELS[k],
+                    "residual_at_best_fit": float(need),
+                    "residual_unit": "m" if k < 3 else "rad",
+                    "bound": float(base_rows[i] / w),
+                    "ratio": float(c["residual_over_bound"]),
+                    "weight": c["weight"],
+                })
+            cert.message = (
+                f"the instrument bound is inconsistent with the measurements: no parameter set "
+                f"explains every measured coordinate within its bound (the smallest consistent "
+                f"bound is {scale:.4g} times the given one). Either the bound is too small or the "
+                f"error model misses an error source; the {len(raw.consistency.conflicts)} "
+                "measurement components active at the best L-infinity fit conflict (listed by "
+                "their weight in the fit's dual, largest first)")
+            cert.search = {"time_s": time.perf_counter() - t0}
+            return cert
+    # Directions the measurements cannot see, if they move the platform, leave no finite bound.
+    S0 = structured_poses(problem.bounds, problem.feasible)
+    C0 = problem.directions(S0)
+    samples = sample_poses(problem.bounds, problem.feasible, opt.samples, rng)
+    Cs = problem.directions(samples)
+    leaking: list[str] = []
+    if poly.rank < poly.P:
+        leaking = leaking_groups(poly.leakage, np.concatenate([C0, Cs]))
+        if leaking:
+            cert.unbounded = unbounded_report(poly, problem.parameter_names,
+                                               np.concatenate([C0, Cs]), np.vstack([S0, samples]))
+            cert.message = unbounded_message(poly.rank, poly.P, leaking, problem.parameter_names)
+            if len(leaking) == len(GROUPS):
+                cert.status = "unbounded"
+                cert.search = {"time_s": time.perf_counter() - t0}
+                return cert
+            cert.status = "partial"
+        else:
+            cert.message = (f"{poly.P - poly.rank} unidentified parameter direction(s) do not "
+                            "move the platform; the linearisation remainder ignores them")
+    active = {g: idx for g, idx in GROUPS.items() if g not in leaking}
+    # Fixed point: every row's bound covers its own linearisation remainder.
+    settled = False
+    ratio = 0.0
+    iterations = 0
+    while iterations < 5:
+        iterations += 1
+        rho = row_rem(poly)
+        need = base_rows + rho
+        ratio = float(np.max(rho / base_rows))
+        if np.all(poly.eps >= need * (1 - 1e-12)):
+            settled = True
+            break
+        if ratio > 0.5:
+            break
+        poly = Polytope(problem.A, problem.b, base_rows + 1.25 * rho)
+    if not settled:
+        # Quadratic growth: rho(t eps) ~ t^2 rho(eps) has no fixed point t = 1 + ratio t^2
+        # once ratio > 1/4; the linear model is not accurate over the consistent set.
+        cert.status = "nonlinear"
+        cert.message = (
+            "the parameters consistent with the measurements spread so far that the linearised "
+            f"model's second-order remainder reaches {ratio:.2g} times the instrument bound on "
+            "some measured row: a linear certificate cannot be trusted. Measure more (or more "
+            "varied) poses, or full poses instead of positions")
+        cert.search = {"time_s": time.perf_counter() - t0}
+        return cert
+    cert.row_remainder_max = float(np.max(poly.eps - base_rows))
+    cert.remainder_iterations = iterations
+    cert.rank = poly.rank
+    t_poly = time.perf_counter()
+
+    ev = _GuaranteedEvaluator(poly, problem.directions)
+    v0, s0, z0 = ev.exact(S0, chunk=16, bounds=problem.bounds)
+    inc = {g: float(np.max(v0[:, list(idx)])) for g, idx in active.items()}
+    # Samples: skip those whose least-squares-dual bound is already below the incumbent.
+    U_ls = ev.ls_dual_upper(Cs)
+    vals = np.full((len(samples), 6), np.nan)
+    proven = np.zeros((len(samples), 6), dtype=bool)
+    signs_s = np.zeros((len(samples), 6))
+    verts_s = np.zeros((len(samples), 6, poly.P))
+    n_lp_before = poly.lp_count
+    for g, idx in active.items():
+        idx_l = list(idx)
+        ub = U_ls[:, idx_l].max(axis=1)
+        cand = np.nonzero(ub > inc[g])[0]
+        proven[np.setdiff1d(np.arange(len(samples)), cand)[:, None], idx_l] = True
+        if cand.size:
+            # Start at the most promising sample, then walk to near neighbours.
+            lower, _ = poly.cached_lower(poly.to_w(signed_directions(Cs[cand][:, idx_l])))
+            lower = lower.reshape(cand.size, -1).max(axis=1)
+            cand = cand[path_order(samples[cand], problem.bounds, int(np.argmax(lower)))]
+        for s in range(0, cand.size, 48):
+            blk = cand[s:s + 48]
+            v, sg, zz = ev.exact(samples[blk], groups=idx_l, stop_below={g: inc[g]})
+            vals[blk[:, None], idx_l] = v[:, idx_l]
+            signs_s[blk[:, None], idx_l] = sg[:, idx_l]
+            verts_s[blk[:, None], idx_l] = zz[:, idx_l]
+            inc[g] = max(inc[g], float(np.nanmax(v[:, idx_l])))
+    sample_max = dict(inc)
+    n_lp_samples = poly.lp_count - n_lp_before
+
+    # Local refinement from the best poses of each group.
+    allQ = np.vstack([S0, samples])
+    allV = np.vstack([v0, vals])
+    allS = np.vstack([s0, signs_s])
+    allZ = np.concatenate([z0, verts_s])
+    worst: dict[str, tuple[Array, float]] = {}
+    n_refine_evals = 0
+    for g, idx in active.items():
+        idx_l = list(idx)
+        gv = np.nan_to_num(allV[:, idx_l], nan=-np.inf)
+        best_c = np.argmax(gv, axis=1)
+        score = gv[np.arange(len(gv)), best_c]
+        top = np.argsort(-score)[: max(1, opt.refine)]
+        top = top[np.isfinite(score[top])]
+        comps = np.asarray(idx_l)[best_c[top]]
+        q_r, v_r, ne = ascend(lambda Q, gl=idx_l: ev.exact(Q, groups=gl), problem.directions,
+                               problem.bounds, problem.feasible, allQ[top], score[top], comps,
+                               allS[top, comps], allZ[top, comps], opt.refine_iterations, idx_l)
+        n_refine_evals += ne
+        k = int(np.argmax(v_r))
+        worst[g] = (q_r[k], float(v_r[k]))
+        inc[g] = max(inc[g], float(v_r[k]))
+    # Remainder of the workspace poses: Hessians at the worst poses, corners and samples.
+    rem = workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
+                               [w[0] for w in worst.values()], opt.hessian_poses, rng)
+    local_gain: dict[str, float] = {}
+    for g in leaking:
+        cert.groups[g] = GroupBound.infinite(g)
+    for g, idx in active.items():
+        q, lin = worst[g]
+        if lin < inc[g]:  # a sample or corner stayed the maximum
+            kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
+            q, lin = allQ[kk], inc[g]
+        pv, ps, _ = ev.exact(q[None])
+        per_axis = {COMPONENT_LABELS[i]: float(pv[0, i]) for i in idx}
+        local_gain[g] = first_order_gain(
+            lambda Q, gl=list(idx): np.max(ev.exact(Q, groups=gl)[0][:, gl], axis=1),
+            problem.bounds, q)
+        r_g = rem[g]
+        if g == "orientation":
+            r_g += 0.5 * lin**2  # rotation vector vs integrated twist (second order)
+        wc = COMPONENT_LABELS[int(np.asarray(list(idx))[np.argmax(pv[0, list(idx)])])]
+        cert.groups[g] = GroupBound(
+            group=g, bound=lin + r_g, linear_max=lin, remainder=r_g, worst_pose=q,
+            worst_component=wc, per_axis=per_axis,
+            norm_bound=float(np.sqrt(3.0) * (lin + r_g)),
+            sample_max=sample_max[g],
+            refinement_gain=float(lin / sample_max[g] - 1.0) if sample_max[g] > 0 else 0.0)
+    t_search = time.perf_counter()
+    if opt.map_resolution > 0:
+        cert.maps = bound_maps(lambda Q: ev.exact(Q, chunk=opt.map_resolution)[0], problem,
+                          cert.groups, opt.map_resolution,
+                          {g: cert.groups[g].remainder for g in GROUPS})
+    t_maps = time.perf_counter()
+    cert.search = {
+        "structured_poses": int(len(S0)),
+        "random_samples": int(len(samples)),
+        "samples_pruned_by_least_squares_dual": int(np.sum(proven[:, [0, 3]])),
+        "lps_for_samples": int(n_lp_samples),
+        "refinement_evaluations": int(n_refine_evals),
+        "lps_total": int(poly.lp_count),
+        "pivots_total": int(poly.pivot_count),
+        "lps_solved_to_optimality": int(ev.n_exact),
+        "lps_stopped_below_incumbent": int(ev.n_pruned),
+        "worst_pose_first_order_gain": local_gain,
+        "worst_pose_is_local_maximum": {g: bool(v <= 1e-3) for g, v in local_gain.items()},
+        "time_polytope_s": t_poly - t0,
+        "time_search_s": t_search - t_poly,
+        "time_maps_s": t_maps - t_search,
+        "time_s": t_maps - t0,
+        "guarantee": "proven at every evaluated pose; workspace maximum by search "
+                     "(corners, faces, samples, local ascent), not proven between samples",
+    }
+    cert._poly = poly  # type: ignore[attr-defined]
+    cert._evaluator = ev  # type: ignore[attr-defined]
+    return cert
+
+
+def _w_to_z(poly: Polytope) -> Array:
+    return poly.to_params(poly._w_center[None])[0] if poly.rank else np.zeros(poly.P)

@@ -1,0 +1,72 @@
+"""Bounds of the linearisation's second-order remainder: over the polytope's principal
+box, over the statistical confidence ball, at the measured rows and over the workspace."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pincal.certificate.results import GROUPS
+
+if TYPE_CHECKING:
+    from pincal.certificate.problem import CertificationProblem
+
+Array = NDArray[np.float64]
+
+def box_remainder(H: Array, V: Array, col: Array, W: Array) -> Array:
+    """``½ Wᵀ |Vᵀ H̃ V| W`` for Hessians ``H`` (..., P, P) in parameter units.
+
+    ``H̃ = H / (col colᵀ)`` is the Hessian in column-scaled parameters, ``V``
+    the principal axes (P, r), ``W`` (r,) bounds of the principal coordinates.
+    The Hessians are symmetrised first.
+    """
+    Hs = 0.5 * (H + np.swapaxes(H, -1, -2))
+    Vc = V / col[:, None]
+    Hw = np.matmul(np.matmul(Vc.T, Hs), Vc)
+    return 0.5 * np.einsum("...b,b->...", np.abs(Hw) @ W, W)
+
+def row_bch_allowance(problem: CertificationProblem, per_pose_rot_bound: Array) -> Array:
+    """Second-order effect of composing the instrument's rotation error with the model's.
+
+    ``log(exp(η) exp(f)) = η + f + ½ η×f + …``: per orientation row at most
+    ``½ |η| (|r| + |η|)`` (with ``|f| ≤ |r| + |η|``), weighted like the row.
+    """
+    n = problem.measured_poses.shape[0]
+    comp = np.nonzero(np.asarray(problem.components, dtype=bool) & (problem.weights > 0))[0]
+    out = np.zeros((n, 6))
+    if not np.any(comp >= 3):
+        return out[:, comp].reshape(-1)
+    r = np.zeros((n, 6))
+    r[:, comp] = (problem.b.reshape(n, len(comp)) / problem.weights[comp])
+    eta = np.linalg.norm(per_pose_rot_bound, axis=1)
+    allow = 0.5 * eta * (np.linalg.norm(r[:, 3:], axis=1) + eta)
+    out[:, 3:] = allow[:, None] * problem.weights[3:]
+    return out[:, comp].reshape(-1)
+
+def workspace_remainder(problem: CertificationProblem, V: Array, col: Array, W: Array,
+                         S0: Array, samples: Array, worst: Sequence[Array], n_extra: int,
+                         rng: np.random.Generator, *, ball: float | None = None,
+                         S: Array | None = None) -> dict[str, float]:
+    """Largest second-order remainder per group over corners, worst poses and some samples,
+    doubled to cover the poses in between (box bound, or ball bound if ``ball`` given)."""
+    if problem.direction_hessians is None:
+        return {g: 0.0 for g in GROUPS}
+    extra = samples[rng.choice(len(samples), size=min(n_extra, len(samples)), replace=False)]
+    Q = np.vstack([S0[:64], np.array(worst), extra])
+    H = problem.direction_hessians(Q)  # (N, 6, P, P)
+    if ball is None:
+        rem = box_remainder(H, V, col, W)  # (N, 6)
+    else:
+        rem = ball_remainder(H, V, col, S, ball)
+    return {g: 2.0 * float(np.max(rem[:, list(idx)])) for g, idx in GROUPS.items()}
+
+
+def ball_remainder(H: Array, V: Array, col: Array, S: Array, radius: float) -> Array:
+    """``½ |S⁻¹ Vᵀ H̃ V S⁻¹|₂ radius²``: the remainder over ``|S w| ≤ radius``."""
+    Hs = 0.5 * (H + np.swapaxes(H, -1, -2))
+    Vc = V / S / col[:, None]
+    Hy = np.matmul(np.matmul(Vc.T, Hs), Vc)
+    return 0.5 * np.max(np.abs(np.linalg.eigvalsh(Hy)), axis=-1) * radius**2
