@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pincal.io.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
 
 
 @pytest.fixture(scope="session")

@@ -52,10 +52,22 @@ class Parameter:
 
 
 class ErrorModel(ABC):
-    """Maps a parameter correction ``delta`` to predicted poses and their Jacobian."""
+    """Maps a parameter correction ``delta`` to predicted poses and their Jacobian.
+
+    This is everything :mod:`pincal.identify` and the certificates call on a
+    model: the named :attr:`parameters`, :meth:`predict` / :meth:`residuals`,
+    :meth:`jacobian`, :meth:`update`, the calibrated object :meth:`geometry`,
+    the measurement :meth:`frames`, :meth:`describe` and :attr:`residual_space`.
+    Wrappers (measurement frames, actuator gains) implement the same surface;
+    nothing is forwarded implicitly.
+    """
 
     #: Short name used on the command line (``physical``, ``seed60``, ``placement``).
     name: str = "model"
+    #: What a residual row is: ``"pose"`` -- pose errors (N, 6) [m, rad], orientation
+    #: rows weighted by a length per radian; ``"leg"`` -- one length per actuated joint
+    #: [m] (N, 6), no rotation weight.
+    residual_space: str = "pose"
 
     @property
     @abstractmethod
@@ -88,6 +100,17 @@ class ErrorModel(ABC):
     def update(self, delta: Array, step: Array) -> Array:
         """The correction after a linearised step (default: ``delta + step``)."""
         return delta + step
+
+    @abstractmethod
+    def geometry(self, delta: Array) -> Any:
+        """The calibrated model object for correction ``delta`` (a mechanism's geometry, or
+        a perturbed closed chain): what a calibration writes out. Parameters without a
+        counterpart in it (measurement frames, the paper's ``δu``) are left out."""
+
+    def frames(self, delta: Array) -> tuple[Array | None, Array | None]:
+        """``(instrument_T_base, output_T_target)`` poses [m, rad] for ``delta``, or ``None``
+        for a frame the model does not carry (the identity)."""
+        return None, None
 
     def residuals(self, delta: Array, readings: Array, measured: Array,
                   *, initial: Array | None = None) -> tuple[Array, Array]:

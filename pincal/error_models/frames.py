@@ -100,15 +100,14 @@ class WithMeasurementFrames(ErrorModel):
     def parameters(self) -> tuple[Parameter, ...]:
         return self._params
 
-    def __getattr__(self, item: str) -> Any:  # geometry(), nominal, ... of the inner model
-        if item == "inner":
-            raise AttributeError(item)
-        return getattr(self.inner, item)
+    @property
+    def residual_space(self) -> str:  # type: ignore[override]
+        return self.inner.residual_space
 
-    def geometry(self, delta: Array):  # noqa: ANN201 - the inner model's calibrated object
+    def geometry(self, delta: Array) -> Any:
         """The inner model's calibrated geometry (frames are reported separately)."""
         inner, _, _ = self.split(delta)
-        return self.inner.geometry(inner)  # type: ignore[attr-defined]
+        return self.inner.geometry(inner)
 
     def split(self, delta: Array) -> tuple[Array, Array, Array]:
         delta = np.asarray(delta, dtype=float)
@@ -124,7 +123,8 @@ class WithMeasurementFrames(ErrorModel):
         return inner, d_inst, d_targ
 
     def frames(self, delta: Array) -> tuple[Array, Array]:
-        """``(instrument_T_base, output_T_target)`` poses for ``delta``."""
+        """``(instrument_T_base, output_T_target)`` poses for ``delta`` (the given or identity
+        frames, perturbed where they are parameters)."""
         _, d_inst, d_targ = self.split(delta)
         return _perturb_left(self.instrument_T_base, d_inst), _perturb_right(self.output_T_target, d_targ)
 

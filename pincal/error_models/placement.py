@@ -220,6 +220,11 @@ class PlacementModel(ErrorModel):
         self._cache = (key, chain)
         return chain
 
+    def geometry(self, delta: Array) -> ClosedChainModel:
+        """The calibrated model: the closed chain with ``delta``'s placements (mechanisms
+        that have a geometry of their own map the placements back to it)."""
+        return self.perturbed_chain(delta)
+
     # --------------------------------------------------------------- kinematics
     def configurations(self, delta: Array, readings: Array, *, initial: Array | None = None) -> list[Array]:
         chain = self.perturbed_chain(delta)

@@ -281,7 +281,7 @@ def _calibrate(
     t_start = time.perf_counter()
     weights = row_weights(rot_weight, axis_weights)
     comps = measurements.components
-    if getattr(model, "residual_space", "pose") == "leg":
+    if model.residual_space == "leg":
         # Leg-space residuals are six leg lengths per pose [m]: no rotation weight applies.
         if not all(comps):
             raise InputError("leg-space residuals need full poses (position and orientation); "

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel, Parameter
+from pincal.mechanisms.hexapod.error_models import HexapodErrorModel
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, leg_jacobian
 
@@ -34,10 +35,10 @@ def gain_parameters(geometry: HexapodGeometry) -> tuple[Parameter, ...]:
 class WithGains(ErrorModel):
     """A hexapod error model plus the six actuator gains."""
 
-    def __init__(self, inner: ErrorModel) -> None:
+    def __init__(self, inner: HexapodErrorModel) -> None:
         self.inner = inner
         self.name = inner.name
-        self.nominal: HexapodGeometry = inner.nominal  # type: ignore[attr-defined]
+        self.nominal: HexapodGeometry = inner.nominal
         self._params = tuple(inner.parameters) + gain_parameters(self.nominal)
         self._n = inner.n_params
 
@@ -51,7 +52,7 @@ class WithGains(ErrorModel):
 
     def geometry(self, delta: Array) -> HexapodGeometry:
         inner, dk = self.split(delta)
-        g = self.inner.geometry(inner)  # type: ignore[attr-defined]
+        g = self.inner.geometry(inner)
         return g.replace(gains=self.nominal.gain_values + dk)
 
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:

@@ -119,14 +119,6 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
     return geometry.replace(a_platform=a, b_base=b), I, T
 
 
-def _frames_of(model: ErrorModel, delta: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-    frames = getattr(model, "frames", None)
-    if frames is None:
-        return None, None
-    I, T = frames(delta)
-    return I, T
-
-
 def _pose_residuals(geometry: HexapodGeometry, measurements: Measurements, I: np.ndarray | None,
                     T: np.ndarray | None) -> np.ndarray:
     """Measured minus predicted instrument pose, through the frames (pose space)."""
@@ -160,7 +152,7 @@ def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_i
             r = fit.residuals_after
         else:
             r, _ = em.residuals(fit.delta, measurements.readings, measurements.poses)
-        w = fit.weights if getattr(em, "residual_space", "pose") == "pose" else np.ones(6)
+        w = fit.weights if em.residual_space == "pose" else np.ones(6)
         report = detect_outliers(r[:, comps] * w[comps], measurements.ids, threshold, clean=keep)
         new_keep = np.ones(len(measurements), dtype=bool)
         new_keep[report.rows] = False
@@ -250,8 +242,8 @@ def calibrate_hexapod(
         result.notes["outliers"] = report.to_dict()
         if report.count:
             result.warnings.append(report.message())
-    geometry = em.geometry(result.delta)  # type: ignore[attr-defined]
-    I, T = _frames_of(em, result.delta)
+    geometry = em.geometry(result.delta)
+    I, T = em.frames(result.delta)
     if frames:
         geometry, I, T = fix_gauge(geometry, nominal, I, T, base="instrument" in frames,
                                    platform="target" in frames)
@@ -267,7 +259,7 @@ def calibrate_hexapod(
                "after_max_mm": float(np.max(np.abs(result.residuals_after)) * 1e3),
                "after_rms_mm": float(np.sqrt(np.mean(result.residuals_after ** 2)) * 1e3)}
         result.notes["leg_residuals"] = leg
-        I_nom, T_nom = _frames_of(em, em.zero())
+        I_nom, T_nom = em.frames(em.zero())
         result.residuals_before = _pose_residuals(nominal, fit_meas, I_nom, T_nom)
         result.residuals_after = _pose_residuals(geometry, fit_meas, I, T)
         result.weights = row_weights(L, options.get("axis_weights"))

@@ -25,6 +25,7 @@ differ in their Jacobian and in what their parameters mean.
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from typing import Any
 
 import numpy as np
@@ -59,9 +60,9 @@ class HexapodErrorModel(ErrorModel):
     def __init__(self, nominal: HexapodGeometry) -> None:
         self.nominal = nominal
 
+    @abstractmethod
     def geometry(self, delta: Array) -> HexapodGeometry:
         """The geometry for correction ``delta`` (what a calibration writes out)."""
-        raise NotImplementedError
 
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
         return forward_kinematics(self.geometry(delta), readings, initial_poses=initial).poses
