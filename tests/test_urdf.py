@@ -5,10 +5,10 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
+from pincal.io.closures_file import load_closed_chain
 from pincal.mechanisms.hexapod.geometry_file import geometry_from_dict, geometry_to_dict
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.urdf import geometry_from_urdf, render_urdf, write_urdf
-from pincal.model.closed_chain import ClosedChainModel
 from tests.conftest import random_poses
 
 REPO = Path(__file__).resolve().parent.parent
@@ -28,7 +28,7 @@ def test_urdf_loads_in_pinocchio_and_yourdfpy(seed_geometry, tmp_path):
                                    seed_geometry.a_platform[i], rtol=0, atol=1e-12)
         assert joints[f"leg{i + 1}_prismatic"].origin[2, 3] == pytest.approx(
             seed_geometry.leg_offsets[i], abs=1e-12)
-    chain = ClosedChainModel.from_urdf(urdf)
+    chain = load_closed_chain(urdf)
     assert len(chain.constraint_models) == 6
 
 
@@ -47,7 +47,7 @@ def test_round_trip_of_a_perturbed_tilted_geometry(seed_geometry, tmp_path, rng)
     urdf, _ = write_urdf(g, tmp_path / "tilted.urdf")
     assert geometry_from_urdf(urdf).equals(g, atol=1e-12)
     # The rendered chain's kinematics are the geometry's.
-    chain = ClosedChainModel.from_urdf(urdf)
+    chain = load_closed_chain(urdf)
     q = chain.home_configuration()
     np.testing.assert_allclose(chain.actuated(q), inverse_kinematics(g, g.home_pose)[0], rtol=0, atol=1e-10)
 

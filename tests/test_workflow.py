@@ -11,9 +11,9 @@ import pytest
 
 from pincal.export import control_model
 from pincal.io.atomic import atomic_open, atomic_write
+from pincal.io.closures_file import load_closed_chain
 from pincal.mechanisms.hexapod.geometry_file import load_geometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
-from pincal.model.closed_chain import ClosedChainModel
 from pincal.rotations import matrix_to_rpy, pose_error
 from tests.conftest import random_poses
 
@@ -122,7 +122,7 @@ def test_report_3d_view_renders_in_headless_chromium(demo_dir, tmp_path):
 def test_exported_urdf_closed_chain_fk_equals_calibrated_model(demo_dir, rng):
     out, _, _ = demo_dir
     cal = load_geometry(out / "linf" / "calibrated.yaml")
-    chain = ClosedChainModel.from_urdf(out / "export" / "calibrated.urdf")
+    chain = load_closed_chain(out / "export" / "calibrated.urdf")
     poses = random_poses(cal, 20, rng)
     readings = inverse_kinematics(cal, poses)
     analytic = forward_kinematics(cal, readings).poses

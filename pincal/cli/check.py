@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         data = load_yaml_file(path)
         schema = data.get("schema") if isinstance(data, dict) else None
         if schema == "pincal.closures/1":
-            from pincal.model.closed_chain import read_closure_spec
+            from pincal.io.closures_file import read_closure_spec
 
             spec = read_closure_spec(path)
             print(f"{path}: closure sidecar for {spec.robot!r}: {len(spec.closures)} closures, "
@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
               f"frames {'set' if g.instrument_T_base is not None or g.platform_T_target is not None else 'none'}")
         return 0
     if suffix == ".urdf":
-        from pincal.model.closed_chain import ClosedChainModel
+        from pincal.io.closures_file import load_closed_chain
 
-        chain = ClosedChainModel.from_urdf(path)
+        chain = load_closed_chain(path)
         d = chain.describe()
         print(f"{path}: closed chain, nq {d['nq']}, nv {d['nv']}, {d['closures']} closures, "
               f"actuated {', '.join(d['actuated'])}, output {d['output_joint']}")

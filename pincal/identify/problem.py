@@ -3,15 +3,14 @@
 Rows are the measured pose components of every measurement: position rows in
 metres, orientation rows (radians) multiplied by a length per radian
 (``rot_weight``) so that one maximum or one sum of squares can mix them;
-optional per-axis weights multiply both. The problem can be saved to and
-loaded from an ``.npz`` file, inspected, and solved by any backend.
+optional per-axis weights multiply both. The problem can be inspected, solved
+by any backend, and saved to / loaded from an ``.npz`` file
+(:mod:`pincal.io.problem_file`).
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,22 +81,6 @@ class LinearProblem:
     def residual(self, x: Array) -> Array:
         """Weighted residual ``b - A x`` [m]."""
         return self.b - self.A @ x
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        from pincal.io.atomic import atomic_open
-
-        with atomic_open(path, "wb") as fh:
-            np.savez_compressed(fh, A=self.A, b=self.b, row_pose=self.row_pose,
-                                row_component=self.row_component, weights=self.weights,
-                                parameter_names=np.array(self.parameter_names),
-                                parameter_units=np.array(self.parameter_units))
-        return Path(path)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> LinearProblem:
-        with np.load(path, allow_pickle=False) as z:
-            return cls(z["A"], z["b"], z["row_pose"], z["row_component"], z["weights"],
-                       [str(s) for s in z["parameter_names"]], [str(s) for s in z["parameter_units"]])
 
 
 def build_problem(

@@ -1,11 +1,6 @@
-"""Generic closed-chain models on Pinocchio (no mechanism-specific code)."""
+"""Generic closed-chain models on Pinocchio (no mechanism-specific code, no files)."""
 
-from pincal.model.closed_chain import (
-    ClosedChainModel,
-    Closure,
-    ClosureSpec,
-    read_closure_spec,
-    write_closure_spec,
-)
+from pincal.model.closed_chain import ClosedChainModel
+from pincal.model.closures import Closure, ClosureSpec, closure_spec_from_dict
 
-__all__ = ["ClosedChainModel", "Closure", "ClosureSpec", "read_closure_spec", "write_closure_spec"]
+__all__ = ["ClosedChainModel", "Closure", "ClosureSpec", "closure_spec_from_dict"]

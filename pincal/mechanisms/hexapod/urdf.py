@@ -22,17 +22,12 @@ import numpy as np
 
 from pincal.exceptions import InputError
 from pincal.io.atomic import atomic_write, check_writable
+from pincal.io.closures_file import read_closure_spec, sidecar_path_for, write_closure_spec
 from pincal.io.xml_safe import check_xml_safe, read_xml_text
 from pincal.io.yaml_safe import dump_yaml
 from pincal.mechanisms.hexapod.geometry import N_LEGS, POSE_NAMES, HexapodGeometry
 from pincal.mechanisms.hexapod.geometry_file import geometry_to_dict
-from pincal.model.closed_chain import (
-    Closure,
-    ClosureSpec,
-    read_closure_spec,
-    sidecar_path_for,
-    write_closure_spec,
-)
+from pincal.model.closures import Closure, ClosureSpec
 
 __all__ = [
     "xacro_path",
@@ -63,7 +58,7 @@ def render_urdf(geometry: HexapodGeometry) -> str:
 
     with tempfile.TemporaryDirectory(prefix="pincal-xacro-") as tmp:
         params = Path(tmp) / "geometry.yaml"
-        params.write_text(dump_yaml(geometry_to_dict(geometry, units=("m", "rad"))), encoding="utf-8")
+        atomic_write(params, dump_yaml(geometry_to_dict(geometry, units=("m", "rad"))))
         # xacro prints deprecation notes on stderr; keep the user's terminal clean.
         with contextlib.redirect_stderr(io.StringIO()):
             try:
