@@ -85,20 +85,15 @@ def layering_violations(root: Path) -> list[str]:
         rel = path.relative_to(root.parent)
         sub = module.split(".")[1] if module.count(".") else ""
         generic = sub in GENERIC
-        seen: set[tuple[int, str]] = set()  # one message per line and rule
-
-        def report(line: int, rule: str, text: str) -> None:
-            if (line, rule) not in seen:
-                seen.add((line, rule))
-                out.append(f"{rel}:{line}: {text}")
-
+        found: dict[tuple[int, str], str] = {}  # one message per line and rule
         for line, imp in _imports(path, module):
             if generic and _under(imp, GENERIC_MUST_NOT_IMPORT):
-                report(line, "generic", f"generic module imports {imp}")
+                found.setdefault((line, "generic"), f"generic module imports {imp}")
             if sub == "io" and _under(imp, IO_MUST_NOT_IMPORT):
-                report(line, "io", f"io/ imports {imp}")
+                found.setdefault((line, "io"), f"io/ imports {imp}")
             if sub not in ("cli", "__main__") and _under(imp, ("pincal.cli",)):
-                report(line, "cli", f"imports the command line ({imp})")
+                found.setdefault((line, "cli"), f"imports the command line ({imp})")
+        out += [f"{rel}:{line}: {text}" for (line, _), text in found.items()]
         if generic:
             out += [f"{rel}:{line}: generic module opens files ({name}())"
                     for line, name in _file_calls(path)]
