@@ -1,28 +1,45 @@
 """pincal: kinematic calibration of parallel (closed-chain) robots on Pinocchio.
 
+The front door::
+
+    import pincal
+    robot = pincal.load_geometry("seed-hexapod")            # or a geometry file
+    meas = pincal.read_measurements("meas.csv", robot)
+    cal = pincal.calibrate(robot, meas, method="linf")       # a pincal.Calibration
+    cal.write("cal-linf")                                    # calibration.json + calibrated.yaml
+    print(pincal.validate(cal, pincal.read_measurements("check.csv", robot)).after)
+    cert = pincal.certify(cal, instrument_bound=1e-5)        # SI: metres
+
+Every name is imported on first use, so ``import pincal`` stays fast.
+
 Conventions used throughout the package
 ---------------------------------------
-* **Units**: SI inside (metres, radians). Files carry their units explicitly
-  (a ``units:`` block in YAML, a ``_mm`` / ``_deg`` suffix on CSV columns);
-  conversion happens only at the file boundary.
+* **Units**: SI inside (metres, radians), in every Python argument and result.
+  Files carry their units explicitly (a ``units:`` block in YAML, a ``_mm`` /
+  ``_deg`` suffix on CSV columns); conversion happens only at the file boundary.
 * **Poses**: ``q = [x, y, z, roll, pitch, yaw]``, ``R = Rz(yaw) Ry(pitch) Rx(roll)``
   (paper eq. 2). ``R`` maps platform coordinates to base coordinates; ``t`` is
   the platform origin in the base frame.
 * **Frames in names**: a vector's name ends with the frame it is expressed in
   (``a_platform``, ``b_base``); a transform is ``A_T_B`` (maps B coordinates to
-  A coordinates); Pinocchio objects keep Pinocchio's ``oMi`` style.
+  A coordinates): ``instrument_T_base``, ``output_T_target``; Pinocchio objects
+  keep Pinocchio's ``oMi`` style.
 * **Pose errors**: ``[t_a - t_b, log(R_a R_b^T)]`` -- position error and
   rotation vector, both in the base frame (the paper's eq. 9 ``δω``).
 """
 
+from __future__ import annotations
+
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("pincal")
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-from pincal.exceptions import (  # noqa: E402
+from pincal.exceptions import (  # noqa: E402 - light, and needed to catch errors
     ConvergenceError,
     InputError,
     NumericalError,
@@ -32,6 +49,40 @@ from pincal.exceptions import (  # noqa: E402
     SolverError,
     UsageError,
 )
+
+#: Public name -> the module that defines it (imported on first use).
+_LAZY: dict[str, str] = {
+    # the workflow
+    "load_geometry": "pincal.workflow",
+    "read_measurements": "pincal.workflow",
+    "write_measurements": "pincal.workflow",
+    "plan": "pincal.workflow",
+    "simulate": "pincal.workflow",
+    "perturb": "pincal.workflow",
+    "calibrate": "pincal.workflow",
+    "validate": "pincal.workflow",
+    "certify": "pincal.workflow",
+    "write_certificate": "pincal.workflow",
+    "read_certificate": "pincal.workflow",
+    "forward_kinematics": "pincal.workflow",
+    "inverse_kinematics": "pincal.workflow",
+    "run_demo": "pincal.demo",
+    # results
+    "Calibration": "pincal.calibration",
+    "Frames": "pincal.calibration",
+    "ValidationResult": "pincal.validation",
+    "Certificate": "pincal.certificate.results",
+    "Design": "pincal.design",
+    "Measurements": "pincal.measurements",
+    "Indicators": "pincal.metrics",
+    "Identifiability": "pincal.identify.identifiability",
+    "identifiability": "pincal.workflow",
+    # building blocks for notebooks and studies
+    "analyse_identifiability": "pincal.identify.identifiability",
+    "pose_error": "pincal.rotations",
+    "indicators": "pincal.metrics",
+    "finite_difference_jacobian": "pincal.error_models.base",
+}
 
 __all__ = [
     "__version__",
@@ -43,4 +94,18 @@ __all__ = [
     "SingularityError",
     "SolverError",
     "PincalWarning",
+    *_LAZY,
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pincal' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

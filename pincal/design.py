@@ -11,7 +11,7 @@ columns scaled by fixed reference norms so values compare across designs:
 * ``cond`` -- minimise the condition number of the column-scaled Jacobian
   (the paper's choice, Section 3: "its condition number will be used to
   choose the optimal pose measurement configurations");
-* ``bound`` -- minimise the certified bound (see :mod:`pincal.certify`): the
+* ``bound`` -- minimise the certified bound (see :mod:`pincal.certificate`): the
   largest predicted standard deviation, per unit instrument noise, of any
   pose-error component of the calibrated robot at the workspace's corners,
   face centres and centre, ``max_r sqrt(c_rᵀ M⁻¹ c_r)``. It is the
@@ -37,9 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal.choices import CRITERIA, DESIGNS
 from pincal.exceptions import InputError, UsageError
 
 __all__ = [
+    "sample_feasible",
     "DesignSpace",
     "Design",
     "CRITERIA",
@@ -52,8 +54,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-CRITERIA = ("d", "cond", "bound")
-DESIGNS = ("random", "factorial", "coordinate-exchange")
 
 
 @dataclass
@@ -90,7 +90,7 @@ class DesignSpace:
         """Fix the identifiable columns and their reference scaling from a random design."""
         from pincal.identify.identifiability import analyse_identifiability
 
-        poses = _sample_feasible(self, n, rng)
+        poses = sample_feasible(self, n, rng)
         J = self.jacobian(poses)
         A = J.reshape(-1, J.shape[-1])
         ident = analyse_identifiability(A, self.names or [f"p{k}" for k in range(A.shape[1])])
@@ -195,8 +195,9 @@ def criterion_value(space: DesignSpace, poses: Array, criterion: str) -> float:
     return -v if criterion == "d" else v
 
 
-def _sample_feasible(space: DesignSpace, n: int, rng: np.random.Generator,
-                     max_tries: int = 200) -> Array:
+def sample_feasible(space: DesignSpace, n: int, rng: np.random.Generator,
+                    max_tries: int = 200) -> Array:
+    """``n`` poses (n, 6) [m, rad] drawn uniformly in the box, keeping the feasible ones."""
     out = []
     have = 0
     for _ in range(max_tries):
@@ -222,7 +223,7 @@ def _finish(space: DesignSpace, poses: Array, kind: str, criterion: str, **kw: i
 def random_design(space: DesignSpace, n: int, rng: np.random.Generator,
                   criterion: str = "d") -> Design:
     """``n`` feasible poses drawn uniformly in the workspace box."""
-    return _finish(space, _sample_feasible(space, n, rng), "random", criterion)
+    return _finish(space, sample_feasible(space, n, rng), "random", criterion)
 
 
 def _shrink_to_feasible(space: DesignSpace, corners: Array, centre: Array) -> Array:
@@ -256,7 +257,7 @@ def factorial_design(space: DesignSpace, n: int | None, rng: np.random.Generator
     if n is None or n == len(corners):
         return _finish(space, corners, "factorial", criterion)
     if n > len(corners):
-        extra = _sample_feasible(space, n - len(corners), rng)
+        extra = sample_feasible(space, n - len(corners), rng)
         return _finish(space, np.vstack([corners, extra]), "factorial", criterion)
     Jc = space.jacobian(corners)
     Mi = _info(space, Jc)  # (64, P, P) per corner
@@ -306,7 +307,7 @@ def coordinate_exchange(
         raise UsageError(f"criterion {criterion!r}: valid: {', '.join(CRITERIA)}")
     if criterion == "bound" and start is None:
         start = coordinate_exchange(space, n, rng, "d", levels=levels, max_passes=max_passes).poses
-    poses = _sample_feasible(space, n, rng) if start is None else np.array(start, dtype=float)
+    poses = sample_feasible(space, n, rng) if start is None else np.array(start, dtype=float)
     grid = [np.linspace(lo, hi, levels) for lo, hi in space.bounds]
     Mi = _info(space, space.jacobian(poses))
     M = Mi.sum(axis=0)

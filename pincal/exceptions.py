@@ -27,6 +27,7 @@ __all__ = [
     "SingularityError",
     "SolverError",
     "PincalWarning",
+    "warn",
 ]
 
 
@@ -120,3 +121,18 @@ class SolverError(NumericalError):
 
 class PincalWarning(UserWarning):
     """A result is usable but the user should know something about it."""
+
+
+def warn(message: str, category: type[Warning] = PincalWarning) -> None:
+    """Warn, naming the user's call site: the first frame outside the pincal package
+    (so a warning raised deep inside a calibration points at the user's line, not at
+    a line of pincal)."""
+    import sys
+    import warnings
+
+    frame = sys._getframe(1)  # warn()'s caller: stacklevel 2 for warnings.warn
+    level = 2
+    while frame is not None and frame.f_globals.get("__name__", "").split(".")[0] == "pincal":
+        frame = frame.f_back
+        level += 1
+    warnings.warn(message, category, stacklevel=level)

@@ -71,7 +71,7 @@ def control_model(geometry: HexapodGeometry) -> dict[str, Any]:
         "workspace": None if geometry.workspace is None else {
             k: geometry.workspace[i].tolist() for i, k in enumerate(POSE_NAMES)},
     }
-    frames = {k: getattr(geometry, k).tolist() for k in ("instrument_T_base", "platform_T_target")
+    frames = {k: getattr(geometry, k).tolist() for k in ("instrument_T_base", "output_T_target")
               if getattr(geometry, k) is not None}
     if frames:
         out["measurement_frames"] = frames

@@ -39,6 +39,8 @@ class Measurements:
         Extra columns of the file, copied to outputs.
     units:
         Units the file used (``position``, ``orientation``, ``readings``).
+    checksum:
+        SHA-256 of the file the measurements were read from, or ``None``.
     """
 
     readings: Array
@@ -48,6 +50,7 @@ class Measurements:
     source: str = "<measurements>"
     passthrough: dict[str, list[str]] = field(default_factory=dict)
     units: dict[str, str] = field(default_factory=dict)
+    checksum: str | None = None
 
     def __post_init__(self) -> None:
         r = np.array(self.readings, dtype=float)
@@ -91,4 +94,5 @@ class Measurements:
             source=self.source,
             passthrough={k: [v[i] for i in idx] for k, v in self.passthrough.items()},
             units=dict(self.units),
+            checksum=self.checksum,
         )

@@ -24,12 +24,20 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
-def provenance(inputs: Mapping[str, str | os.PathLike[str] | None] | None = None,
+def provenance(inputs: Mapping[str, str | os.PathLike[str] | Mapping[str, Any] | None] | None = None,
                **options: Any) -> dict[str, Any]:
-    """A JSON-able record: version, platform, time, each input's path and SHA-256, options."""
-    files = {}
+    """A JSON-able record: version, platform, time, each input's path and SHA-256, options.
+
+    An input is a path (hashed now) or a mapping ``{"path": ..., "sha256": ...}`` (the
+    checksum of the bytes that were parsed, as :class:`~pincal.measurements.Measurements`
+    keeps it).
+    """
+    files: dict[str, Any] = {}
     for role, path in (inputs or {}).items():
         if path is None:
+            continue
+        if isinstance(path, Mapping):
+            files[role] = {"path": str(path.get("path")), "sha256": path.get("sha256")}
             continue
         p = Path(path)
         files[role] = {"path": str(p), "sha256": sha256_file(p) if p.is_file() else None}

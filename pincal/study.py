@@ -56,6 +56,7 @@ from pincal.metrics import indicators
 from pincal.rotations import pose_error
 
 __all__ = [
+    "markdown_table7",
     "StudyConfig",
     "PoseSetSpec",
     "run_study",
@@ -256,9 +257,9 @@ def run_study(
     lim = nominal.workspace_absolute()
     eval_rng = np.random.default_rng([config.seed, 999])
     space = hexapod_design_space(nominal)
-    from pincal.design import _sample_feasible
+    from pincal.design import sample_feasible
 
-    eval_poses = _sample_feasible(space, config.n_eval, eval_rng)
+    eval_poses = sample_feasible(space, config.n_eval, eval_rng)
     assert np.all(eval_poses >= lim[:, 0] - 1e-12)
     cases: list[_Case] = []
     idx = 0
@@ -367,8 +368,12 @@ def findings(summary: Sequence[dict[str, Any]]) -> list[str]:
     return out
 
 
-def model_verification(nominal: HexapodGeometry, errors: ErrorSet, poses: Array) -> dict[str, Array]:
-    """Section 5.1: true pose errors along ``poses`` and each model's prediction (N, 6) each."""
+def model_verification(nominal: HexapodGeometry, errors: ErrorSet | str,
+                       poses: Array) -> dict[str, Array]:
+    """Section 5.1: true pose errors along ``poses`` and each model's prediction (N, 6) each
+    (``errors``: an error set, or a paper table's name such as ``"table2"``)."""
+    if isinstance(errors, str):
+        errors = load_error_set(errors)
     actual = errors.actual(nominal)
     s = inverse_kinematics(nominal, poses)
     true = pose_error(forward_kinematics(actual, s, initial_poses=poses).poses, poses)
@@ -391,7 +396,7 @@ def verification_path(nominal: HexapodGeometry, n: int = 60) -> Array:
 
 def table7(
     nominal: HexapodGeometry,
-    errors: ErrorSet,
+    errors: ErrorSet | str,
     *,
     noise_mm: float = 0.01,
     seed: int = 0,
@@ -404,14 +409,16 @@ def table7(
     The fit set is a union of factorial corners and a coordinate-exchange design
     (as the paper's Section 5.3); the verification poses are random in the workspace.
     """
+    if isinstance(errors, str):
+        errors = load_error_set(errors)
     rng = np.random.default_rng([seed, 7])
     space = hexapod_design_space(nominal)
     fact = make_design(space, "factorial", n_fit // 2, rng, "d").poses
     ce = make_design(space, "coordinate-exchange", n_fit - len(fact), rng, "d").poses
     fit = np.vstack([fact, ce])
-    from pincal.design import _sample_feasible
+    from pincal.design import sample_feasible
 
-    verify = _sample_feasible(space, n_verify, rng)
+    verify = sample_feasible(space, n_verify, rng)
     actual = errors.actual(nominal)
     inst = PointsInstrument(default_targets(nominal.characteristic_length()), noise_mm * 1e-3)
     sim = simulate_measurements(nominal, actual, fit, inst, rng)
@@ -431,3 +438,20 @@ def table7(
         out["per_pose"][m] = e
         out[f"{m}_result"] = res
     return out
+
+
+def markdown_table7(t7: dict) -> str:
+    """Table 7 (before, L∞, least squares) as a Markdown table, mm and degrees."""
+    def fmt(ind, kind, key, scale):
+        return f"{getattr(ind, f'{kind}_{key}') * scale:.4f}"
+
+    lines = ["| indicator | before pos [mm] | before ori [deg] | L∞ pos [mm] | L∞ ori [deg] | LS pos [mm] | LS ori [deg] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for key, label in (("max", "Maximum error"), ("range", "Range of error"),
+                       ("mean", "Average error"), ("rms", "Root-mean-square error")):
+        row = [label]
+        for which in ("before", "linf", "ls"):
+            ind = t7[which]
+            row += [fmt(ind, "position", key, 1e3), fmt(ind, "orientation", key, np.degrees(1.0))]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)

@@ -11,8 +11,8 @@ from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
 from pincal.mechanisms.hexapod.error_tables import load_error_set
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
-from pincal.mechanisms.hexapod.validation import validate
 from pincal.rotations import pose_error, rpy_to_matrix
+from pincal.validation import validate_robot as validate
 from tests.conftest import random_poses
 
 INSTRUMENT = np.array([2.0, -1.5, 0.4, np.radians(20), np.radians(-15), np.radians(90)])
@@ -72,7 +72,7 @@ def test_realistic_campaign_reaches_the_oracle_within_1_5x(seed_geometry, noise)
     # outliers removed.
     keep = np.ones(len(meas), dtype=bool)
     keep[list(outliers)] = False
-    oracle_nominal = nominal.replace(instrument_T_base=INSTRUMENT, platform_T_target=TARGET)
+    oracle_nominal = nominal.replace(instrument_T_base=INSTRUMENT, output_T_target=TARGET)
     oracle = calibrate_hexapod(oracle_nominal, meas.subset(keep), method="ls", gains=True,
                                unknown_frames=("instrument", "target"), outliers="off")
     rms, mx = validation_error(ours, nominal, check)
@@ -83,7 +83,7 @@ def test_realistic_campaign_reaches_the_oracle_within_1_5x(seed_geometry, noise)
     if noise <= 1e-4:
         I = ours.calibrated.instrument_T_base
         assert np.degrees(np.abs(pose_error(I, INSTRUMENT)[3:])).max() < 0.2
-        assert np.abs(ours.calibrated.platform_T_target[:3] - TARGET[:3]).max() < 3e-3
+        assert np.abs(ours.calibrated.output_T_target[:3] - TARGET[:3]).max() < 3e-3
 
 
 def test_pose_and_leg_formulations_agree_on_noise_free_data(seed_geometry):
@@ -104,7 +104,7 @@ def test_pose_and_leg_formulations_agree_on_noise_free_data(seed_geometry):
         g = res.calibrated
         P = forward_kinematics(g, s).poses
         return compose_poses(compose_poses(np.broadcast_to(g.instrument_T_base, P.shape), P),
-                             np.broadcast_to(g.platform_T_target, P.shape))
+                             np.broadcast_to(g.output_T_target, P.shape))
 
     for res in (pose, leg):
         np.testing.assert_allclose(pose_error(predicted(res, fresh), seen), 0.0, rtol=0, atol=1e-9)
@@ -284,7 +284,7 @@ def test_simulation_measures_in_the_actual_robots_frames(seed_geometry):
     from pincal.mechanisms.hexapod.simulate import simulate_measurements
 
     actual = load_error_set("table2").actual(seed_geometry).replace(
-        instrument_T_base=INSTRUMENT, platform_T_target=TARGET)
+        instrument_T_base=INSTRUMENT, output_T_target=TARGET)
     poses = random_poses(seed_geometry, 10, np.random.default_rng(3))
     sim = simulate_measurements(seed_geometry, actual, poses, PoseInstrument(0.0, 1.0),
                                 np.random.default_rng(4))

@@ -13,7 +13,7 @@ from threadpoolctl import threadpool_limits
 from pincal.certificate import (
     InstrumentModel,
     SearchOptions,
-    certify,
+    certify_problem,
     certify_statistical,
     structured_poses,
 )
@@ -128,7 +128,7 @@ def test_an_inconsistent_bound_is_detected_with_the_conflicting_measurements(see
                                 PoseInstrument(EPS / np.sqrt(3), L, "uniform"))
     problem = certification_problem(res.calibrated, sim.measurements, rot_weight=L)
     # A bound three times too small cannot explain the data.
-    g = certify(problem, InstrumentModel("pose"), bound=EPS / 3, confidence=None,
+    g = certify_problem(problem, InstrumentModel("pose"), bound=EPS / 3, confidence=None,
                 options=FAST).guaranteed
     assert g.status == "inconsistent" and not g.groups
     assert EPS / 3 < g.min_consistent_bound <= EPS * 1.001

@@ -1,8 +1,7 @@
-import json
-
 import numpy as np
 import pytest
 
+from pincal.calibration import Calibration
 from pincal.io.measurement_file import read_measurements, write_measurements
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.error_tables import load_error_set
@@ -33,10 +32,12 @@ def test_calibrate_writes_a_loadable_geometry_and_report(meas_file, tmp_path, ru
     cal = load_geometry(out / "calibrated.yaml")
     assert cal.equals(actual, atol=1e-9)
     assert cal.metadata["calibration"]["method"] == method
-    report = json.loads((out / "report.json").read_text())
-    assert report["rank"] == 42 and report["method"] == method
-    assert report["provenance"]["inputs"]["measurements"]["sha256"]
-    assert report["fit"]["after"]["position"]["maximum"] < 1e-6  # mm
+    record = Calibration.read(out)
+    assert record.rank == 42 and record.method == method
+    assert record.provenance["inputs"]["measurements"]["sha256"] == record.measurements.checksum
+    assert len(record.measurements.checksum) == 64
+    assert record.after.position_max < 1e-9  # m
+    assert record.calibrated.equals(cal, atol=1e-12)  # the yaml and the record agree
     # The calibrated file is used by the other commands: ik with it compensates.
     poses = random_poses(seed_geometry, 5, rng)
     np.testing.assert_allclose(
@@ -60,9 +61,10 @@ def test_calibrate_options_and_errors(meas_file, tmp_path, run_cli):
     out = tmp_path / "c"
     assert run_cli("calibrate", "seed-hexapod", path, "-o", out, "--rot-weight", "1400mm",
                    "--axis-weights", "1,1,1,1,1,0.5", "--solver", "highs")[0] == 0
-    report = json.loads((out / "report.json").read_text())
-    assert report["rot_weight_m_per_rad"] == pytest.approx(1.4)
-    assert report["component_weights"][5] == pytest.approx(0.7)
+    record = Calibration.read(out / "calibrated.yaml")
+    assert record.rot_weight == pytest.approx(1.4)
+    assert record.weights[5] == pytest.approx(0.7)
+    assert record.options["solver"] == "highs" and record.options["axis_weights"][5] == 0.5
     code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", out)
     assert code == 2 and "--force" in err
     code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", out, "--force", "--rot-weight", "-1")

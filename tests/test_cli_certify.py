@@ -5,9 +5,11 @@ import json
 import numpy as np
 import pytest
 
+from pincal.calibration import Calibration
 from pincal.mechanisms.hexapod.certification import true_pose_errors
 from pincal.mechanisms.hexapod.design import hexapod_design_space
 from pincal.mechanisms.hexapod.geometry_file import load_geometry
+from pincal.workflow import read_certificate
 from tests.conftest import random_poses
 
 
@@ -28,9 +30,8 @@ def calibrated_dir(tmp_path_factory):
     return d
 
 
-def test_certify_writes_certificate_report_section_and_maps(calibrated_dir, run_cli, monkeypatch):
+def test_certify_writes_certificate_record_and_maps(calibrated_dir, run_cli):
     d = calibrated_dir
-    monkeypatch.chdir(d.parent)  # report.json names the measurements by the path given
     cal = d / "cal"
     code, out, err = run_cli("certify", cal, "--instrument-bound-mm", "0.01",
                              "--measurements", d / "meas.csv", "--samples", "150",
@@ -46,10 +47,11 @@ def test_certify_writes_certificate_report_section_and_maps(calibrated_dir, run_
     assert len(g["maps"]["xy"]["position_bound"]) == 5
     for name in cert["maps_png"]:
         assert (cal / name).read_bytes()[:4] == b"\x89PNG"
-    report = json.loads((cal / "report.json").read_text())
-    assert report["certificate"]["guaranteed"]["position"]["bound"] == g["position"]["bound"]
-    assert "maps" not in report["certificate"]["guaranteed"]
-    assert report["rank"] == 42  # the calibration's content is kept
+    back = read_certificate(cal)  # the record reads back as a typed certificate
+    assert back.guaranteed.bound("position") == pytest.approx(g["position"]["bound"] * 1e-3,
+                                                             rel=1e-12)
+    assert back.maps_png == cert["maps_png"] and "maps" not in back.summary["guaranteed"]
+    assert Calibration.read(cal).rank == 42  # the calibration's record is untouched
     # The certificate holds for the robot that was simulated, at fresh poses.
     calibrated = load_geometry(cal / "calibrated.yaml")
     actual = load_geometry(d / "actual.yaml")
@@ -63,12 +65,13 @@ def test_certify_writes_certificate_report_section_and_maps(calibrated_dir, run_
     assert code == 2 and "--force" in err
 
 
-def test_certify_finds_the_measurements_through_the_report(calibrated_dir, run_cli, monkeypatch):
-    monkeypatch.chdir(calibrated_dir.parent)
+def test_certify_uses_the_measurements_kept_in_the_record(calibrated_dir, run_cli, monkeypatch,
+                                                          tmp_path):
+    monkeypatch.chdir(tmp_path)  # from anywhere: the record holds what it was fitted to
     out = calibrated_dir / "cal"
-    report = json.loads((out / "report.json").read_text())
-    assert report["provenance"]["inputs"]["measurements"]["path"].endswith("meas.csv")
-    code, stdout, err = run_cli("certify", out, "--map-resolution", "0", "--force")
+    assert Calibration.read(out).provenance["inputs"]["measurements"]["path"].endswith("meas.csv")
+    code, stdout, err = run_cli("certify", out / "calibrated.yaml", "--map-resolution", "0",
+                                "--force")
     assert code == 0, err  # statistical only (no instrument bound given)
     cert = json.loads((out / "certificate.json").read_text())
     assert cert["guaranteed"] is None and cert["statistical"]["sigma_estimated_from_residuals"]
@@ -91,7 +94,7 @@ def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, 
 def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     d = calibrated_dir
     code, _, err = run_cli("certify", tmp_path / "nowhere", "--instrument-bound-mm", "0.01")
-    assert code == 3 and "output folder of `pincal calibrate`" in err
+    assert code == 3 and "the folder `pincal calibrate -o DIR` wrote" in err
     code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "-1")
     assert code == 2 and "positive" in err
     code, _, err = run_cli("certify", d / "cal", "--confidence", "1.5")
@@ -104,4 +107,4 @@ def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     short = tmp_path / "short.csv"
     short.write_text("\n".join(lines[:-3]) + "\n")
     code, _, err = run_cli("certify", d / "cal", "--measurements", short, "--force")
-    assert code == 3 and "the calibration used 48" in err
+    assert code == 3 and "not the file the calibration was fitted to" in err

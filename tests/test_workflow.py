@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from pincal.calibration import Calibration
 from pincal.export import control_model
 from pincal.io.atomic import atomic_open, atomic_write
 from pincal.io.closures_file import load_closed_chain
@@ -32,7 +33,7 @@ def test_demo_prints_table7_and_writes_everything(demo_dir):
     out, summary, text = demo_dir
     assert "Maximum error" in text and "Root-mean-square error" in text and "after L-infinity" in text
     for name in ("report.html", "scene.html", "measurements.csv", "validation_measurements.csv",
-                 "linf/calibrated.yaml", "linf/report.json", "linf/validation.json",
+                 "linf/calibrated.yaml", "linf/calibration.json", "linf/validation.json",
                  "ls/calibrated.yaml", "export/calibrated.urdf", "export/calibrated.closures.yaml",
                  "export/control.json", "export/ros2_params.yaml", "export/hexapod_ik.py",
                  "export/hexapod_ik.h", "figures/fig13_position_per_pose.png"):
@@ -46,11 +47,11 @@ def test_demo_prints_table7_and_writes_everything(demo_dir):
 
 def test_demo_records_provenance(demo_dir):
     out, _, _ = demo_dir
-    rep = json.loads((out / "linf" / "report.json").read_text())
-    prov = rep["provenance"]
+    rep = Calibration.read(out / "linf")
+    prov = rep.provenance
     assert prov["pincal_version"] and prov["options"]["method"] == "linf"
     assert prov["options"]["seed"] == 0 and len(prov["inputs"]["measurements"]["sha256"]) == 64
-    assert rep["solver"] in ("proxsuite", "highs", "lapack", "exchange")
+    assert rep.solver in ("proxsuite", "highs", "lapack", "exchange")
 
 
 def test_demo_refuses_to_overwrite_without_force(demo_dir, run_cli):
@@ -79,9 +80,9 @@ def test_report_cli_and_escaping(demo_dir, run_cli, tmp_path):
     work = tmp_path / "r"
     shutil.copytree(out / "linf", work)
     # A hostile robot name must come out escaped.
-    cal = (work / "calibrated.yaml").read_text().replace("name: seed-hexapod",
-                                                         "name: '<script>alert(1)</script>'")
-    (work / "calibrated.yaml").write_text(cal)
+    record = (work / "calibration.json").read_text().replace('"name": "seed-hexapod"',
+                                                             '"name": "<script>alert(1)</script>"')
+    (work / "calibration.json").write_text(record)
     code, _, err = run_cli("report", work, "--no-scene")
     assert code == 0, err
     page = (work / "report.html").read_text()
@@ -198,7 +199,8 @@ def test_control_json_and_ros2_params(demo_dir):
     import yaml
 
     out, _, _ = demo_dir
-    cal = load_geometry(out / "linf" / "calibrated.yaml")
+    cal = Calibration.read(out / "linf").calibrated  # exported from the record, exactly
+    assert cal.equals(load_geometry(out / "linf" / "calibrated.yaml"), atol=1e-15)
     d = json.loads((out / "export" / "control.json").read_text())
     assert d["schema"] == "pincal.control/1" and d["units"] == {"length": "m", "angle": "rad"}
     np.testing.assert_array_equal(np.array(d["base_joints"]), cal.b_base)

@@ -34,7 +34,7 @@ from pincal.mechanisms.hexapod.calibration import calibrate_hexapod  # noqa: E40
 from pincal.mechanisms.hexapod.error_tables import load_error_set  # noqa: E402
 from pincal.mechanisms.hexapod.geometry_file import load_geometry  # noqa: E402
 from pincal.mechanisms.hexapod.simulate import simulate_measurements  # noqa: E402
-from pincal.mechanisms.hexapod.validation import validate  # noqa: E402
+from pincal.validation import validate_robot as validate  # noqa: E402
 
 INSTRUMENT_T_BASE = np.array([2.0, -1.5, 0.4, np.radians(20), np.radians(-15), np.radians(90)])
 PLATFORM_T_TARGET = np.array([0.05, -0.03, 0.06, np.radians(2), np.radians(-3), np.radians(40)])
@@ -50,7 +50,7 @@ def robots(seed: int):
     actual = load_error_set("table4").actual(nominal)
     gains = nominal.gain_values * (1 + 0.03 * rng.choice([-1, 1], 6) * rng.uniform(0.33, 1.0, 6))
     actual = actual.replace(gains=gains, instrument_T_base=INSTRUMENT_T_BASE,
-                            platform_T_target=PLATFORM_T_TARGET)
+                            output_T_target=PLATFORM_T_TARGET)
     return nominal, actual, rng
 
 
@@ -79,7 +79,7 @@ def run(noise: float, seed: int) -> dict[str, object]:
     keep = np.ones(len(meas), dtype=bool)
     keep[list(OUTLIER_ROWS)] = False
     oracle_nominal = nominal.replace(instrument_T_base=INSTRUMENT_T_BASE,
-                                     platform_T_target=PLATFORM_T_TARGET)
+                                     output_T_target=PLATFORM_T_TARGET)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PincalWarning)
         t0 = time.perf_counter()

@@ -64,6 +64,23 @@ class GroupBound:
             "refinement_gain_relative": float(self.refinement_gain),
         }
 
+    @classmethod
+    def from_dict(cls, group: str, d: dict[str, Any]) -> GroupBound:
+        """The bound of :meth:`to_dict`'s mapping (values back in SI)."""
+        unit = d["unit"]
+
+        def si(v: float | None) -> float:
+            return float("inf") if v is None else float(_to_si(v, unit))
+
+        if d.get("unbounded"):
+            return cls.infinite(group)
+        return cls(group, si(d["bound"]), si(d["linear_worst_case"]),
+                   si(d["linearisation_remainder"]), np.array(d["worst_pose_si"], dtype=float),
+                   d["worst_component"],
+                   {k: si(v) for k, v in d.get("per_axis_at_worst_pose", {}).items()},
+                   si(d["norm_bound"]), si(d["sample_maximum"]),
+                   float(d["refinement_gain_relative"]))
+
 
 @dataclass
 class GuaranteedCertificate:
@@ -96,6 +113,7 @@ class GuaranteedCertificate:
         worst case plus the workspace remainder allowance (12 LPs per pose)."""
         if self.status not in ("certified", "partial"):
             return np.full((np.atleast_2d(poses).shape[0], 6), np.inf)
+        _live(self, "_evaluator")
         vals, _, _ = self._evaluator.exact(np.atleast_2d(poses), chunk=16)
         allow = np.array([self.groups["position"].remainder] * 3
                          + [self.groups["orientation"].remainder] * 3)
@@ -125,6 +143,24 @@ class GuaranteedCertificate:
             "assumptions": GUARANTEED_ASSUMPTIONS,
         }
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> GuaranteedCertificate:
+        """The certificate of :meth:`to_dict`'s mapping (:meth:`pointwise` needs the live one)."""
+        unit = d["instrument_bound_unit"]
+        mcb = d.get("smallest_consistent_instrument_bound")
+        return cls(
+            status=d["status"], instrument_bound=float(_to_si(d["instrument_bound"], unit)),
+            instrument=dict(d.get("instrument", {})),
+            groups={g: GroupBound.from_dict(g, d[g]) for g in GROUPS if d.get(g) is not None},
+            conflicts=list(d.get("conflicting_measurements", [])),
+            min_consistent_bound=None if mcb is None else float(_to_si(mcb, unit)),
+            unbounded=list(d.get("unbounded_directions", [])),
+            row_remainder_max=float(d.get("row_bound_widening_max_m", 0.0)),
+            remainder_iterations=int(d.get("remainder_iterations", 0)),
+            rank=int(d.get("rank", 0)), n_parameters=int(d.get("n_parameters", 0)),
+            search=dict(d.get("search", {})), maps=maps_from_dict(d.get("maps", {})),
+            message=d.get("message", ""))
+
 
 @dataclass
 class StatisticalCertificate:
@@ -152,6 +188,7 @@ class StatisticalCertificate:
         replaces the Scheffé factor (e.g. 1.96 for a pointwise band, for comparison)."""
         if self.status not in ("certified", "partial"):
             return np.full((np.atleast_2d(poses).shape[0], 6), np.inf)
+        _live(self, "_band")
         band = self._band
         k0 = band.k
         try:
@@ -185,6 +222,18 @@ class StatisticalCertificate:
             "assumptions": STATISTICAL_ASSUMPTIONS,
         }
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StatisticalCertificate:
+        """The certificate of :meth:`to_dict`'s mapping (:meth:`pointwise` needs the live one)."""
+        return cls(
+            status=d["status"], confidence=float(d["confidence"]),
+            sigma=float(_to_si(d["sigma"], d["sigma_unit"])),
+            sigma_estimated=bool(d["sigma_estimated_from_residuals"]),
+            k=float(d["scheffe_factor_k"]), rank=int(d["rank"]), dof=int(d["degrees_of_freedom"]),
+            groups={g: GroupBound.from_dict(g, d[g]) for g in GROUPS if d.get(g) is not None},
+            unbounded=list(d.get("unbounded_directions", [])), search=dict(d.get("search", {})),
+            maps=maps_from_dict(d.get("maps", {})), message=d.get("message", ""))
+
 
 GUARANTEED_ASSUMPTIONS = [
     "every measured coordinate's error is within the stated instrument bound (pose instrument: "
@@ -206,24 +255,57 @@ STATISTICAL_ASSUMPTIONS = [
 ]
 
 
+SCHEMA = "pincal.certificate/1"
+
+
 @dataclass
 class Certificate:
-    """Both certificates of one calibration."""
+    """Both certificates of one calibration.
+
+    ``inputs`` says what was certified (the calibration, its measurements) and
+    ``options`` how (instrument, bounds, search size); both are set by the front
+    door (:func:`pincal.certify`) and kept in the record (``certificate.json``).
+    """
 
     guaranteed: GuaranteedCertificate | None
     statistical: StatisticalCertificate | None
     timings: dict[str, float] = field(default_factory=dict)
+    inputs: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+    #: The PNG maps written beside the record (file names).
+    maps_png: list[str] = field(default_factory=list)
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         return {
-            "schema": "pincal.certificate/1",
+            "schema": SCHEMA,
             "guaranteed": None if self.guaranteed is None
             else self.guaranteed.to_dict(length_unit, angle_unit),
             "statistical": None if self.statistical is None
             else self.statistical.to_dict(length_unit, angle_unit),
             "timings_s": self.timings,
             "units": {"length": length_unit, "angle": angle_unit},
+            "inputs": self.inputs,
+            "options": self.options,
+            "maps_png": list(self.maps_png),
         }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Certificate:
+        """The certificates of :meth:`to_dict`'s mapping."""
+        g, s = d.get("guaranteed"), d.get("statistical")
+        return cls(None if g is None else GuaranteedCertificate.from_dict(g),
+                   None if s is None else StatisticalCertificate.from_dict(s),
+                   dict(d.get("timings_s", {})), dict(d.get("inputs", {})),
+                   dict(d.get("options", {})), list(d.get("maps_png", [])))
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The record without its maps (what a report shows)."""
+        out = self.to_dict()
+        for kind in ("guaranteed", "statistical"):
+            if out.get(kind):
+                out[kind] = {k: v for k, v in out[kind].items() if k != "maps"}
+        return out
 
 def group_of(i: int) -> str:
     return "position" if i < 3 else "orientation"
@@ -255,3 +337,37 @@ def maps_to_dict(maps: dict[str, Any], length_unit: str, angle_unit: str) -> dic
             "rows_are": "second axis, columns the first",
         }
     return out
+
+
+def maps_from_dict(maps: dict[str, Any]) -> dict[str, Any]:
+    """The SI maps of :func:`maps_to_dict`'s mapping."""
+    out = {}
+    for name, m in maps.items():
+        def si(rows: Any, unit: str) -> list[list[float]]:
+            return [[float("nan") if x is None else float(_to_si(x, unit)) for x in row]
+                    for row in rows]
+
+        out[name] = {
+            "axes": m["axes"],
+            "axis_values_si": [[float(_to_si(v, u)) for v in vals]
+                               for vals, u in zip(m["axis_values"], m["axis_units"], strict=True)],
+            "through_pose_si": m["through_pose_si"],
+            "position_bound_m": si(m["position_bound"], m["position_unit"]),
+            "orientation_bound_rad": si(m["orientation_bound"], m["orientation_unit"]),
+        }
+    return out
+
+
+def _to_si(value: Any, unit: str) -> Any:
+    from pincal.units import to_si
+
+    return to_si(value, unit)
+
+
+def _live(cert: Any, attribute: str) -> None:
+    """Refuse pointwise bounds on a certificate read from a file (they need its LP state)."""
+    if not hasattr(cert, attribute):
+        from pincal.exceptions import UsageError
+
+        raise UsageError("pointwise bounds need the certificate as computed (its polytope), not "
+                         "one read from certificate.json: recompute it with pincal.certify")

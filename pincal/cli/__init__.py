@@ -21,26 +21,31 @@ from pincal.exceptions import PincalError, PincalWarning
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
-#: Subcommand modules (in pincal.cli), in the order ``pincal --help`` lists them.
-COMMANDS: tuple[str, ...] = (
-    "demo",
-    "calibrate",
-    "validate",
-    "certify",
-    "report",
-    "export",
-    "plan",
-    "simulate",
-    "perturb",
-    "study",
-    "urdf",
-    "ik",
-    "fk",
-    "check",
-)
+#: Subcommand modules (in pincal.cli) in the order ``pincal --help`` lists them, with the
+#: one-line help shown there (each module's ``register`` gives the same line).
+COMMANDS: dict[str, str] = {
+    "demo": "calibrate the paper's robot end to end in simulation (start here)",
+    "calibrate": "identify the geometry from measured poses (L-infinity, least squares or L1)",
+    "validate": "check a calibration on measured poses not used in the fit",
+    "certify": "bound the calibrated robot's pose error over the whole workspace (guaranteed "
+               "and statistical certificates)",
+    "report": "write a self-contained HTML report (and PNGs) of a calibration folder",
+    "export": "export a calibrated geometry: URDF, control JSON, ROS 2 parameters, Python, C",
+    "plan": "design measurement poses (random, factorial, coordinate exchange)",
+    "simulate": "simulate instrument measurements of an actual robot at planned poses",
+    "perturb": "make an 'actual' geometry: nominal plus a paper error table or random errors",
+    "study": "reproduce the paper's simulation study (Figures 4-10, Table 7)",
+    "urdf": "write the URDF (and its closure sidecar) of a geometry",
+    "ik": "inverse kinematics: poses -> actuator readings",
+    "fk": "forward kinematics: actuator readings -> poses",
+    "check": "validate a geometry, URDF, closure sidecar or CSV file and summarise it",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None, *, full: bool = False) -> argparse.ArgumentParser:
+    """The argument parser. Only ``command``'s module is imported and given its options
+    (all of them with ``full``), so ``pincal --help`` and ``pincal COMMAND --help`` import
+    only what they show."""
     parser = argparse.ArgumentParser(
         prog="pincal",
         description=(
@@ -55,9 +60,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMANDS:
-        importlib.import_module(f"pincal.cli.{name}").register(sub)
+    for name, text in COMMANDS.items():
+        if full or name == command:
+            importlib.import_module(f"pincal.cli.{name}").register(sub)
+        else:
+            sub.add_parser(name, help=text, add_help=False)
     return parser
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), if any."""
+    for word in argv:
+        if word in COMMANDS:
+            return word
+        if not word.startswith("-"):
+            return None
+    return None
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
@@ -70,7 +88,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):  #
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     warnings.showwarning = _show_warning
     warnings.filterwarnings("default", category=PincalWarning)

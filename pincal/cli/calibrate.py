@@ -5,23 +5,13 @@ from __future__ import annotations
 import argparse
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from pincal.cli.common import add_geometry, geometry_arg
+from pincal.choices import FRAME_CHOICES, METHODS, MODELS, RESIDUALS, SOLVERS, STRATEGIES
+from pincal.cli.common import add_geometry
 from pincal.exceptions import UsageError
-from pincal.identify.solvers import METHODS, SOLVERS
-from pincal.io.atomic import check_writable
-from pincal.io.measurement_file import read_measurements
-from pincal.mechanisms.hexapod.calibration import (
-    FRAME_CHOICES,
-    MODELS,
-    RESIDUALS,
-    calibrate_hexapod,
-    write_calibration,
-)
-from pincal.mechanisms.hexapod.input_checks import check_measurements, check_readings_in_stroke
-from pincal.provenance import provenance
 from pincal.units import LENGTH_UNITS, to_si
 
 __all__ = ["register", "run", "parse_rot_weight", "summary_table"]
@@ -34,9 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "Identify geometric errors of GEOMETRY from MEASUREMENTS (one row per measured pose: "
             "the readings s1..s6 and the measured pose x,y,z,roll,pitch,yaw, units by column "
-            "suffix). Writes DIR/calibrated.yaml (a geometry file with a calibration block) and "
-            "DIR/report.json. The fit is iterated: forward kinematics with the updated geometry, "
-            "re-linearise, solve, until the step is below tolerance."
+            "suffix). Writes the folder DIR: calibration.json (the record every other command "
+            "reads), calibrated.yaml (the calibrated geometry file), nominal.yaml; the folder "
+            "appears whole or not at all. The fit is iterated: forward kinematics with the "
+            "updated geometry, re-linearise, solve, until the step is below tolerance."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
@@ -53,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", choices=MODELS, default="physical", help="error model (default physical)")
     p.add_argument("--solver", choices=SOLVERS, default="proxsuite",
                    help="LP backend for linf / l1 (default proxsuite; the other is tried on failure)")
-    p.add_argument("--strategy", choices=("auto", "full", "exchange"), default="auto",
+    p.add_argument("--strategy", choices=STRATEGIES, default="auto",
                    help="how L-infinity steps are solved: auto = row exchange on a working set "
                         "(exact, with a full feasibility check; default), full = one LP over all "
                         "rows by --solver, exchange = always the exchange")
@@ -88,7 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rcond", type=float, default=None, metavar="R",
                    help="relative singular value below which a direction is unidentifiable")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="result folder")
-    p.add_argument("--force", action="store_true", help="overwrite existing results in DIR")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing calibration folder DIR (never a folder of other files)")
     p.set_defaults(func=run)
 
 
@@ -131,7 +123,8 @@ def _parse_frames(text: str | None) -> tuple[str, ...]:
     return frames
 
 
-def summary_table(result) -> str:  # noqa: ANN001
+def summary_table(result: Any) -> str:
+    """Fit indicators before and after (a Calibration or anything with before/after)."""
     b, a = result.before, result.after
     rows = [
         ("", "before", "after"),
@@ -150,84 +143,69 @@ def summary_table(result) -> str:  # noqa: ANN001
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.calibration import FOLDER_MARKERS
+    from pincal.io.folders import check_folder_target
+    from pincal.provenance import provenance
+    from pincal.workflow import calibrate, load_geometry, read_measurements, validate
+
     rot = parse_rot_weight(args.rot_weight)
     axis = _parse_axis_weights(args.axis_weights)
     frames = _parse_frames(args.unknown_frames)
-    out = Path(args.output)
-    for t in (out / "calibrated.yaml", out / "nominal.yaml", out / "report.json"):
-        check_writable(t, force=args.force)
-    geometry = geometry_arg(args.geometry)
-    meas = read_measurements(args.measurements, geometry=geometry)
-    check_readings_in_stroke(geometry, meas.readings, source=args.measurements)
-    check_measurements(geometry, meas, source=args.measurements)
-    options = {}
-    if args.rcond is not None:
-        options["rcond"] = args.rcond
-    val_meas = None
-    if args.validation:
-        val_meas = read_measurements(args.validation, geometry=geometry)
-        check_writable(out / "validation.json", force=args.force)
     if args.outlier_threshold is not None and not args.outlier_threshold > 0:
         raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
+    out = check_folder_target(args.output, force=args.force, markers=FOLDER_MARKERS)
+    geometry = load_geometry(args.geometry)
+    meas = read_measurements(args.measurements, geometry)
+    val_meas = read_measurements(args.validation, geometry) if args.validation else None
     mode = "off" if args.no_outlier_check else ("exclude" if args.exclude_outliers else "detect")
-    result = calibrate_hexapod(
-        geometry, meas, model=args.model, method=args.method, solver=args.solver,
-        rot_weight=rot, axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
-        regularization=args.regularization, nominal_spec=args.geometry, gains=args.gains,
-        residual=args.residual, outliers=mode, outlier_threshold=args.outlier_threshold,
-        strategy=args.strategy, **options,
-    )
+    options = dict(model=args.model, method=args.method, solver=args.solver, rot_weight=rot,
+                   axis_weights=axis, unknown_frames=frames, max_iter=args.iterations,
+                   regularization=args.regularization, gains=args.gains, residual=args.residual,
+                   outliers=mode, outlier_threshold=args.outlier_threshold,
+                   strategy=args.strategy, rcond=args.rcond)
     prov = provenance(
         {"geometry": args.geometry if Path(args.geometry).exists() else None,
-         "measurements": args.measurements},
-        geometry_spec=args.geometry, model=args.model, method=args.method, solver=args.solver,
-        rot_weight=result.weights[3], unknown_frames=list(frames), iterations=args.iterations,
-        regularization=args.regularization, gains=args.gains, residual=args.residual,
-        outliers=mode, validation=args.validation, strategy=args.strategy,
-    )
-    write_calibration(result, out, nominal=geometry, provenance=prov, force=args.force,
-                      header=f"Calibrated by pincal calibrate --model {args.model} --method "
-                             f"{args.method} from {args.measurements}")
-    targets = [out / "calibrated.yaml", out / "report.json"]
-    validation = None
-    if val_meas is not None:
-        import json
-
-        from pincal.io.atomic import atomic_write
-        from pincal.mechanisms.hexapod.validation import validate
-
-        validation = validate(result.calibrated, geometry, val_meas)
-        vd = validation.to_dict()
-        vd["measurements"] = args.validation
-        atomic_write(out / "validation.json", json.dumps(vd, indent=2) + "\n")
-        targets.append(out / "validation.json")
-    print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {result.solver} "
-          f"({result.solver_status}), {result.iterations} iteration(s), "
-          f"{'converged' if result.converged else 'NOT converged'}, "
-          f"{result.timings['total']:.3f} s")
-    print(f"{len(meas)} poses; identifiable parameters: {result.rank} of {len(result.parameters)} "
-          f"(condition number {result.condition_number:.3g})")
-    if result.identifiability.dropped:
-        print(result.identifiability.summary())
-    if "left_out" in result.notes:
-        print(f"left out of calibrated.yaml: {', '.join(result.notes['left_out'])} -- "
-              f"{result.notes.get('left_out_reason', '')}")
-    print(f"residuals: {result.notes.get('residual', 'pose')} space"
+         "measurements": {"path": args.measurements, "sha256": meas.checksum},
+         **({"validation": {"path": args.validation, "sha256": val_meas.checksum}}
+            if val_meas is not None else {})},
+        command="calibrate", geometry_spec=args.geometry,
+        **{k: (list(v) if isinstance(v, tuple) else v.tolist() if isinstance(v, np.ndarray) else v)
+           for k, v in options.items()}, validation=args.validation)
+    cal = calibrate(geometry, meas, provenance=prov, **options)
+    validation = validate(cal, val_meas) if val_meas is not None else None
+    cal.write(out, force=args.force, validation=validation,
+              header=f"Calibrated by pincal calibrate --model {args.model} --method "
+                     f"{args.method} from {args.measurements}")
+    written = [out / "calibration.json", out / "calibrated.yaml", out / "nominal.yaml"]
+    if validation is not None:
+        written.append(out / "validation.json")
+    print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {cal.solver} "
+          f"({cal.solver_status}), {cal.iterations} iteration(s), "
+          f"{'converged' if cal.converged else 'NOT converged'}, "
+          f"{cal.timings.get('total', 0.0):.3f} s")
+    print(f"{len(cal.fit_ids)} poses; identifiable parameters: {cal.rank} of {len(cal.parameters)} "
+          f"(condition number {cal.condition_number:.3g})")
+    if cal.identifiability.dropped:
+        print(cal.identifiability.summary())
+    if "left_out" in cal.notes:
+        print(f"left out of calibrated.yaml: {', '.join(cal.notes['left_out'])} -- "
+              f"{cal.notes.get('left_out_reason', '')}")
+    print(f"residuals: {cal.residual_space} space"
           + ("; actuator gains identified" if args.gains else "")
           + (f"; frames identified: {', '.join(frames)}" if frames else ""))
-    out_notes = result.notes.get("outliers")
-    if out_notes and out_notes["count"]:
-        print(f"outliers: {out_notes['count']} pose(s) {', '.join(out_notes['ids'][:12])} "
-              f"({'excluded' if out_notes['excluded'] else 'kept; --exclude-outliers drops them'})")
-    print(summary_table(result))
+    if cal.outliers and cal.outliers.get("count"):
+        o = cal.outliers
+        print(f"outliers: {o['count']} pose(s) {', '.join(o['ids'][:12])} "
+              f"({'excluded' if o['excluded'] else 'kept; --exclude-outliers drops them'})")
+    print(summary_table(cal))
     if validation is not None:
         from pincal.cli.validate import summary_text
 
         print(f"validation at {len(val_meas)} poses not used in the fit ({args.validation}):")
         print(summary_text(validation))
-    if args.model == "seed60" and result.linear_fit is not None:
-        lf = result.linear_fit
+    lf = cal.linear_fit
+    if args.model == "seed60" and lf is not None:
         print(f"seed60 linear model fit (the paper's evaluation, δu included): max position "
               f"{lf.position_max * 1e3:.4f} mm, max orientation {np.degrees(lf.orientation_max):.5f} deg")
-    print("wrote " + ", ".join(str(t) for t in targets))
+    print("wrote " + ", ".join(str(t) for t in written))
     return 0

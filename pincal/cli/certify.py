@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
-import numpy as np
-
+from pincal.choices import CERTIFIED_INSTRUMENTS as INSTRUMENTS
+from pincal.cli.common import CALIBRATION_HELP
 from pincal.exceptions import InputError, UsageError
 
 __all__ = ["register", "run"]
-
-INSTRUMENTS = ("points", "pose", "position")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,16 +19,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="bound the calibrated robot's pose error over the whole workspace (guaranteed and "
              "statistical certificates)",
         description=(
-            "Read CALIBRATED_DIR (written by `pincal calibrate`: calibrated.yaml, report.json) and "
-            "the measurements it was calibrated from, and bound the pose error of the robot "
+            "Read CALIBRATION (the folder `pincal calibrate` wrote, or its calibrated.yaml; the "
+            "record holds the measurements it was calibrated from) and bound the pose error of "
+            "the robot "
             "driven by the calibrated geometry anywhere in its workspace. Guaranteed: with every "
             "measured coordinate in error by at most --instrument-bound-mm, the parameters "
             "consistent with the data form a polytope; the worst case over it is found by linear "
             "programs at the workspace's corners, faces, random poses and by local ascent. "
             "Statistical: with Gaussian noise (--sigma-mm, or estimated from the residuals), a "
             "band that holds at every pose at once with probability --confidence (Scheffe). "
-            "Writes DIR/certificate.json, a 'certificate' section in DIR/report.json and PNG "
-            "maps of the bounds."
+            "Writes PNG maps of the bounds and then DIR/certificate.json (the certificate's "
+            "record) into the calibration folder."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "parameters (the files are still written and say why); 2 usage errors."
         ),
     )
-    p.add_argument("directory", metavar="CALIBRATED_DIR", help="output folder of pincal calibrate")
+    p.add_argument("directory", metavar="CALIBRATION", help=CALIBRATION_HELP)
     p.add_argument("--instrument-bound-mm", type=float, metavar="EPS",
                    help="bound of the instrument's error per measured coordinate [mm] "
                         "(guaranteed certificate; omit for the statistical one only)")
@@ -62,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="points instrument: target positions on the platform [mm] (default: "
                         "pincal simulate's four targets)")
     p.add_argument("--measurements", metavar="FILE",
-                   help="the measurement CSV (default: the file report.json names)")
+                   help="the measurement CSV the calibration was fitted to (default: the "
+                        "measurements kept in its record); a file with other contents is refused")
     p.add_argument("--samples", type=int, default=600, metavar="N",
                    help="random workspace poses searched by the guaranteed certificate "
                         "(default 600; corners and face centres are always included)")
@@ -81,13 +82,17 @@ def _positive(value: float | None, option: str, unit: str, required: bool = Fals
         if required:
             raise UsageError(f"{option} is required")
         return None
-    if not (np.isfinite(value) and value > 0):
+    if not (math.isfinite(value) and value > 0):
         raise UsageError(f"{option} {value}: expected a positive number of {unit}")
     return float(value)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.mechanisms.hexapod.certification import certify_folder
+    import numpy as np
+
+    from pincal.cli.common import calibration_arg
+    from pincal.units import to_si
+    from pincal.workflow import certify, read_measurements, write_certificate
 
     eps_mm = _positive(args.instrument_bound_mm, "--instrument-bound-mm", "millimetres")
     ang_deg = _positive(args.instrument_bound_deg, "--instrument-bound-deg", "degrees")
@@ -108,23 +113,46 @@ def run(args: argparse.Namespace) -> int:
         from pincal.cli.simulate import _targets as parse
 
         targets = parse(args.targets_mm)
+    cal = calibration_arg(args.directory)
     folder = Path(args.directory)
-    out = certify_folder(
-        folder, instrument=args.instrument, eps_mm=eps_mm, ang_deg=ang_deg, sigma_mm=sigma_mm,
-        confidence=args.confidence, measurements=args.measurements, targets=targets,
-        samples=args.samples, map_resolution=args.map_resolution,
-        max_condition=args.max_condition, seed=args.seed, force=args.force)
-    cert, report, meas, meas_path = out.certificate, out.report, out.measurements, out.measurements_path
-    problem, instrument, pngs, out_json, cal_path = (out.problem, out.instrument, out.pngs,
-                                                    out.path, folder / "calibrated.yaml")
+    if not folder.is_dir():
+        folder = folder.parent
+    from pincal.io.atomic import check_writable
+
+    check_writable(folder / "certificate.json", force=args.force)
+    meas = cal.fit_measurements
+    meas_path = meas.source
+    if args.measurements is not None:
+        given = read_measurements(args.measurements, cal.calibrated)
+        recorded = cal.measurements.checksum
+        if recorded and given.checksum != recorded:
+            raise InputError(f"not the file the calibration was fitted to (its SHA-256 differs from "
+                             f"the one in {folder / 'calibration.json'}); certify with the "
+                             "measurements that were calibrated", source=args.measurements)
+        meas_path = args.measurements
+    if meas.position_only and args.instrument != "position":
+        raise UsageError(f"{meas_path} holds positions only: use --instrument position")
+    if not meas.position_only and args.instrument == "position":
+        raise UsageError(f"{meas_path} holds full poses: --instrument position is for "
+                         "position-only measurements")
+    cert = certify(cal, None if eps_mm is None else float(to_si(eps_mm, "mm")),
+                   instrument=args.instrument,
+                   angle_bound=None if ang_deg is None else float(to_si(ang_deg, "deg")),
+                   confidence=args.confidence,
+                   sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
+                   targets=targets, samples=args.samples, map_resolution=args.map_resolution,
+                   max_condition=args.max_condition, seed=args.seed)
+    cert.options.update({"instrument_bound_mm": eps_mm, "instrument_bound_deg": ang_deg,
+                         "sigma_mm": sigma_mm})
+    written = write_certificate(cert, folder, force=args.force)
+    n_params = cert.guaranteed.n_parameters if cert.guaranteed is not None else len(cal.parameters)
     print(f"pincal certify: {len(meas)} measurements of {meas_path}; the deployed geometry "
-          f"{cal_path} re-linearised with the physical model "
-          f"({problem.A.shape[1]} parameters)")
-    if report.get("model") not in (None, "physical", "placement"):
-        print(f"note: the calibration used the {report.get('model')} model; what is certified is "
+          f"of {folder} re-linearised with the physical model ({n_params} parameters)")
+    if cal.model not in ("physical", "placement"):
+        print(f"note: the calibration used the {cal.model} model; what is certified is "
               "the geometry it wrote out")
-    inst = {"points": f"points ({len(instrument.targets_platform)} targets, rigid fit)"
-            if instrument.targets_platform is not None else "points",
+    n_targets = len(targets) if targets is not None else 4
+    inst = {"points": f"points ({n_targets} targets, rigid fit)",
             "pose": "pose (each pose component measured)", "position": "position only"}
     print(f"instrument: {inst[args.instrument]}")
     msgs: list[str] = []
@@ -196,8 +224,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"statistical: {s.status.upper()}: {s.message}")
             msgs.append("statistical certificate unbounded (see above)")
-    written = [out_json.name, "report.json (certificate section)"] + [p.name for p in pngs]
-    print(f"wrote {', '.join(str(folder / n) if i == 0 else n for i, n in enumerate(written))}")
+    print("wrote " + ", ".join(str(p) for p in written))
     if msgs:
         raise InputError("no finite certificate: " + " | ".join(msgs))
     if numerical:

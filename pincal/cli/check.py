@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         unit = g.reading_unit_si if not g.readings_are_lengths else "length"
         print(f"{path}: geometry {g.name!r}, readings in {unit}, stroke {g.stroke}, "
               f"workspace {'set' if g.workspace is not None else 'not set'}, "
-              f"frames {'set' if g.instrument_T_base is not None or g.platform_T_target is not None else 'none'}")
+              f"frames {'set' if g.instrument_T_base is not None or g.output_T_target is not None else 'none'}")
         return 0
     if suffix == ".urdf":
         from pincal.io.closures_file import load_closed_chain

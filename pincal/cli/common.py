@@ -1,16 +1,17 @@
-"""Argument helpers shared by the subcommands."""
+"""Argument helpers shared by the subcommands (light: the numerics are imported in ``run``)."""
 
 from __future__ import annotations
 
 import argparse
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from pincal.exceptions import UsageError
-from pincal.io.tables import ORIENTATION, POSITION, READINGS, Table, read_table
-from pincal.mechanisms.hexapod.geometry import HexapodGeometry
-from pincal.mechanisms.hexapod.geometry_file import load_geometry
-from pincal.units import ANGLE_UNITS, LENGTH_UNITS, from_si
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from pincal.calibration import Calibration
+    from pincal.io.tables import Table
 
 __all__ = [
     "add_geometry",
@@ -20,11 +21,18 @@ __all__ = [
     "frames_or_error",
     "parse_units",
     "geometry_arg",
+    "calibration_arg",
+    "calibration_or_geometry",
     "read_poses",
     "read_readings",
     "pose_columns",
     "reading_columns",
+    "CALIBRATION_HELP",
 ]
+
+#: How every command that takes a calibration describes the argument.
+CALIBRATION_HELP = ("a calibration: the folder `pincal calibrate -o DIR` wrote, or its "
+                    "calibrated.yaml or calibration.json")
 
 
 def add_geometry(p: argparse.ArgumentParser, name: str = "geometry") -> None:
@@ -57,17 +65,21 @@ def add_frame(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def frames_or_error(geometry: HexapodGeometry) -> tuple[np.ndarray, np.ndarray]:
+def frames_or_error(geometry: Any) -> tuple[np.ndarray, np.ndarray]:
     """The geometry's measurement frames (identity where absent), or a UsageError if none."""
-    if geometry.instrument_T_base is None and geometry.platform_T_target is None:
+    import numpy as np
+
+    if geometry.instrument_T_base is None and geometry.output_T_target is None:
         raise UsageError(f"--frame instrument: geometry {geometry.name!r} has no measurement_frames "
                          "(calibrate with --unknown-frames to identify them)")
     I = np.zeros(6) if geometry.instrument_T_base is None else geometry.instrument_T_base
-    T = np.zeros(6) if geometry.platform_T_target is None else geometry.platform_T_target
+    T = np.zeros(6) if geometry.output_T_target is None else geometry.output_T_target
     return I, T
 
 
 def parse_units(text: str | None) -> tuple[str | None, str | None]:
+    from pincal.units import ANGLE_UNITS, LENGTH_UNITS
+
     if text is None:
         return None, None
     parts = [p.strip() for p in text.split(",")]
@@ -79,23 +91,52 @@ def parse_units(text: str | None) -> tuple[str | None, str | None]:
     return parts[0], parts[1]
 
 
-def geometry_arg(spec: str) -> HexapodGeometry:
+def geometry_arg(spec: str) -> Any:
+    """The robot of a GEOMETRY argument (a file path or a preset name)."""
+    from pincal.workflow import load_geometry
+
     return load_geometry(spec)
 
 
+def calibration_arg(spec: str) -> Calibration:
+    """The calibration of a CALIBRATION argument (folder, calibration.json or calibrated.yaml)."""
+    from pincal.calibration import Calibration
+
+    return Calibration.read(spec)
+
+
+def calibration_or_geometry(spec: str) -> tuple[Calibration | None, Any]:
+    """``(calibration, calibrated robot)`` for a calibration folder or its files, or
+    ``(None, robot)`` for a plain geometry file or preset (no calibration record beside it)."""
+    from pathlib import Path
+
+    from pincal.calibration import RECORD_FILE, Calibration
+
+    p = Path(spec)
+    if p.is_dir() or p.name == RECORD_FILE or (p.is_file() and p.with_name(RECORD_FILE).is_file()):
+        cal = Calibration.read(p)
+        return cal, cal.calibrated
+    return None, geometry_arg(spec)
+
+
 def read_poses(path: str) -> Table:
+    from pincal.io.tables import ORIENTATION, POSITION, read_table
+
     return read_table(path, required=[POSITION, ORIENTATION])
 
 
-def read_readings(path: str, geometry: HexapodGeometry | None = None) -> Table:
+def read_readings(path: str, geometry: Any = None) -> Table:
     """Readings in a length unit, or in the geometry's actuator unit (``s1_rev``)."""
-    from pincal.io.tables import readings_group
+    from pincal.io.tables import read_table, readings_group
 
     unit = "m" if geometry is None else geometry.reading_unit_si
     return read_table(path, required=[readings_group(unit)])
 
 
 def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[tuple[str, np.ndarray]]:
+    from pincal.io.tables import ORIENTATION, POSITION
+    from pincal.units import from_si
+
     cols = []
     for k, c in enumerate(POSITION.columns):
         cols.append((f"{c}_{length_unit}", from_si(poses[:, k], length_unit)))
@@ -105,8 +146,13 @@ def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[t
 
 
 def reading_columns(readings: np.ndarray, length_unit: str,
-                    geometry: HexapodGeometry | None = None) -> list[tuple[str, np.ndarray]]:
+                    geometry: Any = None) -> list[tuple[str, np.ndarray]]:
     """Reading columns: in ``length_unit`` for length readings, else in the actuator unit."""
+    import numpy as np
+
+    from pincal.io.tables import READINGS
+    from pincal.units import from_si
+
     if geometry is not None and not geometry.readings_are_lengths:
         u = geometry.reading_unit
         return [(f"{c}_{u}", np.asarray(readings[:, k], dtype=float))

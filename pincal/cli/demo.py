@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pincal.demo import run_demo
+__all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,11 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise-mm", type=float, default=0.01, help="CMM noise per coordinate [mm]")
     p.add_argument("--no-report", action="store_true", help="skip the HTML report")
-    p.add_argument("--force", action="store_true", help="overwrite an existing demo folder's files")
+    p.add_argument("--force", action="store_true", help="replace an existing demo folder")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.demo import run_demo
     from pincal.exceptions import UsageError
 
     if not (args.noise_mm >= 0):

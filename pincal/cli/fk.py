@@ -15,12 +15,6 @@ from pincal.cli.common import (
     pose_columns,
     read_readings,
 )
-from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.input_checks import (
-    check_poses_in_workspace,
-    check_readings_in_stroke,
-)
-from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +43,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.io.tables import write_table
+    from pincal.mechanisms.hexapod.input_checks import (
+        check_poses_in_workspace,
+        check_readings_in_stroke,
+    )
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
     length_unit, angle_unit = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
     table = read_readings(args.readings, geometry)

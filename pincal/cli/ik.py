@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
 from pincal.cli.common import (
     add_frame,
     add_geometry,
@@ -18,18 +16,6 @@ from pincal.cli.common import (
     reading_columns,
 )
 from pincal.exceptions import SingularityError
-from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.input_checks import (
-    check_poses_in_workspace,
-    check_readings_in_stroke,
-    same_branch_as_home,
-)
-from pincal.mechanisms.hexapod.kinematics import (
-    SINGULAR_CONDITION,
-    inverse_kinematics,
-    jacobian_condition,
-    leg_jacobian,
-)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +38,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pincal.io.tables import write_table
+    from pincal.mechanisms.hexapod.input_checks import (
+        check_poses_in_workspace,
+        check_readings_in_stroke,
+        same_branch_as_home,
+    )
+    from pincal.mechanisms.hexapod.kinematics import (
+        SINGULAR_CONDITION,
+        inverse_kinematics,
+        jacobian_condition,
+        leg_jacobian,
+    )
+
     length_unit, _ = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
     table = read_poses(args.poses)

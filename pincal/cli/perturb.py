@@ -4,19 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
+from pincal.choices import PAPER_ERROR_TABLES
 from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
-from pincal.io.atomic import check_writable
-from pincal.mechanisms.hexapod.error_tables import (
-    PAPER_TABLES,
-    load_error_set,
-    random_error_set,
-    write_error_set,
-)
-from pincal.mechanisms.hexapod.geometry_file import write_geometry
-from pincal.units import to_si
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("nominal", metavar="NOMINAL")
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--errors", metavar="TABLE", help=f"{', '.join(PAPER_TABLES)} or a CSV path")
+    g.add_argument("--errors", metavar="TABLE", help=f"{', '.join(PAPER_ERROR_TABLES)} or a CSV path")
     g.add_argument("--sigma-mm", type=float, metavar="SIGMA", help="random errors of this std [mm]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", required=True, metavar="ACTUAL.yaml")
@@ -42,6 +32,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pincal.io.atomic import check_writable
+    from pincal.mechanisms.hexapod.error_tables import (
+        load_error_set,
+        random_error_set,
+        write_error_set,
+    )
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
+    from pincal.units import to_si
+
     nominal = geometry_arg(args.nominal)
     check_writable(args.output, force=args.force)
     if args.errors_out:

@@ -4,13 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
+from pincal.choices import CRITERIA, DEFAULT_MAX_CONDITION, DESIGNS, MODELS
 from pincal.cli.common import add_geometry, add_output, geometry_arg, pose_columns
-from pincal.design import CRITERIA, DESIGNS, make_design
-from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.calibration import MODELS
-from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION, hexapod_design_space
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,7 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pincal.design import make_design
     from pincal.exceptions import UsageError
+    from pincal.io.tables import write_table
+    from pincal.mechanisms.hexapod.design import hexapod_design_space
 
     if args.poses < 1:
         raise UsageError(f"--poses {args.poses}: must be at least 1")

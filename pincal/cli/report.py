@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pincal.report.html import build_report
+__all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -12,10 +12,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "report",
         help="write a self-contained HTML report (and PNGs) of a calibration folder",
         description=(
-            "Read RESULT_DIR (the folder of pincal calibrate, or a folder of such folders, e.g. "
-            "pincal demo's) and write RESULT_DIR/report.html with figures in RESULT_DIR/figures: "
-            "summary, validation indicators, per-pose error bars, histograms, singular values, "
-            "identified parameters, warnings, provenance and a 3-D view of the robot."
+            "Read RESULT_DIR (the folder of pincal calibrate or its calibrated.yaml, or a folder "
+            "of such folders, e.g. pincal demo's) and write RESULT_DIR/report.html with figures "
+            "in RESULT_DIR/figures: summary, validation indicators, per-pose error bars, "
+            "histograms, singular values, identified parameters, warnings, provenance, the "
+            "certificate and a 3-D view of the robot."
         ),
     )
     p.add_argument("result_dir", metavar="RESULT_DIR")
@@ -25,6 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    path = build_report(args.result_dir, title=args.title, scene=not args.no_scene)
+    from pathlib import Path
+
+    from pincal.report.html import build_report
+
+    folder = Path(args.result_dir)
+    if folder.is_file():  # a calibration's calibrated.yaml or calibration.json
+        folder = folder.parent
+    path = build_report(folder, title=args.title, scene=not args.no_scene)
     print(f"wrote {path}")
     return 0

@@ -3,23 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-import numpy as np
-
+from pincal.choices import NOISE_DISTRIBUTIONS, SIMULATED_INSTRUMENTS
 from pincal.cli.common import add_output, geometry_arg, read_poses
 from pincal.exceptions import UsageError
-from pincal.instruments import (
-    DistanceInstrument,
-    PointsInstrument,
-    PoseInstrument,
-    PositionInstrument,
-    default_targets,
-)
-from pincal.io.measurement_file import write_measurements
-from pincal.mechanisms.hexapod.simulate import simulate_measurements
-from pincal.units import to_si
 
-INSTRUMENTS = ("points", "position", "distances", "pose")
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("poses", metavar="POSES.csv")
     p.add_argument("--noise-mm", type=float, default=0.0, metavar="SIGMA",
                    help="instrument noise, standard deviation per coordinate / distance [mm]")
-    p.add_argument("--instrument", choices=INSTRUMENTS, default="points",
+    p.add_argument("--instrument", choices=SIMULATED_INSTRUMENTS, default="points",
                    help="points: >=3 targets fitted by SVD (default); position: one target, "
                         "position only; distances: CMM sphere-to-sphere distances (paper 5.3); "
                         "pose: a 6-D tracker reporting the pose, SIGMA on each position "
@@ -47,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="target positions on the platform [mm] (default: 3 at 120° on the "
                         "platform-joint radius plus one raised; for --instrument position the "
                         "first target)")
-    p.add_argument("--noise-distribution", choices=("gaussian", "uniform"), default="gaussian",
+    p.add_argument("--noise-distribution", choices=NOISE_DISTRIBUTIONS, default="gaussian",
                    help="gaussian (default) or uniform on +-sqrt(3) sigma (a bounded error)")
     p.add_argument("--seed", type=int, default=0)
     add_output(p, "measurement CSV")
@@ -55,6 +46,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _targets(text: str | None) -> np.ndarray | None:
+    """Target positions [m] from ``x,y,z;x,y,z;...`` in millimetres."""
+    import numpy as np
+
+    from pincal.units import to_si
+
     if text is None:
         return None
     try:
@@ -68,6 +64,19 @@ def _targets(text: str | None) -> np.ndarray | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pincal.instruments import (
+        DistanceInstrument,
+        PointsInstrument,
+        PoseInstrument,
+        PositionInstrument,
+        default_targets,
+    )
+    from pincal.io.measurement_file import write_measurements
+    from pincal.mechanisms.hexapod.simulate import simulate_measurements
+    from pincal.units import to_si
+
     if not (args.noise_mm >= 0 and np.isfinite(args.noise_mm)):
         raise UsageError(f"--noise-mm {args.noise_mm}: must be a non-negative number")
     nominal = geometry_arg(args.nominal)

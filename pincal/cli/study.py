@@ -6,25 +6,11 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-
+from pincal.choices import NOISE_DISTRIBUTIONS
 from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
-from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.tables import write_table
-from pincal.mechanisms.hexapod.error_tables import load_error_set
-from pincal.provenance import provenance
-from pincal.study import (
-    DEFAULT_POSE_SETS,
-    StudyConfig,
-    findings,
-    model_verification,
-    run_study,
-    summarise,
-    table7,
-    verification_path,
-)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--error-sets", metavar="T,T,...", help="error tables (default table3,table4,table5)")
     p.add_argument("--random-errors", action="store_true",
                    help="draw a fresh error set of each table's sigma per repeat")
-    p.add_argument("--noise-distribution", choices=("gaussian", "uniform"), default="gaussian",
+    p.add_argument("--noise-distribution", choices=NOISE_DISTRIBUTIONS, default="gaussian",
                    help="instrument noise: gaussian (default) or uniform (bounded) of the same sigma")
     p.add_argument("--instrument", choices=("points", "pose"), default="points",
                    help="points: CMM feature points fitted by SVD (the paper's, default); pose: a "
@@ -62,18 +48,24 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
+    import math
+
     if text is None:
         return None
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
         vals = ()
-    if not vals or any(not (v >= 0 and np.isfinite(v)) for v in vals):
+    if not vals or any(not (v >= 0 and math.isfinite(v)) for v in vals):
         raise UsageError(f"{what} {text!r}: expected comma-separated non-negative numbers")
     return vals
 
 
-def config_from_args(args: argparse.Namespace) -> StudyConfig:
+def config_from_args(args: argparse.Namespace) -> Any:
+    """The :class:`~pincal.study.StudyConfig` of the command line's options."""
+    from pincal.mechanisms.hexapod.error_tables import load_error_set
+    from pincal.study import DEFAULT_POSE_SETS, StudyConfig
+
     cfg = StudyConfig(repeats=args.repeats, seed=args.seed, random_errors=args.random_errors)
     if args.quick:
         cfg = StudyConfig(error_sets=("table4",), noise_mm=(0.001, 0.1),
@@ -93,27 +85,26 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     return cfg
 
 
-def markdown_table7(t7: dict) -> str:
-    def fmt(ind, kind, key, scale):
-        return f"{getattr(ind, f'{kind}_{key}') * scale:.4f}"
-
-    lines = ["| indicator | before pos [mm] | before ori [deg] | L∞ pos [mm] | L∞ ori [deg] | LS pos [mm] | LS ori [deg] |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
-    for key, label in (("max", "Maximum error"), ("range", "Range of error"),
-                       ("mean", "Average error"), ("rms", "Root-mean-square error")):
-        row = [label]
-        for which in ("before", "linf", "ls"):
-            ind = t7[which]
-            row += [fmt(ind, "position", key, 1e3), fmt(ind, "orientation", key, np.degrees(1.0))]
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines)
-
-
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pincal.io.atomic import atomic_write, check_writable
+    from pincal.io.tables import write_table
+    from pincal.mechanisms.hexapod.error_tables import load_error_set
+    from pincal.provenance import provenance
     from pincal.report.plots import (
         plot_identification_by_pose_set,
         plot_reduction_vs_noise,
         plot_verification,
+    )
+    from pincal.study import (
+        findings,
+        markdown_table7,
+        model_verification,
+        run_study,
+        summarise,
+        table7,
+        verification_path,
     )
 
     cfg = config_from_args(args)

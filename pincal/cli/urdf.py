@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 
 from pincal.cli.common import add_geometry, add_output, geometry_arg
-from pincal.mechanisms.hexapod.urdf import write_urdf
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.mechanisms.hexapod.urdf import write_urdf
+
     geometry = geometry_arg(args.geometry)
     urdf, side = write_urdf(geometry, args.output, force=args.force)
     print(f"wrote {urdf} and {side}")

@@ -4,16 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
+from typing import Any
 
-import numpy as np
+from pincal.cli.common import CALIBRATION_HELP
 
-from pincal.cli.common import geometry_arg
-from pincal.exceptions import InputError
-from pincal.io.atomic import atomic_write, check_writable
-from pincal.io.measurement_file import read_measurements
-from pincal.mechanisms.hexapod.geometry_file import load_geometry
-from pincal.mechanisms.hexapod.validation import ValidationResult, validate
+__all__ = ["register", "run", "summary_text", "per_pose_text"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,36 +17,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="check a calibration on measured poses not used in the fit",
         description=(
             "For each row of MEASUREMENTS (readings and measured pose), the error of the nominal "
-            "geometry (before) and of CALIBRATED (after) in predicting the measured pose from the "
-            "readings; the paper's four indicators (maximum, range, average, RMS) of position and "
-            "orientation error, per pose and in summary. The nominal geometry is nominal.yaml "
-            "beside CALIBRATED (written by pincal calibrate), or --nominal."
+            "geometry (before) and of the calibrated one (after) in predicting the measured pose "
+            "from the readings; the paper's four indicators (maximum, range, average, RMS; range "
+            "= largest minus smallest signed error component) of position and orientation "
+            "error, per pose and in summary. CALIBRATION is a calibration folder (or its "
+            "calibrated.yaml); a plain geometry file also works with --nominal."
         ),
     )
-    p.add_argument("calibrated", metavar="CALIBRATED.yaml")
+    p.add_argument("calibrated", metavar="CALIBRATION", help=CALIBRATION_HELP)
     p.add_argument("measurements", metavar="MEASUREMENTS.csv")
-    p.add_argument("--nominal", metavar="GEOMETRY", help="nominal geometry (file or preset)")
+    p.add_argument("--nominal", metavar="GEOMETRY",
+                   help="nominal geometry (file or preset; default: the calibration's)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("-o", "--output", metavar="FILE.json", help="also write the JSON result here")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=run)
 
 
-def nominal_for(calibrated_path: str, override: str | None):  # noqa: ANN201
-    if override:
-        return geometry_arg(override)
-    beside = Path(calibrated_path).with_name("nominal.yaml")
-    if beside.is_file():
-        return load_geometry(beside)
-    cal = load_geometry(calibrated_path)
-    spec = (cal.metadata.get("calibration") or {}).get("nominal_spec")
-    if spec:
-        return geometry_arg(spec)
-    raise InputError("no nominal.yaml beside it and no calibration.nominal_spec; pass --nominal",
-                     source=calibrated_path)
+def summary_text(res: Any) -> str:
+    """The four indicators before and after (a ValidationResult)."""
+    import numpy as np
 
-
-def summary_text(res: ValidationResult) -> str:
     b, a = res.before, res.after
     lines = [f"{'indicator':<24s} {'before pos [mm]':>15s} {'after pos [mm]':>15s} "
              f"{'before ori [deg]':>16s} {'after ori [deg]':>16s}"]
@@ -63,7 +49,10 @@ def summary_text(res: ValidationResult) -> str:
     return "\n".join(lines)
 
 
-def per_pose_text(res: ValidationResult) -> str:
+def per_pose_text(res: Any) -> str:
+    """Per-pose position and orientation errors before and after (a ValidationResult)."""
+    import numpy as np
+
     pb = np.linalg.norm(res.errors_before[:, :3], axis=1) * 1e3
     pa = np.linalg.norm(res.errors_after[:, :3], axis=1) * 1e3
     rb = np.degrees(np.linalg.norm(res.errors_before[:, 3:], axis=1))
@@ -76,18 +65,36 @@ def per_pose_text(res: ValidationResult) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.cli.common import calibration_or_geometry, geometry_arg
+    from pincal.exceptions import InputError
+    from pincal.io.atomic import check_writable
+    from pincal.validation import validate_robot
+    from pincal.workflow import read_measurements, validate
+
     if args.output:
         check_writable(args.output, force=args.force)
-    calibrated = load_geometry(args.calibrated)
-    nominal = nominal_for(args.calibrated, args.nominal)
-    meas = read_measurements(args.measurements, geometry=calibrated)
-    res = validate(calibrated, nominal, meas)
-    d = res.to_dict()
-    d["calibrated"] = args.calibrated
-    d["measurements"] = args.measurements
-    d["nominal"] = nominal.name
+    cal, calibrated = calibration_or_geometry(args.calibrated)
+    meas = read_measurements(args.measurements, calibrated)
+    if cal is not None and args.nominal is None:
+        res = validate(cal, meas)
+        nominal_name = cal.nominal.name
+    else:
+        if args.nominal is None:
+            raise InputError("a plain geometry file has no nominal geometry to compare with: pass "
+                             "--nominal GEOMETRY, or give the calibration folder",
+                             source=args.calibrated)
+        nominal = geometry_arg(args.nominal)
+        res = validate_robot(calibrated, nominal, meas)
+        nominal_name = nominal.name
+    from dataclasses import replace
+
+    from pincal.validation import SCHEMA
+
+    res = replace(res, calibration={**res.calibration, "path": args.calibrated,
+                                    "nominal": nominal_name})
+    d = {"schema": SCHEMA, **res.to_dict()}
     if args.output:
-        atomic_write(args.output, json.dumps(d, indent=2) + "\n")
+        res.write(args.output)
     if args.json:
         print(json.dumps(d, indent=2))
         return 0

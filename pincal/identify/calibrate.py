@@ -12,7 +12,6 @@ parameters stay at their nominal values, never at a meaningless estimate.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel
-from pincal.exceptions import InputError, NumericalError, PincalWarning
+from pincal.exceptions import InputError, NumericalError, warn
 from pincal.identify.identifiability import DEFAULT_RCOND, Identifiability, analyse_identifiability
 from pincal.identify.minimax import least_squares_among_minimax
 from pincal.identify.problem import build_problem, row_weights
@@ -357,7 +356,7 @@ def _calibrate(
             msg = (f"iteration {it}: the updated model cannot be evaluated ({err}); the iteration "
                    "diverged, returning the best earlier iterate")
             warn_list.append(msg)
-            warnings.warn(msg, PincalWarning, stacklevel=2)
+            warn(msg)
             delta = best[1]
             predicted = None
             break
@@ -379,7 +378,7 @@ def _calibrate(
                        f"these {len(measurements)} poses and stay at nominal: "
                        f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
                 warn_list.append(msg)
-                warnings.warn(msg, PincalWarning, stacklevel=2)
+                warn(msg)
             if prob.A.shape[0] <= ident.rank:
                 per_pose = max(1, prob.A.shape[0] // max(len(measurements), 1))
                 need = ident.rank // per_pose + 1
@@ -392,7 +391,7 @@ def _calibrate(
                 msg = (f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
                        f"({len(measurements)} poses); measure more poses")
                 warn_list.append(msg)
-                warnings.warn(msg, PincalWarning, stacklevel=2)
+                warn(msg)
             if regularization > 0:
                 col = np.linalg.norm(prob.A, axis=0)
                 if prior_sigma is not None:
@@ -462,7 +461,7 @@ def _calibrate(
                 msg = (f"the first {method} step did not lower the objective ({obj:.4g} m); "
                        "the nominal model may be too far from the data for a linearised fit")
                 warn_list.append(msg)
-                warnings.warn(msg, PincalWarning, stacklevel=2)
+                warn(msg)
             break
         delta, pending = cand, (r_c, pred_c)
 
@@ -499,7 +498,7 @@ def _calibrate(
         msg = (f"the {method} iteration ended at objective {compare_obj:.4g} m above the best "
                f"iterate's {best[0]:.4g} m; returning the best iterate")
         warn_list.append(msg)
-        warnings.warn(msg, PincalWarning, stacklevel=2)
+        warn(msg)
         delta = best[1]
         r_after, _ = model.residuals(delta, readings, measured)
     obj_before = fit_objective(method, residuals_before[:, np.asarray(comps)] * weights[np.asarray(comps)])
@@ -509,11 +508,11 @@ def _calibrate(
                f"objective {obj_after:.4g} m after vs {obj_before:.4g} m before): the {model.name} "
                "model cannot represent these errors; do not use this calibration")
         warn_list.append(msg)
-        warnings.warn(msg, PincalWarning, stacklevel=2)
+        warn(msg)
     if not converged and max_iter > 1:
         msg = f"the {method} iteration did not converge in {max_iter} iterations"
         warn_list.append(msg)
-        warnings.warn(msg, PincalWarning, stacklevel=2)
+        warn(msg)
 
     assert ident is not None and sol is not None and residuals_before is not None
     ident_set = set(ident.identifiable_index.tolist())

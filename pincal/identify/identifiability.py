@@ -91,15 +91,16 @@ class Identifiability:
             for name in self.dropped[:12]:
                 lines.append("  " + self.relation_text(name))
             if len(self.dropped) > 12:
-                lines.append(f"  ... and {len(self.dropped) - 12} more (see report.json)")
+                lines.append(f"  ... and {len(self.dropped) - 12} more (see calibration.json)")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
         return {
             "rank": self.rank,
             "n_parameters": self.n_params,
-            "condition_number": self.condition_number,
-            "condition_number_identifiable": self.condition_identifiable,
+            # JSON has no infinity: a rank-deficient Jacobian's condition number is null.
+            "condition_number": _finite(self.condition_number),
+            "condition_number_identifiable": _finite(self.condition_identifiable),
             "rcond": self.rcond,
             "singular_values_scaled": self.singular_values.tolist(),
             "identifiable": self.identifiable,
@@ -108,6 +109,32 @@ class Identifiability:
             "relation_texts": [self.relation_text(n) for n in self.dropped],
             "null_directions": self.null_directions,
         }
+
+    @classmethod
+    def from_dict(cls, d: dict, parameter_names: list[str], parameter_units: list[str]) -> Identifiability:
+        """The analysis of :meth:`to_dict`'s mapping, for the parameters it was made for."""
+        where = {n: k for k, n in enumerate(parameter_names)}
+        return cls(
+            parameter_names=list(parameter_names),
+            parameter_units=list(parameter_units),
+            singular_values=np.array(d["singular_values_scaled"], dtype=float),
+            rank=int(d["rank"]),
+            condition_number=_infinite_if_none(d["condition_number"]),
+            condition_identifiable=_infinite_if_none(d["condition_number_identifiable"]),
+            identifiable_index=np.array([where[n] for n in d["identifiable"]], dtype=np.int64),
+            dropped_index=np.array([where[n] for n in d["dropped"]], dtype=np.int64),
+            relations={k: dict(v) for k, v in d.get("relations", {}).items()},
+            null_directions=[dict(v) for v in d.get("null_directions", [])],
+            rcond=float(d.get("rcond", DEFAULT_RCOND)),
+        )
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _infinite_if_none(v: float | None) -> float:
+    return float("inf") if v is None else float(v)
 
 
 def _pivot_columns(As: Array, rank: int, tol: float, prefer: NDArray[np.bool_] | None) -> NDArray[np.int64]:

@@ -38,23 +38,20 @@ uses the exchange for every unpenalised L∞ step (``strategy="auto"`` there).
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pincal._threads import single_threaded_blas
-from pincal.exceptions import PincalWarning, SolverError, UsageError
+from pincal.choices import METHODS, SOLVERS, STRATEGIES
+from pincal.exceptions import SolverError, UsageError, warn
 from pincal.identify.exchange import ExchangeError, _initial_rows, chebyshev_exchange
 
 __all__ = ["METHODS", "SOLVERS", "STRATEGIES", "EXCHANGE_MIN_ROWS", "Solution", "solve",
            "scale_problem"]
 
 Array = NDArray[np.float64]
-METHODS = ("linf", "l1", "ls")
-SOLVERS = ("proxsuite", "highs")
-STRATEGIES = ("auto", "full", "exchange")
 #: ``strategy="auto"`` solves L∞ problems with at least this many rows by constraint generation.
 EXCHANGE_MIN_ROWS = 1200
 _DENSE_LIMIT = 4e7  # matrix entries above which proxsuite's dense backend is not used
@@ -441,8 +438,8 @@ def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | Non
             obj = _objective(method, b - A @ x)
             for key in ("working_set_objective", "max_residual"):
                 info[key] *= beta
-            warnings.warn(f"the exchange algorithm failed ({failures[0]}); solved by constraint "
-                          f"generation with {order[k]} instead", PincalWarning, stacklevel=3)
+            warn(f"the exchange algorithm failed ({failures[0]}); solved by constraint "
+                          f"generation with {order[k]} instead")
             return Solution(x, method, order[k], status, True, obj, rep * beta, iters,
                             time.perf_counter() - t0, "exchange", info, strategy="exchange")
     else:
@@ -453,8 +450,7 @@ def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | Non
             obj = _objective(method, b - A @ x)
             scale = beta**2 if method == "ls" else beta
             if k > 0:
-                warnings.warn(f"{solver} failed ({failures[-1]}); solved with {order[k]} instead",
-                              PincalWarning, stacklevel=3)
+                warn(f"{solver} failed ({failures[-1]}); solved with {order[k]} instead")
             return Solution(x, method, order[k], status, True, obj, rep * scale, iters,
                             time.perf_counter() - t0, order[0] if k > 0 else None, info)
     raise SolverError(

@@ -117,6 +117,7 @@ def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
         source=src,
         passthrough=t.passthrough,
         units=units,
+        checksum=t.checksum,
     )
 
 

@@ -111,6 +111,8 @@ class Table:
     units: dict[str, str] = field(default_factory=dict)
     passthrough: dict[str, list[str]] = field(default_factory=dict)
     header: list[str] = field(default_factory=list)
+    #: SHA-256 of the bytes parsed (``None`` for a table given as text).
+    checksum: str | None = None
 
     def passthrough_columns(self) -> list[tuple[str, list[str]]]:
         return list(self.passthrough.items())
@@ -425,8 +427,11 @@ def read_table(
         if j in claimed:
             continue
         passthrough[h] = [r[j] for r in data_rows]
+    import hashlib
+
     table = Table(source=source, n_rows=n, values=values, units=units,
-                  passthrough=passthrough, header=header)
+                  passthrough=passthrough, header=header,
+                  checksum=hashlib.sha256(raw).hexdigest() if text is None else None)
     return table
 
 

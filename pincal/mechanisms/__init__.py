@@ -1,2 +1,156 @@
-"""Mechanism-specific code. Each mechanism is a sibling folder; generic code
-(``pincal.model``, ``pincal.error_models``, ``pincal.identify``) never imports it."""
+"""Mechanisms: each a sibling package that implements :class:`Mechanism`, and their registry.
+
+Generic code (``pincal.model``, ``pincal.error_models``, ``pincal.identify``,
+``pincal.certificate``) never imports a mechanism. The front door
+(:mod:`pincal.workflow`) and the calibration record (:mod:`pincal.calibration`)
+reach a robot's mechanism through :func:`mechanism_of`: every robot object
+names its mechanism in a ``mechanism`` class attribute (``"hexapod"``), and
+:data:`REGISTRY` says which module implements it. A new mechanism is a new
+package here plus one registry line, never an ``if`` in generic code.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pincal.exceptions import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from pincal.calibration import Calibration
+    from pincal.certificate.results import Certificate
+    from pincal.design import DesignSpace
+    from pincal.error_models.base import ErrorModel
+    from pincal.instruments import Instrument
+    from pincal.measurements import Measurements
+
+__all__ = ["Mechanism", "REGISTRY", "mechanism", "mechanism_of"]
+
+#: Mechanism name -> ``module:Class`` implementing :class:`Mechanism`.
+REGISTRY: dict[str, str] = {
+    "hexapod": "pincal.mechanisms.hexapod.mechanism:HexapodMechanism",
+}
+
+
+class Mechanism(ABC):
+    """What the front door and the calibration record need from a kind of robot.
+
+    A *robot* is the mechanism's own geometry object (for the hexapod a
+    :class:`~pincal.mechanisms.hexapod.geometry.HexapodGeometry`), in SI units.
+    """
+
+    #: The registry name, also written into every record.
+    name: str = ""
+
+    # ------------------------------------------------------------ robots and files
+    @abstractmethod
+    def load(self, spec: str | os.PathLike[str]) -> Any:
+        """A robot from a file path or a preset name (checked: no impossible geometry)."""
+
+    @abstractmethod
+    def robot_to_dict(self, robot: Any) -> dict[str, Any]:
+        """The robot as an exact JSON-able mapping (SI units, no rounding)."""
+
+    @abstractmethod
+    def robot_from_dict(self, data: Mapping[str, Any], *, source: str) -> Any:
+        """The robot of :meth:`robot_to_dict`'s mapping."""
+
+    @abstractmethod
+    def write_robot(self, path: str | os.PathLike[str], robot: Any, *, header: str = "") -> Path:
+        """The robot as the mechanism's human-readable geometry file, atomically."""
+
+    @abstractmethod
+    def write_urdf(self, robot: Any, path: str | os.PathLike[str], *, force: bool) -> list[Path]:
+        """The robot's URDF and its closure sidecar."""
+
+    @abstractmethod
+    def export(self, robot: Any, outputs: Mapping[str, str | os.PathLike[str]], *,
+               force: bool, **options: Any) -> list[Path]:
+        """The robot for other tools: ``outputs`` maps a kind (``urdf``, ``control``, ``ros2``,
+        ``python``, ``c_header``) to a path."""
+
+    @abstractmethod
+    def read_measurements(self, path: str | os.PathLike[str], robot: Any) -> Measurements:
+        """A measurement file, its readings in the robot's actuator unit."""
+
+    @abstractmethod
+    def error_model(self, robot: Any, model: str, *, unknown_frames: Sequence[str] = (),
+                    gains: bool = False) -> ErrorModel:
+        """The error model called ``model`` of ``robot`` (``physical``, ``placement``, ...)."""
+
+    @abstractmethod
+    def rot_weight(self, robot: Any) -> float:
+        """The default length per radian weighting orientation residuals [m/rad]."""
+
+    # ------------------------------------------------------------ kinematics
+    @abstractmethod
+    def inverse_kinematics(self, robot: Any, poses: np.ndarray) -> np.ndarray:
+        """Actuator readings (N, k) for output poses (N, 6) [m, rad] in the base frame."""
+
+    @abstractmethod
+    def forward_kinematics(self, robot: Any, readings: np.ndarray) -> np.ndarray:
+        """Output poses (N, 6) [m, rad] in the base frame for actuator readings (N, k)."""
+
+    # ------------------------------------------------------------ the workflow
+    @abstractmethod
+    def calibrate(self, robot: Any, measurements: Measurements, **options: Any) -> Calibration:
+        """Identify the robot's errors from ``measurements`` (options as :func:`pincal.calibrate`)."""
+
+    @abstractmethod
+    def observe(self, robot: Any, readings: np.ndarray,
+                frames: tuple[np.ndarray | None, np.ndarray | None]) -> np.ndarray:
+        """What the instrument sees (N, 6) [m, rad] when the robot is at ``readings``:
+        ``instrument_T_base . base_T_output(readings) . output_T_target``."""
+
+    @abstractmethod
+    def certify(self, calibration: Calibration, measurements: Measurements,
+                **options: Any) -> Certificate:
+        """Accuracy certificates of the calibrated robot over its workspace."""
+
+    @abstractmethod
+    def design_space(self, robot: Any, *, model: str, components: Sequence[bool],
+                     max_condition: float | None) -> DesignSpace:
+        """Where measurement poses may be placed and what they tell (for :func:`pincal.plan`)."""
+
+    @abstractmethod
+    def instrument(self, kind: str, robot: Any, *, sigma: float, distribution: str,
+                   targets: np.ndarray | None) -> Instrument:
+        """A simulated instrument sized for the robot."""
+
+    @abstractmethod
+    def simulate(self, nominal: Any, actual: Any, poses: np.ndarray, instrument: Instrument,
+                 rng: np.random.Generator, *, ids: Sequence[str], source: str) -> Measurements:
+        """Measurements of ``actual`` commanded at ``poses`` with ``nominal``."""
+
+    @abstractmethod
+    def perturb(self, nominal: Any, *, errors: str | None, sigma: float | None,
+                rng: np.random.Generator) -> tuple[Any, Any]:
+        """``(actual robot, error set)``: ``nominal`` plus a named error set or random errors."""
+
+
+_INSTANCES: dict[str, Mechanism] = {}
+
+
+def mechanism(name: str) -> Mechanism:
+    """The mechanism registered as ``name``."""
+    if name not in REGISTRY:
+        raise UsageError(f"unknown mechanism {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    if name not in _INSTANCES:
+        module, cls = REGISTRY[name].split(":")
+        _INSTANCES[name] = getattr(importlib.import_module(module), cls)()
+    return _INSTANCES[name]
+
+
+def mechanism_of(robot: Any) -> Mechanism:
+    """The mechanism of a robot object (its ``mechanism`` attribute names it)."""
+    name = getattr(robot, "mechanism", None)
+    if not isinstance(name, str):
+        raise UsageError(f"{type(robot).__name__} is not a robot pincal knows: load one with "
+                         "pincal.load_geometry(...)")
+    return mechanism(name)

@@ -46,23 +46,57 @@ details{margin:6px 0} code{font-size:12px}
 
 
 def find_runs(result_dir: str | os.PathLike[str]) -> list[Path]:
-    """Folders under ``result_dir`` (itself included) that hold a ``report.json``."""
+    """Calibration folders under ``result_dir`` (itself included): those with a record."""
+    from pincal.calibration import RECORD_FILE
+
     d = Path(result_dir)
     if not d.is_dir():
         raise InputError("not a folder", source=str(d))
-    runs = [d] if (d / "report.json").is_file() else []
-    runs += sorted(p.parent for p in d.glob("*/report.json"))
+    runs = [d] if (d / RECORD_FILE).is_file() else []
+    runs += sorted(p.parent for p in d.glob(f"*/{RECORD_FILE}"))
     if not runs:
-        raise InputError("no report.json here or in its sub-folders: run `pincal calibrate -o DIR` "
-                         "first", source=str(d))
+        raise InputError(f"no {RECORD_FILE} here or in its sub-folders: run `pincal calibrate -o "
+                         "DIR` first", source=str(d))
     return runs
 
 
-def _load(path: Path) -> dict[str, Any]:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
-        raise InputError(f"cannot read JSON: {err}", source=str(path)) from None
+def _parameters_for_display(cal: Any) -> list[dict[str, Any]]:
+    """Identified parameters in mm / deg (other units as they are)."""
+    from pincal.units import from_si
+
+    out = []
+    for p in cal.parameters:
+        unit = {"m": "mm", "rad": "deg"}.get(p.unit, p.unit)
+        value = float(from_si(p.value, unit)) if unit != p.unit else float(p.value)
+        out.append({"name": p.name, "value": value, "unit": unit,
+                    "identifiable": p.identifiable, "description": p.description})
+    return out
+
+
+def _run_data(run: Path) -> dict[str, Any]:
+    """What the report shows of one calibration folder, read through the records."""
+    from pincal.calibration import VALIDATION_FILE, Calibration
+    from pincal.validation import ValidationResult
+    from pincal.workflow import CERTIFICATE_FILE, read_certificate
+
+    cal = Calibration.read(run)
+    val = ValidationResult.read(run / VALIDATION_FILE) if (run / VALIDATION_FILE).is_file() \
+        else None
+    cert = read_certificate(run / CERTIFICATE_FILE) if (run / CERTIFICATE_FILE).is_file() \
+        else None
+    return {
+        "calibration": cal,
+        "model": cal.model, "method": cal.method, "solver": cal.solver,
+        "iterations": cal.iterations, "rank": cal.rank, "n_parameters": len(cal.parameters),
+        "condition_number": cal.condition_number,
+        "fit": {"before": cal.before.to_dict(), "after": cal.after.to_dict()},
+        "identifiability": cal.identifiability.to_dict(),
+        "parameters": _parameters_for_display(cal),
+        "warnings": list(cal.warnings), "notes": dict(cal.notes),
+        "provenance": dict(cal.provenance),
+        "certificate": None if cert is None else {**cert.summary, "maps_png": cert.maps_png},
+        "validation": None if val is None else val.to_dict(),
+    }
 
 
 def _e(x: Any) -> str:
@@ -133,7 +167,6 @@ def _certificate_html(cert: dict | None, run_dir: Path) -> str:
 def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None,
                  scene: bool = True, scene_poses: np.ndarray | None = None) -> Path:
     """Write ``DIR/report.html`` and ``DIR/figures/*.png``; return the HTML path."""
-    from pincal.mechanisms.hexapod.geometry_file import load_geometry
     from pincal.report.plots import (
         _plt,
         plot_error_bars,
@@ -148,16 +181,12 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
     figdir.mkdir(exist_ok=True)
     data = []
     for r in runs:
-        rep = _load(r / "report.json")
-        val = _load(r / "validation.json") if (r / "validation.json").is_file() else None
-        label = r.name if r != out else f"{rep.get('model', '?')}-{rep.get('method', '?')}"
-        data.append((r, label, rep, val))
+        rep = _run_data(r)
+        label = r.name if r != out else f"{rep['model']}-{rep['method']}"
+        data.append((r, label, rep, rep["validation"]))
 
     parts: list[str] = []
-    first_geom = None
-    cal_path = runs[0] / "calibrated.yaml"
-    if cal_path.is_file():
-        first_geom = load_geometry(cal_path)
+    first_geom = data[0][2]["calibration"].calibrated
     robot = first_geom.name if first_geom is not None else "robot"
     title = title or f"pincal calibration report: {robot}"
 

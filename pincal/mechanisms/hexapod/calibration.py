@@ -3,28 +3,27 @@ and turn the result into a calibrated geometry with its provenance."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pincal.choices import FRAME_CHOICES, MODELS, OUTLIER_MODES, RESIDUALS
 from pincal.error_models.base import ErrorModel
 from pincal.error_models.frames import WithMeasurementFrames
-from pincal.exceptions import UsageError
+from pincal.exceptions import UsageError, warn
 from pincal.identify.calibrate import CalibrationResult, calibrate
 from pincal.identify.problem import row_weights
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.error_models import PhysicalModel, Seed60Model
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 
-__all__ = ["MODELS", "RESIDUALS", "OUTLIER_MODES", "make_model", "calibrate_hexapod",
-           "FRAME_CHOICES", "write_calibration"]
+if TYPE_CHECKING:
+    from pincal.calibration import Calibration
 
-MODELS = ("physical", "seed60", "placement")
-FRAME_CHOICES = ("instrument", "target")
-RESIDUALS = ("pose", "leg")
-OUTLIER_MODES = ("detect", "exclude", "off")
+__all__ = ["MODELS", "RESIDUALS", "OUTLIER_MODES", "make_model", "calibrate_hexapod",
+           "FRAME_CHOICES", "calibration_record"]
+
 
 
 def make_model(
@@ -51,7 +50,7 @@ def make_model(
     if residual not in RESIDUALS:
         raise UsageError(f"residual {residual!r}: valid: {', '.join(RESIDUALS)}")
     I = instrument_T_base if instrument_T_base is not None else nominal.instrument_T_base
-    T = output_T_target if output_T_target is not None else nominal.platform_T_target
+    T = output_T_target if output_T_target is not None else nominal.output_T_target
     has_frames = bool(frames) or I is not None or T is not None
     if residual == "leg":
         if name != "physical":
@@ -93,7 +92,7 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
     SVD fit); likewise the platform frame against the nominal platform joints
     when the target frame is identified. Leg lengths, readings and every
     predicted measurement are unchanged: ``instrument_T_base . FK .
-    platform_T_target`` is invariant.
+    output_T_target`` is invariant.
     """
     from pincal.error_models.frames import compose_poses
     from pincal.instruments import fit_pose_to_points
@@ -192,7 +191,6 @@ def calibrate_hexapod(
     """
     import warnings
 
-    from pincal.exceptions import PincalWarning
     from pincal.identify.outliers import DEFAULT_THRESHOLD
 
     if outliers not in OUTLIER_MODES:
@@ -207,7 +205,7 @@ def calibrate_hexapod(
         I0, T0 = initial_frames(
             measurements.poses, base, instrument="instrument" in frames, target="target" in frames,
             position_only=measurements.position_only, instrument_T_base=nominal.instrument_T_base,
-            output_T_target=nominal.platform_T_target)
+            output_T_target=nominal.output_T_target)
     em = make_model(nominal, model, frames, gains=gains, residual=residual,
                     instrument_T_base=I0, output_T_target=T0)
     L = nominal.characteristic_length() if rot_weight is None else float(rot_weight)
@@ -224,7 +222,7 @@ def calibrate_hexapod(
                 msg = report.message() + " -- excluded from the fit (--exclude-outliers)"
             else:
                 msg = report.message() + " -- kept in the fit; pass --exclude-outliers to drop them"
-            warnings.warn(msg, PincalWarning, stacklevel=2)
+            warn(msg)
         if outliers == "exclude" and report.count:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -251,7 +249,14 @@ def calibrate_hexapod(
             "unknown frames: the base frame (and/or platform frame) is the one in which the "
             "calibrated joints best match the nominal ones; measurements are unaffected")
     if I is not None or T is not None:
-        geometry = geometry.replace(instrument_T_base=I, platform_T_target=T)
+        geometry = geometry.replace(instrument_T_base=I, output_T_target=T)
+    mf = result.notes.get("measurement_frames")
+    if mf:
+        # The identified frames as they go with the calibrated (gauge-fixed) geometry.
+        result.notes["measurement_frames"] = {
+            "instrument_T_base": None if mf.get("instrument_T_base") is None else list(map(float, I)),
+            "output_T_target": None if mf.get("output_T_target") is None else list(map(float, T)),
+        }
     result.notes["residual"] = residual
     if residual == "leg":
         # Report pose accuracy too: leg residuals are not pose errors.
@@ -295,35 +300,32 @@ def calibrate_hexapod(
     return result
 
 
-def write_calibration(result: CalibrationResult, out_dir: str | os.PathLike[str], *,
-                      nominal: HexapodGeometry, provenance: dict[str, Any],
-                      header: str = "", force: bool = False) -> dict[str, Any]:
-    """Write ``calibrated.yaml``, ``nominal.yaml`` and ``report.json`` into ``out_dir``.
+def calibration_record(result: CalibrationResult, nominal: HexapodGeometry,
+                       measurements: Measurements, *, options: dict[str, Any],
+                       provenance: dict[str, Any] | None = None) -> Calibration:
+    """The :class:`~pincal.calibration.Calibration` record of a hexapod calibration
+    (``measurements``: every measurement given, outliers included)."""
+    from pincal.calibration import Calibration, Frames
 
-    Existing files are refused unless ``force``; each file is written atomically.
-    Returns the report dict.
-    """
-    import json
-    from pathlib import Path
-
-    from pincal.io.atomic import atomic_write, check_writable
-    from pincal.mechanisms.hexapod.geometry_file import write_geometry
-
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        from pincal.exceptions import UsageError
-
-        raise UsageError(f"{out}: exists and is not a folder")
-    files = [out / "calibrated.yaml", out / "nominal.yaml", out / "report.json"]
-    for f in files:
-        check_writable(f, force=force)
-    out.mkdir(parents=True, exist_ok=True)
-    write_geometry(files[0], result.calibrated, force=True, header=header or None)
-    write_geometry(files[1], nominal, force=True,
-                   header="The nominal geometry this calibration started from")
-    report = result.to_dict()
-    report["provenance"] = provenance
-    report["calibrated_geometry"] = "calibrated.yaml"
-    report["nominal_geometry"] = "nominal.yaml"
-    atomic_write(files[2], json.dumps(report, indent=2, default=float) + "\n")
-    return report
+    g = result.calibrated
+    identified = tuple(options.get("unknown_frames", ()))
+    outliers = result.notes.get("outliers")
+    return Calibration(
+        mechanism="hexapod", nominal=nominal, calibrated=g, model=result.model,
+        method=result.method, solver=result.solver, solver_status=result.solver_status,
+        converged=result.converged, iterations=result.iterations,
+        parameters=tuple(result.parameters), identifiability=result.identifiability,
+        frames=Frames(g.instrument_T_base, g.output_T_target, identified,
+                      str(result.notes.get("gauge", ""))),
+        measurements=measurements, fit_ids=tuple(result.row_ids),
+        weights=np.asarray(result.weights, dtype=float),
+        residuals_before=np.asarray(result.residuals_before, dtype=float),
+        residuals_after=np.asarray(result.residuals_after, dtype=float),
+        residual_space=str(result.notes.get("residual", "pose")),
+        linear_fit_residuals=result.linear_fit_residuals,
+        history=tuple(result.history), timings=dict(result.timings), options=dict(options),
+        outliers=None if outliers is None else dict(outliers),
+        warnings=tuple(result.warnings),
+        notes={k: v for k, v in result.notes.items() if k not in ("outliers",)},
+        provenance=dict(provenance or {}),
+    )

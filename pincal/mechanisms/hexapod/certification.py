@@ -19,10 +19,7 @@ below ``max_condition`` (as for pose design).
 
 from __future__ import annotations
 
-import json
-import os
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -37,7 +34,7 @@ from pincal.certificate import (
 )
 from pincal.error_models.base import ErrorModel
 from pincal.error_models.frames import WithMeasurementFrames
-from pincal.exceptions import InputError, UsageError
+from pincal.exceptions import InputError
 from pincal.identify.problem import build_problem, row_weights
 from pincal.instruments import default_targets
 from pincal.measurements import Measurements
@@ -130,15 +127,18 @@ def certification_problem(
     *,
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
-    frames: dict[str, Any] | None = None,
+    identified_frames: Sequence[str] = (),
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> CertificationProblem:
     """The linearised rows of ``measurements`` at ``calibrated`` and its workspace.
 
     ``rot_weight`` [m/rad] and ``axis_weights`` must be the calibration's (they
     define the weighted rows; default: the geometry's characteristic length).
-    ``frames``: ``{"instrument_T_base": pose or None, "output_T_target": pose or
-    None}`` as a calibration with unknown frames reports them.
+    The rows are predicted through the geometry's own measurement frames
+    (``instrument_T_base``, ``output_T_target``, the gauge-fixed frames of a
+    calibration); those named in ``identified_frames`` (``"instrument"``,
+    ``"target"``) were calibration parameters, and their deviations join ``z``
+    as nuisance parameters (they move the measured poses, not the robot).
     """
     if calibrated.workspace is None:
         raise InputError(f"geometry {calibrated.name!r} has no workspace: a certificate over the "
@@ -147,15 +147,13 @@ def certification_problem(
     weights = row_weights(L, axis_weights)
     inner = PhysicalModel(calibrated)
     em: ErrorModel = inner
-    if frames and (frames.get("instrument_T_base") is not None
-                   or frames.get("output_T_target") is not None):
-        inst = frames.get("instrument_T_base")
-        targ = frames.get("output_T_target")
-        # The identified frames are the linearisation point; their deviations join z.
+    I, T = calibrated.instrument_T_base, calibrated.output_T_target
+    if I is not None or T is not None or identified_frames:
         em = WithMeasurementFrames(
-            inner, instrument=inst is not None, target=targ is not None,
-            instrument_T_base=None if inst is None else np.asarray(inst, float),
-            output_T_target=None if targ is None else np.asarray(targ, float))
+            inner, instrument="instrument" in identified_frames,
+            target="target" in identified_frames,
+            instrument_T_base=None if I is None else np.asarray(I, float),
+            output_T_target=None if T is None else np.asarray(T, float))
     P, P_in = em.n_params, inner.n_params
     zero = em.zero()
     s_meas = measurements.readings
@@ -231,7 +229,7 @@ def certify_hexapod(
     sigma: float | None = None,
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
-    frames: dict[str, Any] | None = None,
+    identified_frames: Sequence[str] = (),
     max_condition: float = DEFAULT_MAX_CONDITION,
     options: SearchOptions | None = None,
 ) -> Certificate:
@@ -251,7 +249,8 @@ def certify_hexapod(
             kappa = float(angle_bound) / float(bound)
         instrument = instrument_model(instrument, calibrated, angle_per_length=kappa)
     problem = certification_problem(calibrated, measurements, rot_weight=L,
-                                    axis_weights=axis_weights, frames=frames,
+                                    axis_weights=axis_weights,
+                                    identified_frames=identified_frames,
                                     max_condition=max_condition)
     return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
                    options=options)
@@ -263,10 +262,12 @@ def certify_calibration(result: Any, measurements: Measurements, **kwargs: Any) 
     L = float(w[3]) if w[3] > 0 else None
     base = row_weights(L if L else 1.0)
     axis = w / base
-    frames = result.notes.get("measurement_frames") if isinstance(result.notes, dict) else None
+    frames = result.notes.get("measurement_frames") or {}
+    identified = [name for name, key in (("instrument", "instrument_T_base"),
+                                         ("target", "output_T_target")) if frames.get(key) is not None]
     return certify_hexapod(result.calibrated, measurements, rot_weight=L,
                            axis_weights=None if np.allclose(axis, 1.0) else axis,
-                           frames=frames, **kwargs)
+                           identified_frames=identified, **kwargs)
 
 
 def true_pose_errors(calibrated: HexapodGeometry, actual: HexapodGeometry, poses: Array) -> Array:
@@ -277,158 +278,3 @@ def true_pose_errors(calibrated: HexapodGeometry, actual: HexapodGeometry, poses
     poses = np.atleast_2d(poses)
     s = inverse_kinematics(calibrated, poses)
     return pose_error(forward_kinematics(actual, s, initial_poses=poses).poses, poses)
-
-
-# ---------------------------------------------------------------------------- folders
-def _read_report(folder: Path) -> dict[str, Any]:
-    path = folder / "report.json"
-    if not folder.is_dir():
-        raise InputError(f"{folder}: not a folder; give the output folder of `pincal calibrate`")
-    if not path.is_file():
-        raise InputError(f"{path}: missing; CALIBRATED_DIR must be the output folder of "
-                         "`pincal calibrate` (calibrated.yaml and report.json)")
-    try:
-        report = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"cannot read the calibration report: {err}", source=str(path)) from err
-    for key in ("rot_weight_m_per_rad", "component_weights", "per_pose"):
-        if key not in report:
-            raise InputError(f"the calibration report has no {key!r}; was it written by "
-                             "`pincal calibrate`?", source=str(path))
-    return report
-
-
-def _measurement_path(report: dict[str, Any], folder: Path, given: str | None) -> Path:
-    if given is not None:
-        p = Path(given)
-        if not p.is_file():
-            raise InputError(f"--measurements {given}: no such file")
-        return p
-    entry = report.get("provenance", {}).get("inputs", {}).get("measurements")
-    if not entry or not entry.get("path"):
-        raise InputError("report.json does not name the measurement file; pass --measurements",
-                         source=str(folder / "report.json"))
-    p = Path(entry["path"])
-    if not p.is_file():
-        raise InputError(f"the measurement file {entry['path']!r} named in report.json is not found "
-                         "(paths are relative to where `pincal calibrate` ran); pass --measurements",
-                         source=str(folder / "report.json"))
-    return p
-
-
-def _summary(cert_dict: dict[str, Any]) -> dict[str, Any]:
-    """The certificate without its maps (for report.json)."""
-    out = {k: v for k, v in cert_dict.items()}
-    for kind in ("guaranteed", "statistical"):
-        if out.get(kind):
-            out[kind] = {k: v for k, v in out[kind].items() if k != "maps"}
-    return out
-
-
-
-
-@dataclass
-class FolderCertificate:
-    """What :func:`certify_folder` computed and wrote."""
-
-    certificate: Certificate
-    report: dict[str, Any]
-    measurements: Measurements
-    measurements_path: Path
-    problem: Any
-    instrument: Any
-    pngs: list[Path]
-    path: Path
-    summary: dict[str, Any]
-
-
-def certify_folder(
-    folder: str | os.PathLike[str],
-    *,
-    instrument: str = "points",
-    eps_mm: float | None = None,
-    ang_deg: float | None = None,
-    sigma_mm: float | None = None,
-    confidence: float = 0.95,
-    measurements: str | os.PathLike[str] | None = None,
-    targets: Array | None = None,
-    samples: int = 600,
-    map_resolution: int = 11,
-    max_condition: float | None = None,
-    seed: int = 0,
-    force: bool = False,
-) -> FolderCertificate:
-    """Certify the calibration in ``folder`` (the output of ``pincal calibrate``).
-
-    Writes ``certificate.json``, the ``certificate`` section of ``report.json``
-    and the PNG maps; returns everything computed. ``eps_mm`` (the instrument
-    bound) asks for the guaranteed certificate, which needs it.
-    """
-    import json
-
-    from pincal.certificate import SearchOptions, certify_problem
-    from pincal.io.atomic import atomic_write, check_writable
-    from pincal.io.measurement_file import read_measurements
-    from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
-    from pincal.mechanisms.hexapod.geometry_file import load_geometry
-    from pincal.provenance import sha256_file
-    from pincal.report.certificate_maps import plot_certificate_maps
-    from pincal.units import to_si
-
-    folder = Path(folder)
-    report = _read_report(folder)
-    out_json = check_writable(folder / "certificate.json", force=force)
-    cal_path = folder / "calibrated.yaml"
-    if not cal_path.is_file():
-        raise InputError(f"{cal_path}: missing; CALIBRATED_DIR must hold calibrated.yaml")
-    calibrated = load_geometry(str(cal_path))
-    meas_path = _measurement_path(report, folder, None if measurements is None else str(measurements))
-    recorded = report.get("provenance", {}).get("inputs", {}).get("measurements", {}).get("sha256")
-    if measurements is None and recorded and sha256_file(meas_path) != recorded:
-        raise InputError(f"{meas_path} changed since the calibration (SHA-256 differs from "
-                         "report.json); certify with the measurements that were calibrated")
-    meas = read_measurements(meas_path, geometry=calibrated)
-    ids = report["per_pose"].get("ids")
-    if ids is not None and len(ids) != len(meas):
-        raise InputError(f"{meas_path}: {len(meas)} measurements, but the calibration used "
-                         f"{len(ids)}; pass the right --measurements", source=str(meas_path))
-    if meas.position_only and instrument != "position":
-        raise UsageError(f"{meas_path} holds positions only: use --instrument position")
-    if not meas.position_only and instrument == "position":
-        raise UsageError(f"{meas_path} holds full poses: --instrument position is for "
-                         "position-only measurements")
-    L = float(report["rot_weight_m_per_rad"])
-    w = np.asarray(report["component_weights"], dtype=float)
-    axis = w / np.array([1.0, 1.0, 1.0, L, L, L])
-    frames = (report.get("notes") or {}).get("measurement_frames")
-    kappa = None
-    if ang_deg is not None:
-        kappa = float(to_si(ang_deg, "deg")) / float(to_si(eps_mm, "mm"))
-    model = instrument_model(instrument, calibrated, targets_platform=targets, angle_per_length=kappa)
-    max_cond = DEFAULT_MAX_CONDITION if max_condition is None else max_condition
-    problem = certification_problem(calibrated, meas, rot_weight=L,
-                                    axis_weights=None if np.allclose(axis, 1.0) else axis,
-                                    frames=frames, max_condition=max_cond)
-    options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
-    cert = certify_problem(problem, model,
-                   bound=None if eps_mm is None else float(to_si(eps_mm, "mm")),
-                   confidence=confidence,
-                   sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
-                   options=options)
-    d = cert.to_dict("mm", "deg")
-    d["inputs"] = {"calibrated_dir": str(folder), "measurements": str(meas_path),
-                   "measurements_sha256": sha256_file(meas_path),
-                   "calibration_model": report.get("model"),
-                   "calibration_method": report.get("method")}
-    d["options"] = {"instrument": instrument, "instrument_bound_mm": eps_mm,
-                    "instrument_bound_deg": ang_deg, "confidence": confidence,
-                    "sigma_mm": sigma_mm, "samples": samples, "seed": seed,
-                    "map_resolution": map_resolution, "max_condition": max_cond}
-    pngs = plot_certificate_maps(d, folder) if map_resolution else []
-    d["maps_png"] = [p.name for p in pngs]
-    atomic_write(out_json, json.dumps(d, indent=2, allow_nan=False) + "\n")
-    summary = _summary(d)
-    summary["file"] = out_json.name
-    report["certificate"] = summary
-    atomic_write(folder / "report.json", json.dumps(report, indent=2, default=float) + "\n")
-    return FolderCertificate(cert, report, meas, meas_path, problem, model, pngs, out_json, summary)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal.choices import DEFAULT_MAX_CONDITION
 from pincal.design import DesignSpace
 from pincal.exceptions import InputError
 from pincal.identify.problem import row_weights
@@ -20,9 +21,6 @@ from pincal.mechanisms.hexapod.kinematics import (
 
 __all__ = ["hexapod_design_space", "DEFAULT_MAX_CONDITION"]
 
-#: Poses whose scaled leg Jacobian condition number exceeds this are not used
-#: for measurements (a margin from singularities).
-DEFAULT_MAX_CONDITION = 50.0
 
 
 def hexapod_design_space(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,7 +74,7 @@ class HexapodGeometry:
     instrument_T_base:
         Pose ``[x, y, z, roll, pitch, yaw]`` [m, rad] of the base frame in the
         measuring instrument's frame, or ``None`` (identity).
-    platform_T_target:
+    output_T_target:
         Pose of the measured target frame in the platform frame, or ``None``.
     """
 
@@ -89,7 +89,9 @@ class HexapodGeometry:
     reading_unit: str = "m"
     gains: NDArray[np.float64] | None = None
     instrument_T_base: NDArray[np.float64] | None = None
-    platform_T_target: NDArray[np.float64] | None = None
+    output_T_target: NDArray[np.float64] | None = None
+    #: The mechanism this robot belongs to (:func:`pincal.mechanisms.mechanism_of`).
+    mechanism: ClassVar[str] = "hexapod"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -114,7 +116,7 @@ class HexapodGeometry:
             if np.any(k == 0):
                 raise InputError("actuators.gains: a gain of zero makes the leg unactuated")
             set_(self, "gains", k)
-        for key in ("instrument_T_base", "platform_T_target"):
+        for key in ("instrument_T_base", "output_T_target"):
             if getattr(self, key) is not None:
                 set_(self, key, _frozen(getattr(self, key), (6,), f"measurement_frames.{key}"))
         if not isinstance(self.reading_unit, str) or not self.reading_unit:

@@ -48,7 +48,10 @@ SCHEMA = "pincal.hexapod/1"
 _REQUIRED = ("schema", "name", "units", "platform_joints", "base_joints", "home_pose")
 _OPTIONAL = ("leg_offsets", "stroke", "workspace", "actuators", "measurement_frames", "description",
              "calibration")
-_FRAME_KEYS = ("instrument_T_base", "platform_T_target")
+#: instrument_T_base: the base frame in the instrument's frame; output_T_target: the
+#: measured target in the platform (output) frame.
+_FRAME_KEYS = ("instrument_T_base", "output_T_target")
+_LEGACY_TARGET_KEY = "platform_T_target"
 _POSE_KIND = ("length",) * 3 + ("angle",) * 3
 
 
@@ -159,6 +162,12 @@ def _geometry_from_dict(data: Any) -> HexapodGeometry:
     frames: dict[str, np.ndarray] = {}
     mf = data.get("measurement_frames")
     if mf is not None:
+        if isinstance(mf, Mapping) and _LEGACY_TARGET_KEY in mf:
+            # Files of pincal <= 0.1 named the target frame platform_T_target.
+            if "output_T_target" in mf:
+                raise InputError("measurement_frames: give output_T_target once (it was called "
+                                 "platform_T_target before; keep one of them)")
+            mf = {("output_T_target" if k == _LEGACY_TARGET_KEY else k): v for k, v in mf.items()}
         if not isinstance(mf, Mapping) or any(k not in _FRAME_KEYS for k in mf):
             raise InputError("measurement_frames: expected a mapping with keys "
                              f"{', '.join(_FRAME_KEYS)} (poses [x, y, z, roll, pitch, yaw])")
@@ -206,7 +215,7 @@ def _geometry_from_dict(data: Any) -> HexapodGeometry:
         reading_unit=reading_unit if not reads_length else "m",
         gains=gains,
         instrument_T_base=frames.get("instrument_T_base"),
-        platform_T_target=frames.get("platform_T_target"),
+        output_T_target=frames.get("output_T_target"),
     )
 
 
@@ -268,11 +277,15 @@ def geometry_to_dict(
     *,
     units: tuple[str, str] | None = None,
     extra: Mapping[str, Any] | None = None,
+    precise: bool = False,
 ) -> dict[str, Any]:
     """The file representation of ``geometry`` in ``units = (length, angle)``.
 
-    The default units are those the geometry was read in (or mm, deg).
+    The default units are those the geometry was read in (or mm, deg). Numbers are
+    rounded to 15 significant digits (unit conversion noise hidden) unless
+    ``precise``: then they are the exact doubles (records).
     """
+    rnd = (lambda v: float(v)) if precise else _round  # noqa: E731
     if units is None:
         u = geometry.metadata.get("units") or {"length": "mm", "angle": "deg"}
         units = (u["length"], u["angle"])
@@ -282,10 +295,10 @@ def geometry_to_dict(
     pose_units = [lu] * 3 + [au] * 3
 
     def L(v: float) -> float:
-        return _round(from_si(float(v), lu))
+        return rnd(from_si(float(v), lu))
 
     def P(v: float, i: int) -> float:
-        return _round(from_si(float(v), pose_units[i]))
+        return rnd(from_si(float(v), pose_units[i]))
     out: dict[str, Any] = {
         "schema": SCHEMA,
         "name": geometry.name,
@@ -301,14 +314,14 @@ def geometry_to_dict(
         act: dict[str, Any] = {"reading_unit": lu if geometry.readings_are_lengths
                                else geometry.reading_unit}
         if geometry.gains is not None:
-            act["gains"] = ([_round(float(v)) for v in geometry.gains] if geometry.readings_are_lengths
+            act["gains"] = ([rnd(float(v)) for v in geometry.gains] if geometry.readings_are_lengths
                             else [L(v) for v in geometry.gains])
         out["actuators"] = act
     if geometry.stroke is not None:
         if geometry.readings_are_lengths:
             out["stroke"] = [L(geometry.stroke[0]), L(geometry.stroke[1])]
         else:
-            out["stroke"] = [_round(geometry.stroke[0]), _round(geometry.stroke[1])]
+            out["stroke"] = [rnd(geometry.stroke[0]), rnd(geometry.stroke[1])]
     if geometry.workspace is not None:
         out["workspace"] = {
             k: [P(geometry.workspace[i, 0], i), P(geometry.workspace[i, 1], i)]

@@ -6,13 +6,12 @@ warnings) before any computation silently produces a wrong number.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pincal.exceptions import InputError, PincalWarning
+from pincal.exceptions import InputError, warn
 from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import (
     SINGULAR_CONDITION,
@@ -156,7 +155,7 @@ def check_poses_in_workspace(
         )
         if strict:
             raise InputError(msg, source=source, row=r + 1, column=POSE_NAMES[c])
-        warnings.warn(f"{source}: {msg}" if source else msg, PincalWarning, stacklevel=2)
+        warn(f"{source}: {msg}" if source else msg)
     return mask
 
 
@@ -212,7 +211,7 @@ def check_measurements(geometry: HexapodGeometry, measurements: Any, *, source: 
                     f"{max_condition:g}): {', '.join(ids[k] for k in bad[:10])}; their errors are "
                     "amplified, consider replacing them")
     if geometry.workspace is not None and geometry.instrument_T_base is None \
-            and geometry.platform_T_target is None:
+            and geometry.output_T_target is None:
         lim = geometry.workspace_absolute()
         out = np.any((fk.poses < lim[:, 0] - 1e-9) | (fk.poses > lim[:, 1] + 1e-9), axis=1)
         if np.any(out):
@@ -220,5 +219,5 @@ def check_measurements(geometry: HexapodGeometry, measurements: Any, *, source: 
             msgs.append(f"{rows.size} pose(s) outside the workspace box: "
                         f"{', '.join(ids[k] for k in rows[:10])}{' ...' if rows.size > 10 else ''}")
     for m in msgs:
-        warnings.warn(f"{src}: {m}" if src else m, PincalWarning, stacklevel=2)
+        warn(f"{src}: {m}" if src else m)
     return msgs

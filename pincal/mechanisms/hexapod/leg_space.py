@@ -14,7 +14,7 @@ weight is needed. The measured pose must be a full pose (position and
 orientation): with position-only data use the pose-space formulation.
 
 With measurement frames, the base pose is ``instrument_T_base^-1 .
-measured . platform_T_target^-1``, and the frames' parameters enter every
+measured . output_T_target^-1``, and the frames' parameters enter every
 leg's equation.
 """
 
@@ -45,7 +45,7 @@ Array = NDArray[np.float64]
 
 
 def base_poses_from_measured(measured: Array, I: Array, T: Array) -> Array:
-    """``instrument_T_base^-1 . measured . platform_T_target^-1`` for poses (N, 6)."""
+    """``instrument_T_base^-1 . measured . output_T_target^-1`` for poses (N, 6)."""
     R_I, t_I = pose_to_transform(I)
     R_T, t_T = pose_to_transform(T)
     R_M, t_M = pose_to_transform(measured)

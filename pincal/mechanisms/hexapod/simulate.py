@@ -5,7 +5,7 @@ commands the readings of the nominal inverse kinematics. The real robot has
 the *actual* geometry, so it goes to the forward kinematics of those readings
 on the actual geometry. An instrument then measures that true pose with its
 own noise, in its own frame when the actual geometry has an
-``instrument_T_base`` / ``platform_T_target``. The result is a
+``instrument_T_base`` / ``output_T_target``. The result is a
 :class:`~pincal.measurements.Measurements` that ``pincal calibrate`` reads as it is.
 """
 
@@ -57,7 +57,7 @@ def simulate_measurements(
     # The instrument sees the target in its own frame -- the actual robot's frames, if it
     # has them (a geometry calibrated with --unknown-frames, or one written by hand) -- and
     # so does its starting guess (the distance solver's commanded pose).
-    frames = (actual.instrument_T_base, actual.platform_T_target)
+    frames = (actual.instrument_T_base, actual.output_T_target)
     reading = instrument.measure(observed_poses(true, *frames), rng,
                                  commanded=observed_poses(poses, *frames))
     meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,

@@ -127,7 +127,7 @@ def closure_spec(geometry: HexapodGeometry, urdf_name: str) -> ClosureSpec:
         "reading_unit": geometry.reading_unit_si,
         "actuator_gains": [float(v) for v in geometry.gain_values],
     }
-    for key in ("instrument_T_base", "platform_T_target"):
+    for key in ("instrument_T_base", "output_T_target"):
         if getattr(geometry, key) is not None:
             mech[key] = [float(v) for v in getattr(geometry, key)]
     return ClosureSpec(
@@ -194,8 +194,8 @@ def geometry_from_urdf(
         else np.array(gains, dtype=float),
         instrument_T_base=None if mech.get("instrument_T_base") is None
         else np.array(mech["instrument_T_base"], dtype=float),
-        platform_T_target=None if mech.get("platform_T_target") is None
-        else np.array(mech["platform_T_target"], dtype=float),
+        output_T_target=None if mech.get("output_T_target") is None
+        else np.array(mech["output_T_target"], dtype=float),
         name=str(mech.get("name", spec.robot)),
         a_platform=a,
         b_base=b,

@@ -1,0 +1,235 @@
+"""The hexapod as a :class:`~pincal.mechanisms.Mechanism`: what the front door calls."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pincal.choices import EXPORTS, SIMULATED_INSTRUMENTS
+from pincal.exceptions import UsageError
+from pincal.mechanisms import Mechanism
+from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+
+if TYPE_CHECKING:
+    from pincal.calibration import Calibration
+    from pincal.certificate.results import Certificate
+    from pincal.design import DesignSpace
+    from pincal.error_models.base import ErrorModel
+    from pincal.instruments import Instrument
+    from pincal.measurements import Measurements
+
+__all__ = ["HexapodMechanism"]
+
+
+
+class HexapodMechanism(Mechanism):
+    """The 6-UPS Gough-Stewart platform."""
+
+    name = "hexapod"
+
+    # ------------------------------------------------------------ robots and files
+    def load(self, spec: str | os.PathLike[str]) -> HexapodGeometry:
+        from pincal.mechanisms.hexapod.geometry_file import load_geometry
+
+        return load_geometry(spec)
+
+    def robot_to_dict(self, robot: HexapodGeometry) -> dict[str, Any]:
+        from pincal.mechanisms.hexapod.geometry_file import geometry_to_dict
+
+        d = geometry_to_dict(robot, units=("m", "rad"), precise=True)
+        d["file_units"] = dict(robot.metadata.get("units") or {"length": "mm", "angle": "deg"})
+        return d
+
+    def robot_from_dict(self, data: Mapping[str, Any], *, source: str) -> HexapodGeometry:
+        from pincal.mechanisms.hexapod.geometry_file import geometry_from_dict
+
+        d = dict(data)
+        units = d.pop("file_units", None)
+        g = geometry_from_dict(d, source=source)
+        if units:
+            g = g.replace(metadata={**g.metadata, "units": dict(units)})
+        return g
+
+    def write_robot(self, path: str | os.PathLike[str], robot: HexapodGeometry, *,
+                    header: str = "") -> Path:
+        from pincal.mechanisms.hexapod.geometry_file import write_geometry
+
+        return write_geometry(path, robot, force=True, header=header or None)
+
+    def write_urdf(self, robot: HexapodGeometry, path: str | os.PathLike[str], *,
+                   force: bool) -> list[Path]:
+        from pincal.mechanisms.hexapod.urdf import write_urdf
+
+        return list(write_urdf(robot, path, force=force))
+
+    def export(self, robot: HexapodGeometry, outputs: Mapping[str, str | os.PathLike[str]], *,
+               force: bool, ros2_node: str = "hexapod_controller", **options: Any) -> list[Path]:
+        from pincal import export as ex
+        from pincal.io.atomic import check_writable
+
+        unknown = [k for k in outputs if k not in EXPORTS]
+        if unknown or options:
+            raise UsageError(f"export: unknown output(s) {', '.join(unknown + list(options))}; "
+                             f"valid: {', '.join(EXPORTS)}")
+        for target in outputs.values():
+            check_writable(target, force=force)
+        written: list[Path] = []
+        if "urdf" in outputs:
+            written += list(ex.export_urdf(robot, outputs["urdf"], force=force))
+        if "control" in outputs:
+            written.append(ex.export_control_json(robot, outputs["control"], force=force))
+        if "ros2" in outputs:
+            written.append(ex.export_ros2_params(robot, outputs["ros2"], node=ros2_node,
+                                                 force=force))
+        if "python" in outputs:
+            written.append(ex.export_python_module(robot, outputs["python"], force=force))
+        if "c_header" in outputs:
+            written.append(ex.export_c_header(robot, outputs["c_header"], force=force))
+        return written
+
+    def read_measurements(self, path: str | os.PathLike[str],
+                          robot: HexapodGeometry) -> Measurements:
+        from pincal.io.measurement_file import read_measurements
+
+        return read_measurements(path, geometry=robot)
+
+    def error_model(self, robot: HexapodGeometry, model: str, *,
+                    unknown_frames: Sequence[str] = (), gains: bool = False) -> ErrorModel:
+        from pincal.mechanisms.hexapod.calibration import make_model
+
+        return make_model(robot, model, tuple(unknown_frames), gains=gains)
+
+    def rot_weight(self, robot: HexapodGeometry) -> float:
+        return robot.characteristic_length()
+
+    # ------------------------------------------------------------ kinematics
+    def inverse_kinematics(self, robot: HexapodGeometry, poses: np.ndarray) -> np.ndarray:
+        from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
+
+        return inverse_kinematics(robot, poses)
+
+    def forward_kinematics(self, robot: HexapodGeometry, readings: np.ndarray) -> np.ndarray:
+        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+        return forward_kinematics(robot, readings).poses
+
+    # ------------------------------------------------------------ the workflow
+    def calibrate(self, robot: HexapodGeometry, measurements: Measurements, *,
+                  provenance: Mapping[str, Any] | None = None, **options: Any) -> Calibration:
+        from pincal.mechanisms.hexapod.calibration import calibrate_hexapod, calibration_record
+        from pincal.mechanisms.hexapod.input_checks import (
+            check_measurements,
+            check_readings_in_stroke,
+        )
+
+        check_readings_in_stroke(robot, measurements.readings, source=measurements.source)
+        check_measurements(robot, measurements, source=measurements.source)
+        result = calibrate_hexapod(robot, measurements, **options)
+        recorded = dict(options)
+        rot = options.get("rot_weight")
+        recorded["rot_weight"] = robot.characteristic_length() if rot is None else float(rot)
+        recorded["unknown_frames"] = list(options.get("unknown_frames", ()))
+        if recorded.get("axis_weights") is not None:
+            recorded["axis_weights"] = [float(v) for v in recorded["axis_weights"]]
+        return calibration_record(result, robot, measurements, options=recorded,
+                                  provenance=dict(provenance or {}))
+
+    def observe(self, robot: HexapodGeometry, readings: np.ndarray,
+                frames: tuple[np.ndarray | None, np.ndarray | None]) -> np.ndarray:
+        from pincal.error_models.frames import observed_poses
+        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+        return observed_poses(forward_kinematics(robot, readings).poses, *frames)
+
+    def certify(self, calibration: Calibration, measurements: Measurements, *,
+                instrument: str = "points", bound: float | None = None,
+                angle_bound: float | None = None, confidence: float | None = 0.95,
+                sigma: float | None = None, targets: np.ndarray | None = None,
+                samples: int = 600, map_resolution: int = 11,
+                max_condition: float | None = None, seed: int = 0) -> Certificate:
+        from pincal.certificate import SearchOptions, certify_problem
+        from pincal.mechanisms.hexapod.certification import certification_problem, instrument_model
+        from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
+
+        L = calibration.rot_weight
+        aw = calibration.options.get("axis_weights")
+        axis = None if aw is None else np.asarray(aw, dtype=float)
+        kappa = None
+        if angle_bound is not None:
+            if bound is None:
+                raise UsageError("an angle bound needs the length bound it pairs with")
+            kappa = float(angle_bound) / float(bound)
+        model = instrument_model(instrument, calibration.calibrated, targets_platform=targets,
+                                 angle_per_length=kappa)
+        problem = certification_problem(
+            calibration.calibrated, measurements, rot_weight=L, axis_weights=axis,
+            identified_frames=calibration.frames.identified,
+            max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
+        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
+        return certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
+                               options=options)
+
+    def design_space(self, robot: HexapodGeometry, *, model: str = "physical",
+                     components: Sequence[bool] = (True,) * 6,
+                     max_condition: float | None = None) -> DesignSpace:
+        from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION, hexapod_design_space
+
+        return hexapod_design_space(robot, model=model, components=tuple(components),
+                                    max_condition=DEFAULT_MAX_CONDITION if max_condition is None
+                                    else max_condition)
+
+    def instrument(self, kind: str, robot: HexapodGeometry, *, sigma: float,
+                   distribution: str = "gaussian", targets: np.ndarray | None = None) -> Instrument:
+        from pincal.instruments import (
+            DistanceInstrument,
+            PointsInstrument,
+            PoseInstrument,
+            PositionInstrument,
+            default_targets,
+        )
+
+        radius = robot.characteristic_length()
+        if kind == "points":
+            T = default_targets(radius) if targets is None else np.asarray(targets, dtype=float)
+            if len(T) < 3:
+                raise UsageError("a points instrument needs at least 3 targets")
+            return PointsInstrument(T, sigma, distribution)
+        if kind == "position":
+            return PositionInstrument(np.zeros(3) if targets is None else np.asarray(targets)[0],
+                                      sigma, distribution)
+        if kind == "pose":
+            return PoseInstrument(sigma, radius, distribution)
+        if kind == "distances":
+            inst = DistanceInstrument.default(radius, 0.5 * float(robot.home_pose[2]), sigma)
+            inst.distribution = distribution
+            return inst
+        raise UsageError(f"instrument {kind!r}: valid: {', '.join(SIMULATED_INSTRUMENTS)}")
+
+    def simulate(self, nominal: HexapodGeometry, actual: HexapodGeometry, poses: np.ndarray,
+                 instrument: Instrument, rng: np.random.Generator, *, ids: Sequence[str] = (),
+                 source: str = "<simulation>") -> Measurements:
+        from pincal.mechanisms.hexapod.simulate import simulate_measurements
+
+        return simulate_measurements(nominal, actual, poses, instrument, rng, ids=tuple(ids),
+                                     source=source).measurements
+
+    def perturb(self, nominal: HexapodGeometry, *, errors: str | None = None,
+                sigma: float | None = None,
+                rng: np.random.Generator | None = None) -> tuple[HexapodGeometry, Any]:
+        from pincal.mechanisms.hexapod.error_tables import load_error_set, random_error_set
+
+        if (errors is None) == (sigma is None):
+            raise UsageError("perturb: give either errors (a paper table name or an error CSV) "
+                             "or sigma (random errors) [m]")
+        if errors is not None:
+            error_set = load_error_set(errors)
+        else:
+            if not (sigma is not None and np.isfinite(sigma) and sigma > 0):
+                raise UsageError(f"perturb: sigma {sigma}: expected a positive length [m]")
+            error_set = random_error_set(float(sigma), rng if rng is not None
+                                         else np.random.default_rng(0))
+        return error_set.actual(nominal), error_set

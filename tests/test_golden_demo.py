@@ -1,0 +1,67 @@
+"""The demo's numbers do not move: a golden file recorded before the front-door refactor.
+
+``tests/data/golden/demo.json`` holds what ``pincal demo`` (seed 0, 0.01 mm CMM
+noise) computed at commit cd2ebb6: the validation indicators before and after
+each calibration, the fit indicators, the parameter estimates and the 95 %
+certificate. A refactor must reproduce them to 1e-9 relative (a parameter to
+1e-9 of the largest parameter correction, ~1e-12 m).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+GOLDEN = json.loads((Path(__file__).parent / "data" / "golden" / "demo.json").read_text())
+REL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    from pincal.demo import run_demo
+
+    out = tmp_path_factory.mktemp("golden") / "demo"
+    summary = run_demo(out, echo=lambda *a: None, report=False)
+    return out, summary
+
+
+def _close(actual, expected, what, rel=REL, abs_=0.0):
+    assert actual == pytest.approx(expected, rel=rel, abs=abs_), what
+
+
+def test_validation_before_is_unchanged(demo):
+    _, summary = demo
+    for group in ("position", "orientation"):
+        for key, value in GOLDEN["validation_before"][group].items():
+            _close(summary["validation_before"][group][key], value, f"before {group} {key}")
+
+
+@pytest.mark.parametrize("method", ["linf", "ls"])
+def test_calibration_numbers_are_unchanged(demo, method):
+    _, summary = demo
+    gold = GOLDEN["runs"][method]
+    run = summary["runs"][method]
+    assert run["iterations"] == gold["iterations"] and run["rank"] == gold["rank"]
+    _close(run["parameter_rms_error_mm"], gold["parameter_rms_error_mm"], "parameter RMS error")
+    for part in ("validation", "fit"):
+        for group in ("position", "orientation"):
+            for key, value in gold[part][group].items():
+                _close(run[part][group][key], value, f"{method} {part} {group} {key}")
+    for key, value in gold["certificate_95"].items():
+        _close(run["certificate_95"][key], value, f"{method} certificate {key}")
+
+
+@pytest.mark.parametrize("method", ["linf", "ls"])
+def test_parameter_estimates_are_unchanged(demo, method):
+    from pincal.calibration import Calibration
+
+    out, _ = demo
+    cal = Calibration.read(out / method)
+    gold = GOLDEN["runs"][method]["parameters_si"]
+    scale = max(abs(v) for v in gold.values())
+    got = {p.name: p.value for p in cal.parameters}
+    assert set(got) == set(gold)
+    for name, value in gold.items():
+        _close(got[name], value, f"{method} {name}", rel=0.0, abs_=REL * scale)
