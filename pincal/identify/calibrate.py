@@ -22,7 +22,7 @@ from pincal.error_models.base import ErrorModel
 from pincal.exceptions import InputError, NumericalError, warn
 from pincal.identify.identifiability import DEFAULT_RCOND, Identifiability, analyse_identifiability
 from pincal.identify.minimax import least_squares_among_minimax
-from pincal.identify.problem import build_problem, row_weights
+from pincal.identify.problem import LinearProblem, build_problem, row_weights
 from pincal.identify.solvers import METHODS, Solution, solve
 from pincal.measurements import Measurements
 from pincal.metrics import Indicators, indicators
@@ -261,64 +261,77 @@ def calibrate(
                           tiebreak=tiebreak, strategy=strategy)
 
 
-def _calibrate(
-    model: ErrorModel,
-    measurements: Measurements,
-    *,
-    method: str,
-    solver: str,
-    rot_weight: float,
-    axis_weights: Array | None,
-    max_iter: int,
-    xtol: float,
-    rcond: float,
-    regularization: float,
-    prior_sigma: Array | None,
-    tiebreak: bool | None,
-    strategy: str,
-) -> CalibrationResult:
-    t_start = time.perf_counter()
-    weights = row_weights(rot_weight, axis_weights)
-    comps = measurements.components
-    if model.residual_space == "leg":
-        # Leg-space residuals are six leg lengths per pose [m]: no rotation weight applies.
-        if not all(comps):
-            raise InputError("leg-space residuals need full poses (position and orientation); "
-                             "these measurements are position-only: use the pose-space "
-                             "formulation", source=measurements.source)
-        weights = np.ones(6) if axis_weights is None else np.asarray(axis_weights, dtype=float)
-    readings, measured = measurements.readings, measurements.poses
-    names = model.parameter_names
-    units = [p.unit for p in model.parameters]
+def _calibrate(model: ErrorModel, measurements: Measurements, **options: Any) -> CalibrationResult:
+    return _IteratedFit(model, measurements, **options).run()
 
-    delta = model.zero()
-    predicted = None
-    history: list[IterationRecord] = []
-    ident: Identifiability | None = None
-    base: NDArray[np.int64] | None = None
-    warn_list: list[str] = []
-    best: tuple[float, Array] | None = None
-    linear_fit: Array | None = None
-    residuals_before = None
-    converged = False
-    sol: Solution | None = None
-    model_time = solve_time = 0.0
-    penalty_full = None
-    pending: tuple[Array, Array] | None = None  # residuals already evaluated by the line search
-    used_tiebreak = settled_tiebreak = False
-    comp_mask = np.asarray(comps) & (np.asarray(weights) > 0)  # the rows build_problem keeps
-    warm = None  # the exchange's last reference: the next step's LP is a nearby one
 
-    # The L∞ tie-break at every step: with the full-LP strategy (its solvers return arbitrary
-    # points of the optimal face) and when there is only one step; else once at the end.
-    tiebreak_each_step = tiebreak if tiebreak is not None else (strategy == "full" or max_iter == 1)
+class _IteratedFit:
+    """The iterated identification, one method per step of :func:`calibrate`:
+    :meth:`linearise` -> :meth:`first_analysis` (identifiability, row count, penalty, once)
+    -> :meth:`solve_step` -> :meth:`accept_step` (the line-search safeguard), repeated;
+    then :meth:`final_tiebreak` (L∞), :meth:`keep_best_iterate`, :meth:`quality_warnings`
+    and :meth:`result`."""
 
-    def weighted_objective(res: Array) -> float:
-        return fit_objective(method, res[:, comp_mask] * weights[comp_mask])
+    def __init__(self, model: ErrorModel, measurements: Measurements, *, method: str,
+                 solver: str, rot_weight: float, axis_weights: Array | None, max_iter: int,
+                 xtol: float, rcond: float, regularization: float, prior_sigma: Array | None,
+                 tiebreak: bool | None, strategy: str) -> None:
+        self.t_start = time.perf_counter()
+        self.model, self.measurements = model, measurements
+        self.method, self.solver, self.strategy = method, solver, strategy
+        self.max_iter, self.xtol, self.rcond = max_iter, xtol, rcond
+        self.regularization, self.prior_sigma, self.tiebreak = regularization, prior_sigma, tiebreak
+        weights = row_weights(rot_weight, axis_weights)
+        comps = measurements.components
+        if model.residual_space == "leg":
+            # Leg-space residuals are six leg lengths per pose [m]: no rotation weight applies.
+            if not all(comps):
+                raise InputError("leg-space residuals need full poses (position and orientation); "
+                                 "these measurements are position-only: use the pose-space "
+                                 "formulation", source=measurements.source)
+            weights = np.ones(6) if axis_weights is None else np.asarray(axis_weights, dtype=float)
+        self.weights, self.comps = weights, comps
+        self.readings, self.measured = measurements.readings, measurements.poses
+        self.names = model.parameter_names
+        self.units = [p.unit for p in model.parameters]
+        self.delta = model.zero()
+        self.predicted: Array | None = None
+        self.history: list[IterationRecord] = []
+        self.ident: Identifiability | None = None
+        self.base: NDArray[np.int64] | None = None
+        self.warnings: list[str] = []
+        self.best: tuple[float, Array] | None = None
+        self.linear_fit: Array | None = None
+        self.residuals_before: Array | None = None
+        self.converged = False
+        self.sol: Solution | None = None
+        self.model_time = self.solve_time = 0.0
+        self.penalty_full: Array | None = None
+        self.pending: tuple[Array, Array] | None = None  # residuals the line search evaluated
+        self.settled_tiebreak = False
+        self.comp_mask = np.asarray(comps) & (np.asarray(weights) > 0)  # rows build_problem keeps
+        self.warm = None  # the exchange's last reference: the next step's LP is a nearby one
+        # The L∞ tie-break at every step: with the full-LP strategy (its solvers return
+        # arbitrary points of the optimal face) and when there is only one step; else once
+        # at the end.
+        self.tiebreak_each_step = tiebreak if tiebreak is not None else (
+            strategy == "full" or max_iter == 1)
 
-    def unpenalised_step(Ab: Array, b: Array, use_tiebreak: bool) -> tuple[Solution, bool]:
+    # ------------------------------------------------------------------ helpers
+    def _warn(self, msg: str) -> None:
+        self.warnings.append(msg)
+        warn(msg)
+
+    def weighted_objective(self, res: Array) -> float:
+        return fit_objective(self.method, res[:, self.comp_mask] * self.weights[self.comp_mask])
+
+    def _problem(self, r: Array, J: Array) -> LinearProblem:
+        return build_problem(r, J, components=self.comps, weights=self.weights,
+                             parameter_names=self.names, parameter_units=self.units)
+
+    def unpenalised_step(self, Ab: Array, b: Array, use_tiebreak: bool) -> tuple[Solution, bool]:
         """An L∞ / L1 step, and whether the tie-break was applied to it."""
-        nonlocal warm
+        method, xtol = self.method, self.xtol
         ls = solve(Ab, b, method="ls")
         r_ls = b - Ab @ ls.x
         if float(np.max(np.abs(r_ls))) <= xtol:
@@ -330,10 +343,11 @@ def _calibrate(
         # residuals rather than to the (possibly much larger) initial errors.
         # L∞ steps: the exchange algorithm (exact, and fastest on these
         # near-degenerate LPs) unless a strategy is forced.
-        strat = "exchange" if strategy == "auto" and method == "linf" else (
-            "full" if strategy == "auto" else strategy)
-        sol = solve(Ab, r_ls, method=method, solver=solver, strategy=strat, warm_start=warm)
-        warm = sol.reference
+        strat = "exchange" if self.strategy == "auto" and method == "linf" else (
+            "full" if self.strategy == "auto" else self.strategy)
+        sol = solve(Ab, r_ls, method=method, solver=self.solver, strategy=strat,
+                    warm_start=self.warm)
+        self.warm = sol.reference
         sol.x = sol.x + ls.x
         sol.objective = fit_objective("linf", b - Ab @ sol.x) if method == "linf" \
             else float(np.sum(np.abs(b - Ab @ sol.x)))
@@ -342,205 +356,249 @@ def _calibrate(
             sol.x = least_squares_among_minimax(Ab, b, sol.x)
         return sol, tb
 
-    for it in range(1, max_iter + 1):
-        t0 = time.perf_counter()
+    # ------------------------------------------------------------------ the steps
+    def linearise(self, it: int) -> tuple[Array, Array] | None:
+        """Residuals and Jacobian at the current estimate; ``None`` when the updated model
+        cannot be evaluated (the iteration diverged: the best iterate is restored)."""
         try:
-            if pending is None:
-                r, predicted = model.residuals(delta, readings, measured, initial=predicted)
+            if self.pending is None:
+                r, self.predicted = self.model.residuals(self.delta, self.readings, self.measured,
+                                                         initial=self.predicted)
             else:
-                (r, predicted), pending = pending, None
-            J = model.jacobian(delta, readings, predicted)
+                (r, self.predicted), self.pending = self.pending, None
+            J = self.model.jacobian(self.delta, self.readings, self.predicted)
         except NumericalError as err:
-            if it == 1 or best is None:
+            if it == 1 or self.best is None:
                 raise
-            msg = (f"iteration {it}: the updated model cannot be evaluated ({err}); the iteration "
-                   "diverged, returning the best earlier iterate")
-            warn_list.append(msg)
-            warn(msg)
-            delta = best[1]
-            predicted = None
-            break
-        t1 = time.perf_counter()
-        model_time += t1 - t0
-        if residuals_before is None:
-            residuals_before = r.copy()
-        prob = build_problem(r, J, components=comps, weights=weights, parameter_names=names,
-                             parameter_units=units)
-        obj = fit_objective(method, prob.b)
-        if best is None or obj < best[0]:
-            best = (obj, delta.copy())
-        if ident is None:
-            prefer = np.array([p.geometric for p in model.parameters])
-            ident = analyse_identifiability(prob.A, names, units, rcond=rcond, prefer=prefer)
-            base = ident.identifiable_index
-            if not ident.full_rank:
-                msg = (f"{len(ident.dropped)} of {len(names)} parameters are not identifiable from "
-                       f"these {len(measurements)} poses and stay at nominal: "
+            self._warn(f"iteration {it}: the updated model cannot be evaluated ({err}); the "
+                       "iteration diverged, returning the best earlier iterate")
+            self.delta = self.best[1]
+            self.predicted = None
+            return None
+        return r, J
+
+    def first_analysis(self, prob: LinearProblem) -> None:
+        """At the first linearisation: what is identifiable, enough rows, the penalty."""
+        names, units, m = self.names, self.units, self.measurements
+        prefer = np.array([p.geometric for p in self.model.parameters])
+        ident = analyse_identifiability(prob.A, names, units, rcond=self.rcond, prefer=prefer)
+        self.ident, self.base = ident, ident.identifiable_index
+        if not ident.full_rank:
+            self._warn(f"{len(ident.dropped)} of {len(names)} parameters are not identifiable "
+                       f"from these {len(m)} poses and stay at nominal: "
                        f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
-                warn_list.append(msg)
-                warn(msg)
-            if prob.A.shape[0] <= ident.rank:
-                per_pose = max(1, prob.A.shape[0] // max(len(measurements), 1))
-                need = ident.rank // per_pose + 1
-                raise InputError(
-                    f"{len(measurements)} poses give {prob.A.shape[0]} residual rows for "
-                    f"{ident.rank} identifiable parameters: the fit would be exact and could not "
-                    f"reveal any error; measure at least {need} poses (3 or more times that is "
-                    "advisable)", source=measurements.source)
-            if prob.A.shape[0] < len(names):
-                msg = (f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
-                       f"({len(measurements)} poses); measure more poses")
-                warn_list.append(msg)
-                warn(msg)
-            if regularization > 0:
-                col = np.linalg.norm(prob.A, axis=0)
-                if prior_sigma is not None:
-                    penalty_full = regularization / np.asarray(prior_sigma, dtype=float) ** 2
-                else:
-                    penalty_full = regularization * col**2
-        assert base is not None
-        scale = float(np.max(np.abs(prob.b))) if prob.b.size else 0.0
-        if it > 1 and scale <= xtol:
-            # Nothing measurable is left to fit (noise-free data at the rounding floor).
-            converged = True
-            break
-        pen = None if penalty_full is None else penalty_full[base]
+        if prob.A.shape[0] <= ident.rank:
+            per_pose = max(1, prob.A.shape[0] // max(len(m), 1))
+            need = ident.rank // per_pose + 1
+            raise InputError(
+                f"{len(m)} poses give {prob.A.shape[0]} residual rows for "
+                f"{ident.rank} identifiable parameters: the fit would be exact and could not "
+                f"reveal any error; measure at least {need} poses (3 or more times that is "
+                "advisable)", source=m.source)
+        if prob.A.shape[0] < len(names):
+            self._warn(f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
+                       f"({len(m)} poses); measure more poses")
+        if self.regularization > 0:
+            col = np.linalg.norm(prob.A, axis=0)
+            if self.prior_sigma is not None:
+                self.penalty_full = self.regularization / np.asarray(self.prior_sigma,
+                                                                     dtype=float) ** 2
+            else:
+                self.penalty_full = self.regularization * col**2
+
+    def solve_step(self, prob: LinearProblem) -> tuple[Solution, Array, bool]:
+        """The linearised step (full parameter vector) and whether it is tie-broken."""
+        assert self.base is not None
+        base = self.base
+        pen = None if self.penalty_full is None else self.penalty_full[base]
         sol = None
         used_tiebreak = False
         Ab = prob.A[:, base]
-        if pen is None and method != "ls":
-            sol, used_tiebreak = unpenalised_step(Ab, prob.b, tiebreak_each_step)
+        if pen is None and self.method != "ls":
+            sol, used_tiebreak = self.unpenalised_step(Ab, prob.b, self.tiebreak_each_step)
         if sol is None:
             # The penalty acts on the total correction delta + step, not on the step alone.
-            center = None if pen is None else -np.asarray(delta)[base]
-            sol = solve(Ab, prob.b, method=method, solver=solver, penalty=pen,
-                        penalty_center=center, strategy="full" if strategy == "auto" else strategy)
-        solve_time += sol.time
-        step = np.zeros(len(names))
+            center = None if pen is None else -np.asarray(self.delta)[base]
+            sol = solve(Ab, prob.b, method=self.method, solver=self.solver, penalty=pen,
+                        penalty_center=center,
+                        strategy="full" if self.strategy == "auto" else self.strategy)
+        step = np.zeros(len(self.names))
         step[base] = sol.x
-        linear_fit = r - np.einsum("nkp,p->nk", J, step)
-        change = float(np.max(np.abs(prob.A @ step))) if prob.A.size else 0.0
-        pos_max = float(np.max(np.linalg.norm(r[:, :3], axis=1))) if r.size else 0.0
-        rot_max = float(np.max(np.linalg.norm(r[:, 3:], axis=1))) if any(comps[3:]) else 0.0
-        history.append(IterationRecord(it, obj, pos_max, rot_max, change, sol.solver, sol.status,
-                                       sol.time, t1 - t0))
-        if change <= xtol + 1e-9 * scale:
-            delta = model.update(delta, step)
-            converged = True
-            settled_tiebreak = used_tiebreak  # the estimate is already the tie-break point
-            break
-        if max_iter == 1 or penalty_full is not None:
-            # One linearisation only (seed60, as the paper), or a penalised fit, whose merit
-            # function would need the penalty too: take the step as it is.
-            delta = model.update(delta, step)
-            if max_iter == 1:
-                break
-            continue
-        # Safeguard: accept the step only if it lowers the (nonlinear) objective, halving it
-        # up to three times. Near a degenerate minimax optimum the linearised steps can jump
-        # along a flat face; without this the iteration wandered instead of converging.
-        accepted = False
+        return sol, step, used_tiebreak
+
+    def accept_step(self, it: int, step: Array, obj: float) -> bool:
+        """The safeguard: take the step only if it lowers the (nonlinear) objective, halving
+        it up to three times. Near a degenerate minimax optimum the linearised steps can jump
+        along a flat face; without this the iteration wandered instead of converging.
+        Returns whether to continue iterating."""
+        model = self.model
         for _ in range(4):
-            cand = model.update(delta, step)
+            cand = model.update(self.delta, step)
             t2 = time.perf_counter()
             try:
-                r_c, pred_c = model.residuals(cand, readings, measured, initial=predicted)
-                f_c = weighted_objective(r_c)
+                r_c, pred_c = model.residuals(cand, self.readings, self.measured,
+                                              initial=self.predicted)
+                f_c = self.weighted_objective(r_c)
             except NumericalError:
                 f_c = float("inf")
-            model_time += time.perf_counter() - t2
-            if f_c < obj * (1 - 1e-12) or f_c <= xtol:
-                accepted = True
-                break
+            self.model_time += time.perf_counter() - t2
+            if f_c < obj * (1 - 1e-12) or f_c <= self.xtol:
+                self.delta, self.pending = cand, (r_c, pred_c)
+                return True
             step = 0.5 * step
-        if not accepted:
-            # No step lowers the objective any more: a (local) optimum to rounding -- unless
-            # it happens at the first step, where the linearisation should always help.
-            converged = it > 1
-            if it == 1:
-                msg = (f"the first {method} step did not lower the objective ({obj:.4g} m); "
+        # No step lowers the objective any more: a (local) optimum to rounding -- unless
+        # it happens at the first step, where the linearisation should always help.
+        self.converged = it > 1
+        if it == 1:
+            self._warn(f"the first {self.method} step did not lower the objective ({obj:.4g} m); "
                        "the nominal model may be too far from the data for a linearised fit")
-                warn_list.append(msg)
-                warn(msg)
-            break
-        delta, pending = cand, (r_c, pred_c)
+        return False
 
-    t0 = time.perf_counter()
-    r_after, pred_after = model.residuals(delta, readings, measured, initial=predicted)
-    model_time += time.perf_counter() - t0
-    final_obj = weighted_objective(r_after)
-    compare_obj = final_obj  # what the iterates are compared with (before the tie-break)
-    if (method == "linf" and tiebreak is not False and base is not None and final_obj > xtol
-            and penalty_full is None and max_iter > 1 and not settled_tiebreak
-            and r_after[:, comp_mask].size <= TIEBREAK_MAX_ROWS):
-        # The estimate: the least-squares point among the minimax solutions of the converged
-        # linearisation (unique; an exchange vertex is one arbitrary point of the optimal
-        # face, and on the demo data it had 2.3x the parameter error of this point).
+    def iterate(self) -> None:
+        model, comps, xtol, max_iter = self.model, self.comps, self.xtol, self.max_iter
+        for it in range(1, max_iter + 1):
+            t0 = time.perf_counter()
+            lin = self.linearise(it)
+            if lin is None:
+                break
+            r, J = lin
+            t1 = time.perf_counter()
+            self.model_time += t1 - t0
+            if self.residuals_before is None:
+                self.residuals_before = r.copy()
+            prob = self._problem(r, J)
+            obj = fit_objective(self.method, prob.b)
+            if self.best is None or obj < self.best[0]:
+                self.best = (obj, self.delta.copy())
+            if self.ident is None:
+                self.first_analysis(prob)
+            scale = float(np.max(np.abs(prob.b))) if prob.b.size else 0.0
+            if it > 1 and scale <= xtol:
+                # Nothing measurable is left to fit (noise-free data at the rounding floor).
+                self.converged = True
+                break
+            sol, step, used_tiebreak = self.solve_step(prob)
+            self.sol = sol
+            self.solve_time += sol.time
+            self.linear_fit = r - np.einsum("nkp,p->nk", J, step)
+            change = float(np.max(np.abs(prob.A @ step))) if prob.A.size else 0.0
+            pos_max = float(np.max(np.linalg.norm(r[:, :3], axis=1))) if r.size else 0.0
+            rot_max = float(np.max(np.linalg.norm(r[:, 3:], axis=1))) if any(comps[3:]) else 0.0
+            self.history.append(IterationRecord(it, obj, pos_max, rot_max, change, sol.solver,
+                                                sol.status, sol.time, t1 - t0))
+            if change <= xtol + 1e-9 * scale:
+                self.delta = model.update(self.delta, step)
+                self.converged = True
+                self.settled_tiebreak = used_tiebreak  # the estimate is the tie-break point
+                break
+            if max_iter == 1 or self.penalty_full is not None:
+                # One linearisation only (seed60, as the paper), or a penalised fit, whose
+                # merit function would need the penalty too: take the step as it is.
+                self.delta = model.update(self.delta, step)
+                if max_iter == 1:
+                    break
+                continue
+            if not self.accept_step(it, step, obj):
+                break
+
+    def final_tiebreak(self, r_after: Array, pred_after: Array) -> tuple[Array, float, float]:
+        """The L∞ estimate: the least-squares point among the minimax solutions of the
+        converged linearisation (unique; an exchange vertex is one arbitrary point of the
+        optimal face, and on the demo data it had 2.3x the parameter error of this point).
+        Returns the residuals after, the objective and the objective iterates compare with."""
+        final_obj = self.weighted_objective(r_after)
+        compare_obj = final_obj  # what the iterates are compared with (before the tie-break)
+        if not (self.method == "linf" and self.tiebreak is not False and self.base is not None
+                and final_obj > self.xtol and self.penalty_full is None and self.max_iter > 1
+                and not self.settled_tiebreak
+                and r_after[:, self.comp_mask].size <= TIEBREAK_MAX_ROWS):
+            return r_after, final_obj, compare_obj
+        model = self.model
         try:
-            J = model.jacobian(delta, readings, pred_after)
-            prob = build_problem(r_after, J, components=comps, weights=weights,
-                                 parameter_names=names, parameter_units=units)
-            last, _ = unpenalised_step(prob.A[:, base], prob.b, True)
-            step = np.zeros(len(names))
-            step[base] = last.x
-            cand = model.update(delta, step)
-            r_c, _ = model.residuals(cand, readings, measured, initial=pred_after)
-            f_c = weighted_objective(r_c)
+            J = model.jacobian(self.delta, self.readings, pred_after)
+            prob = self._problem(r_after, J)
+            last, _ = self.unpenalised_step(prob.A[:, self.base], prob.b, True)
+            step = np.zeros(len(self.names))
+            step[self.base] = last.x
+            cand = model.update(self.delta, step)
+            r_c, _ = model.residuals(cand, self.readings, self.measured, initial=pred_after)
+            f_c = self.weighted_objective(r_c)
             # The tie-break gives up <= 1e-6 of the linearised minimax value; its step along
             # the optimal face (~0.3 mm of parameters on the demo data) adds a second-order
             # change of the nonlinear one (+7e-5 relative there). Accept up to 0.1 %.
-            if f_c <= final_obj * (1 + TIEBREAK_TOLERANCE) + xtol:
-                delta, r_after, final_obj, compare_obj = cand, r_c, f_c, final_obj
+            if f_c <= final_obj * (1 + TIEBREAK_TOLERANCE) + self.xtol:
+                self.delta = cand
+                return r_c, f_c, final_obj
         except NumericalError:
             pass
-    if best is not None and best[0] < compare_obj * (1 - 1e-6) - xtol and max_iter > 1:
-        # The iteration did not improve on an earlier iterate: keep the best one, say so.
-        msg = (f"the {method} iteration ended at objective {compare_obj:.4g} m above the best "
-               f"iterate's {best[0]:.4g} m; returning the best iterate")
-        warn_list.append(msg)
-        warn(msg)
-        delta = best[1]
-        r_after, _ = model.residuals(delta, readings, measured)
-    obj_before = fit_objective(method, residuals_before[:, np.asarray(comps)] * weights[np.asarray(comps)])
-    obj_after = fit_objective(method, r_after[:, np.asarray(comps)] * weights[np.asarray(comps)])
-    if obj_after > obj_before * (1 + 1e-6) + xtol:
-        msg = (f"the calibrated model fits the measurements WORSE than the nominal one ({method} "
-               f"objective {obj_after:.4g} m after vs {obj_before:.4g} m before): the {model.name} "
-               "model cannot represent these errors; do not use this calibration")
-        warn_list.append(msg)
-        warn(msg)
-    if not converged and max_iter > 1:
-        msg = f"the {method} iteration did not converge in {max_iter} iterations"
-        warn_list.append(msg)
-        warn(msg)
+        return r_after, final_obj, compare_obj
 
-    assert ident is not None and sol is not None and residuals_before is not None
-    ident_set = set(ident.identifiable_index.tolist())
-    params = [
-        ParameterEstimate(p.name, p.unit, p.group, float(delta[k]), k in ident_set, p.geometric,
-                          p.description)
-        for k, p in enumerate(model.parameters)
-    ]
-    result = CalibrationResult(
-        model=model.name,
-        method=method,
-        solver=sol.solver,
-        solver_status=sol.status,
-        converged=converged or max_iter == 1,
-        iterations=len(history),
-        delta=delta,
-        parameters=params,
-        identifiability=ident,
-        weights=weights,
-        residuals_before=residuals_before,
-        residuals_after=r_after,
-        components=tuple(comps),
-        history=history,
-        timings={"model": model_time, "solve": solve_time, "total": time.perf_counter() - t_start},
-        warnings=warn_list,
-        notes=model.describe(delta),
-        row_ids=measurements.ids,
-        solution=sol,
-        linear_fit_residuals=linear_fit,
-    )
-    return result
+    def keep_best_iterate(self, r_after: Array, compare_obj: float) -> Array:
+        """The best iterate, if the iteration ended above it (and say so)."""
+        best = self.best
+        if best is not None and best[0] < compare_obj * (1 - 1e-6) - self.xtol \
+                and self.max_iter > 1:
+            self._warn(f"the {self.method} iteration ended at objective {compare_obj:.4g} m above "
+                       f"the best iterate's {best[0]:.4g} m; returning the best iterate")
+            self.delta = best[1]
+            r_after, _ = self.model.residuals(self.delta, self.readings, self.measured)
+        return r_after
+
+    def quality_warnings(self, r_after: Array) -> None:
+        """A fit worse than nominal, or an iteration that did not converge."""
+        assert self.residuals_before is not None
+        c = np.asarray(self.comps)
+        obj_before = fit_objective(self.method, self.residuals_before[:, c] * self.weights[c])
+        obj_after = fit_objective(self.method, r_after[:, c] * self.weights[c])
+        if obj_after > obj_before * (1 + 1e-6) + self.xtol:
+            self._warn(f"the calibrated model fits the measurements WORSE than the nominal one "
+                       f"({self.method} objective {obj_after:.4g} m after vs {obj_before:.4g} m "
+                       f"before): the {self.model.name} model cannot represent these errors; do "
+                       "not use this calibration")
+        if not self.converged and self.max_iter > 1:
+            self._warn(f"the {self.method} iteration did not converge in {self.max_iter} "
+                       "iterations")
+
+    def result(self, r_after: Array) -> CalibrationResult:
+        ident, sol, model, delta = self.ident, self.sol, self.model, self.delta
+        assert ident is not None and sol is not None and self.residuals_before is not None
+        ident_set = set(ident.identifiable_index.tolist())
+        params = [
+            ParameterEstimate(p.name, p.unit, p.group, float(delta[k]), k in ident_set,
+                              p.geometric, p.description)
+            for k, p in enumerate(model.parameters)
+        ]
+        return CalibrationResult(
+            model=model.name,
+            method=self.method,
+            solver=sol.solver,
+            solver_status=sol.status,
+            converged=self.converged or self.max_iter == 1,
+            iterations=len(self.history),
+            delta=delta,
+            parameters=params,
+            identifiability=ident,
+            weights=self.weights,
+            residuals_before=self.residuals_before,
+            residuals_after=r_after,
+            components=tuple(self.comps),
+            history=self.history,
+            timings={"model": self.model_time, "solve": self.solve_time,
+                     "total": time.perf_counter() - self.t_start},
+            warnings=self.warnings,
+            notes=model.describe(delta),
+            row_ids=self.measurements.ids,
+            solution=sol,
+            linear_fit_residuals=self.linear_fit,
+        )
+
+    def run(self) -> CalibrationResult:
+        self.iterate()
+        t0 = time.perf_counter()
+        r_after, pred_after = self.model.residuals(self.delta, self.readings, self.measured,
+                                                   initial=self.predicted)
+        self.model_time += time.perf_counter() - t0
+        r_after, _, compare_obj = self.final_tiebreak(r_after, pred_after)
+        r_after = self.keep_best_iterate(r_after, compare_obj)
+        self.quality_warnings(r_after)
+        return self.result(r_after)
