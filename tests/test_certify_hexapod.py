@@ -170,6 +170,7 @@ def test_rank_deficient_pose_set_gives_an_unbounded_certificate_not_a_number(see
     assert d["guaranteed"]["position"] is None and d["statistical"]["orientation"] is None
 
 
+@pytest.mark.slow
 def test_statistical_coverage_by_monte_carlo(seed_geometry, design48):
     """Simulate, calibrate, certify, compare with the true errors; many trials.
 
