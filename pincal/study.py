@@ -63,6 +63,9 @@ __all__ = [
     "design_pose_sets",
     "model_verification",
     "table7",
+    "summarise",
+    "findings",
+    "verification_path",
     "DEFAULT_POSE_SETS",
     "ERROR_SET_LABELS",
 ]

@@ -68,6 +68,22 @@ class ValidationResult:
     def after(self) -> Indicators:
         return indicators(self.errors_after, self.components)
 
+    def summary(self) -> str:
+        """The four indicators (paper Table 7) before and after, in mm and degrees."""
+        b, a = self.before, self.after
+        lines = [f"{len(self.ids)} poses   {'position [mm]':>23s}   {'orientation [deg]':>23s}",
+                 f"{'':10s}{'before':>11s} {'after':>11s}   {'before':>11s} {'after':>11s}"]
+        for key, label in (("max", "maximum"), ("range", "range"), ("mean", "average"),
+                           ("rms", "RMS")):
+            lines.append(f"{label:10s}{getattr(b, f'position_{key}') * 1e3:11.4f} "
+                         f"{getattr(a, f'position_{key}') * 1e3:11.4f}   "
+                         f"{np.degrees(getattr(b, f'orientation_{key}')):11.5f} "
+                         f"{np.degrees(getattr(a, f'orientation_{key}')):11.5f}")
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         from pincal.units import from_si
 

@@ -200,7 +200,7 @@ def test_control_json_and_ros2_params(demo_dir):
 
     out, _, _ = demo_dir
     cal = Calibration.read(out / "linf").calibrated  # exported from the record, exactly
-    assert cal.equals(load_geometry(out / "linf" / "calibrated.yaml"), atol=1e-15)
+    assert cal.equals(load_geometry(out / "linf" / "calibrated.yaml"), atol=1e-12)  # 15 digits
     d = json.loads((out / "export" / "control.json").read_text())
     assert d["schema"] == "pincal.control/1" and d["units"] == {"length": "m", "angle": "rad"}
     np.testing.assert_array_equal(np.array(d["base_joints"]), cal.b_base)

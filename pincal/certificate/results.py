@@ -298,6 +298,20 @@ class Certificate:
                    dict(d.get("timings_s", {})), dict(d.get("inputs", {})),
                    dict(d.get("options", {})), list(d.get("maps_png", [])))
 
+    def __str__(self) -> str:
+        lines = []
+        for kind, c in (("guaranteed", self.guaranteed), ("statistical", self.statistical)):
+            if c is None:
+                continue
+            parts = []
+            for group, scale, unit in (("position", 1e3, "mm"), ("orientation", 57.29577951308232, "deg")):
+                b = c.bound(group)
+                parts.append(f"{group} <= {b * scale:.6g} {unit}" if np.isfinite(b)
+                             else f"{group} UNBOUNDED")
+            lines.append(f"{kind}: {c.status}; " + ", ".join(parts)
+                         + (f" ({c.message})" if c.message else ""))
+        return "\n".join(lines) or "no certificate"
+
     @property
     def summary(self) -> dict[str, Any]:
         """The record without its maps (what a report shows)."""

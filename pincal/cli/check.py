@@ -14,19 +14,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="validate a geometry, URDF, closure sidecar or CSV file and summarise it",
         description=(
             "Read FILE as pincal would and report what it holds, or the first problem (naming "
-            "the key, row or column). Geometry and closure files are YAML (.yaml/.yml); URDFs "
+            "the key, row or column). A calibration folder (or its calibration.json) is read "
+            "through its record. Geometry and closure files are YAML (.yaml/.yml); URDFs "
             "are read with their .closures.yaml sidecar; CSV files are recognised by their "
             "columns (poses, readings, measurements). --geometry gives the geometry whose "
             "actuator unit readings use."
         ),
     )
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", help="a file, or a calibration folder")
     p.add_argument("--geometry", metavar="GEOMETRY", help="geometry for reading units (CSV files)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     path = Path(args.file)
+    if path.is_dir() or path.name == "calibration.json":
+        from pincal.calibration import Calibration
+
+        cal = Calibration.read(path)
+        print(f"{path}: calibration of {cal.calibrated.name!r} ({cal.mechanism}), fitted to "
+              f"{len(cal.fit_ids)} of {len(cal.measurements)} measurements from "
+              f"{cal.measurements.source}")
+        print(cal.summary())
+        return 0
     if not path.is_file():
         raise InputError("file not found", source=str(path))
     suffix = path.suffix.lower()
