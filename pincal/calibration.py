@@ -66,13 +66,16 @@ class Frames:
 
     ``identified`` names the frames that were calibration parameters
     (``"instrument"``, ``"target"``); ``gauge`` says how the base (and platform)
-    frame was fixed when they were.
+    frame was fixed when they were. With several measurement sessions,
+    ``by_session`` holds each session's instrument frame (``instrument_T_base`` is
+    the first session's).
     """
 
     instrument_T_base: Array | None = None
     output_T_target: Array | None = None
     identified: tuple[str, ...] = ()
     gauge: str = ""
+    by_session: Mapping[str, Array] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -83,6 +86,8 @@ class Frames:
             else [float(v) for v in self.output_T_target],
             "identified": list(self.identified),
             "gauge": self.gauge,
+            "instrument_T_base_by_session": {k: [float(x) for x in v]
+                                             for k, v in self.by_session.items()},
         }
 
     @classmethod
@@ -91,11 +96,18 @@ class Frames:
             return None if v is None else np.array(v, dtype=float)
 
         return cls(pose(d.get("instrument_T_base")), pose(d.get("output_T_target")),
-                   tuple(d.get("identified", ())), str(d.get("gauge", "")))
+                   tuple(d.get("identified", ())), str(d.get("gauge", "")),
+                   {k: np.array(v, dtype=float)
+                    for k, v in d.get("instrument_T_base_by_session", {}).items()})
 
     @property
     def pair(self) -> tuple[Array | None, Array | None]:
         return self.instrument_T_base, self.output_T_target
+
+    def instrument_for(self, session: str) -> Array | None:
+        """The instrument frame of a session of the calibration (the first session's for
+        an unknown one)."""
+        return self.by_session.get(session, self.instrument_T_base)
 
 
 def _measurements_to_dict(m: Measurements) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -10,11 +11,12 @@ from numpy.typing import NDArray
 
 from pincal.exceptions import InputError
 
-__all__ = ["Measurements", "FULL_POSE", "POSITION_ONLY"]
+__all__ = ["Measurements", "FULL_POSE", "POSITION_ONLY", "combine_sessions"]
 
 Array = NDArray[np.float64]
 FULL_POSE = (True,) * 6
 POSITION_ONLY = (True, True, True, False, False, False)
+_SESSION = re.compile(r"[A-Za-z0-9_.\-]{0,40}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,6 +43,11 @@ class Measurements:
         Units the file used (``position``, ``orientation``, ``readings``).
     checksum:
         SHA-256 of the file the measurements were read from, or ``None``.
+    sessions:
+        Each row's measurement session (a ``session`` column, or the file a row came
+        from when several are given): the instrument may have been moved between
+        sessions, so each has its own instrument frame. ``""`` for all rows when there is
+        only one.
     """
 
     readings: Array
@@ -51,6 +58,7 @@ class Measurements:
     passthrough: dict[str, list[str]] = field(default_factory=dict)
     units: dict[str, str] = field(default_factory=dict)
     checksum: str | None = None
+    sessions: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         r = np.array(self.readings, dtype=float)
@@ -71,6 +79,14 @@ class Measurements:
             raise InputError("ids: one label per row expected", source=self.source)
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "components", tuple(bool(c) for c in self.components))
+        sessions = tuple(str(x) for x in self.sessions) if self.sessions else ("",) * r.shape[0]
+        if len(sessions) != r.shape[0]:
+            raise InputError("sessions: one label per row expected", source=self.source)
+        bad = sorted({x for x in sessions if not _SESSION.fullmatch(x)})
+        if bad:
+            raise InputError(f"session names {bad[:3]}: use letters, digits, '_', '-' and '.' "
+                             "(at most 40 characters)", source=self.source)
+        object.__setattr__(self, "sessions", sessions)
 
     def __len__(self) -> int:
         return self.readings.shape[0]
@@ -82,6 +98,17 @@ class Measurements:
     @property
     def position_only(self) -> bool:
         return self.components == POSITION_ONLY
+
+    @property
+    def session_names(self) -> tuple[str, ...]:
+        """The sessions in order of first appearance."""
+        return tuple(dict.fromkeys(self.sessions))
+
+    @property
+    def session_index(self) -> NDArray[np.int64]:
+        """Each row's session as an index into :attr:`session_names`."""
+        where = {name: k for k, name in enumerate(self.session_names)}
+        return np.array([where[x] for x in self.sessions], dtype=np.int64)
 
     def subset(self, rows: Sequence[int] | NDArray[np.int64] | NDArray[np.bool_]) -> Measurements:
         """The measurements of the given rows (indices or a boolean mask)."""
@@ -95,4 +122,39 @@ class Measurements:
             passthrough={k: [v[i] for i in idx] for k, v in self.passthrough.items()},
             units=dict(self.units),
             checksum=self.checksum,
+            sessions=tuple(self.sessions[i] for i in idx),
         )
+
+
+def combine_sessions(parts: Sequence[Measurements], names: Sequence[str]) -> Measurements:
+    """Measurements of several files as one set, each file a session (named ``names``)
+    unless its rows carry their own ``session`` labels. Ids repeated across files get
+    the session name in front (``day1/P001``)."""
+    if not parts:
+        raise InputError("no measurements given")
+    if len({m.components for m in parts}) > 1:
+        raise InputError("the measurement files mix full poses and positions only: "
+                         + ", ".join(f"{m.source} ({'position only' if m.position_only else 'full poses'})"
+                                     for m in parts))
+    if len({m.readings.shape[1] for m in parts}) > 1:
+        raise InputError("the measurement files have different numbers of reading columns")
+    sessions: list[str] = []
+    for m, name in zip(parts, names):
+        own = m.session_names != ("",)
+        sessions += list(m.sessions) if own else [name] * len(m)
+    all_ids = [i for m in parts for i in m.ids]
+    if len(set(all_ids)) < len(all_ids):
+        all_ids = [f"{s}/{i}" for s, i in zip(sessions, all_ids)]
+    keys = sorted(set().union(*(m.passthrough for m in parts)))
+    return Measurements(
+        readings=np.vstack([m.readings for m in parts]),
+        poses=np.vstack([m.poses for m in parts]),
+        components=parts[0].components,
+        ids=tuple(all_ids),
+        source=" + ".join(m.source for m in parts),
+        passthrough={k: [v for m in parts for v in m.passthrough.get(k, [""] * len(m))]
+                     for k in keys},
+        units=dict(parts[0].units),
+        checksum=parts[0].checksum if len(parts) == 1 else None,
+        sessions=tuple(sessions),
+    )

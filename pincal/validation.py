@@ -27,11 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal.error_models.base import ErrorModel, Parameter
 from pincal.measurements import Measurements
 from pincal.metrics import Indicators, indicators, pose_error_norms
 from pincal.rotations import pose_error
 
-__all__ = ["ValidationResult", "validate_calibration", "validate_robot", "SCHEMA"]
+__all__ = ["ValidationResult", "validate_calibration", "validate_robot", "register_instrument",
+           "SCHEMA"]
 
 Array = NDArray[np.float64]
 SCHEMA = "pincal.validation/1"
@@ -59,26 +61,60 @@ class ValidationResult:
     errors_after: Array
     measurements: Mapping[str, Any] = field(default_factory=dict)
     calibration: Mapping[str, Any] = field(default_factory=dict)
+    errors_before_registered: Array | None = None
+    errors_after_registered: Array | None = None
+    registration: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def before(self) -> Indicators:
+        """Indicators of the nominal robot, through the calibration's frames [m, rad]."""
         return indicators(self.errors_before, self.components)
 
     @property
     def after(self) -> Indicators:
+        """Indicators of the calibrated robot, through the calibration's frames [m, rad]."""
         return indicators(self.errors_after, self.components)
 
+    @property
+    def registered(self) -> bool:
+        return self.errors_after_registered is not None
+
+    @property
+    def before_registered(self) -> Indicators | None:
+        """With each session's instrument frame re-fitted to these measurements."""
+        return None if self.errors_before_registered is None else indicators(
+            self.errors_before_registered, self.components)
+
+    @property
+    def after_registered(self) -> Indicators | None:
+        """With each session's instrument frame re-fitted to these measurements."""
+        return None if self.errors_after_registered is None else indicators(
+            self.errors_after_registered, self.components)
+
     def summary(self) -> str:
-        """The four indicators (paper Table 7) before and after, in mm and degrees."""
-        b, a = self.before, self.after
-        lines = [f"{len(self.ids)} poses   {'position [mm]':>23s}   {'orientation [deg]':>23s}",
-                 f"{'':10s}{'before':>11s} {'after':>11s}   {'before':>11s} {'after':>11s}"]
-        for key, label in (("max", "maximum"), ("range", "range"), ("mean", "average"),
-                           ("rms", "RMS")):
-            lines.append(f"{label:10s}{getattr(b, f'position_{key}') * 1e3:11.4f} "
-                         f"{getattr(a, f'position_{key}') * 1e3:11.4f}   "
-                         f"{np.degrees(getattr(b, f'orientation_{key}')):11.5f} "
-                         f"{np.degrees(getattr(a, f'orientation_{key}')):11.5f}")
+        """The four indicators (paper Table 7) before and after, in mm and degrees; with
+        registration, also after re-fitting the instrument frame. ``range`` is the largest
+        minus the smallest signed error component (the paper's Table 7)."""
+        def table(b: Indicators, a: Indicators, title: str) -> list[str]:
+            lines = [f"{title}   {'position [mm]':>23s}   {'orientation [deg]':>23s}",
+                     f"{'':10s}{'before':>11s} {'after':>11s}   {'before':>11s} {'after':>11s}"]
+            for key, label in (("max", "maximum"), ("range", "range"), ("mean", "average"),
+                               ("rms", "RMS")):
+                lines.append(f"{label:10s}{getattr(b, f'position_{key}') * 1e3:11.4f} "
+                             f"{getattr(a, f'position_{key}') * 1e3:11.4f}   "
+                             f"{np.degrees(getattr(b, f'orientation_{key}')):11.5f} "
+                             f"{np.degrees(getattr(a, f'orientation_{key}')):11.5f}")
+            return lines
+
+        lines = table(self.before, self.after, f"{len(self.ids)} poses")
+        if self.registered:
+            assert self.before_registered is not None and self.after_registered is not None
+            lines += [""] + table(self.before_registered, self.after_registered,
+                                  "registered")
+            for name, r in self.registration.get("sessions", {}).items():
+                lines.append(f"instrument frame{f' of session {name}' if name else ''} re-fitted: the "
+                             f"instrument moved {r['moved_m'] * 1e3:.4f} mm and turned "
+                             f"{np.degrees(r['turned_rad']):.5f} deg from the calibration's")
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -110,6 +146,12 @@ class ValidationResult:
                              "after": self.errors_after.tolist()},
             "measurements": dict(self.measurements),
             "calibration": dict(self.calibration),
+            "registered": None if not self.registered else {
+                "before": self.before_registered.to_dict(length_unit, angle_unit),
+                "after": self.after_registered.to_dict(length_unit, angle_unit),
+                "residuals_si": {"before": self.errors_before_registered.tolist(),
+                                 "after": self.errors_after_registered.tolist()},
+                **dict(self.registration)},
         }
 
     @classmethod
@@ -117,13 +159,22 @@ class ValidationResult:
         from pincal.exceptions import InputError
 
         try:
+            reg = d.get("registered")
+
+            def arr(v: Any) -> Array:
+                return np.array(v, dtype=float).reshape(-1, 6)
+
             return cls(
                 ids=tuple(p["id"] for p in d["per_pose"]),
                 components=tuple(bool(c) for c in d["components"]),
-                errors_before=np.array(d["residuals_si"]["before"], dtype=float).reshape(-1, 6),
-                errors_after=np.array(d["residuals_si"]["after"], dtype=float).reshape(-1, 6),
+                errors_before=arr(d["residuals_si"]["before"]),
+                errors_after=arr(d["residuals_si"]["after"]),
                 measurements=dict(d.get("measurements", {})),
                 calibration=dict(d.get("calibration", {})),
+                errors_before_registered=None if reg is None else arr(reg["residuals_si"]["before"]),
+                errors_after_registered=None if reg is None else arr(reg["residuals_si"]["after"]),
+                registration={} if reg is None else {
+                    k: v for k, v in reg.items() if k not in ("before", "after", "residuals_si")},
             )
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(f"not a complete validation record ({type(err).__name__}: {err})",
@@ -144,32 +195,153 @@ class ValidationResult:
 
 def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | None, Array | None],
                          measurements: Measurements, *, observe: Any,
-                         calibration: Mapping[str, Any] | None = None) -> ValidationResult:
+                         calibration: Mapping[str, Any] | None = None,
+                         by_session: Mapping[str, Array] | None = None,
+                         register: str | None = None,
+                         rot_weight: float | None = None) -> ValidationResult:
     """Prediction errors of ``nominal`` and ``calibrated`` on ``measurements``.
 
     ``observe(robot, readings, frames)`` is the mechanism's measurement model
-    (:meth:`pincal.mechanisms.Mechanism.observe`).
+    (:meth:`pincal.mechanisms.Mechanism.observe`); ``frames`` the calibration's
+    ``(instrument_T_base, output_T_target)``, ``by_session`` its instrument frame per
+    measurement session (rows of a session it knows are seen through that session's
+    frame). ``register="instrument"`` also re-fits each session's instrument frame to
+    these measurements, for each robot (geometry and target frame held), and reports
+    the errors after that registration and how far the instrument moved.
     """
+    from pincal.error_models.frames import to_base_frame
+
+    if register not in (None, "instrument"):
+        from pincal.exceptions import UsageError
+
+        raise UsageError(f"register={register!r}: valid: 'instrument' (or none)")
     comps = np.asarray(measurements.components)
+    I_rows = _instrument_rows(frames[0], measurements, by_session or {})
     errs = []
     for robot in (nominal, calibrated):
-        e = pose_error(measurements.poses, observe(robot, measurements.readings, frames))
-        if not np.all(comps):
-            # Position-only data: the measured point is the target's origin.
-            e[:, ~comps] = 0.0
+        e = to_base_frame(pose_error(measurements.poses,
+                                     observe(robot, measurements.readings, (I_rows, frames[1]))),
+                          I_rows)
+        e[:, ~comps] = 0.0  # position-only data: the measured point is the target's origin
         errs.append(e)
-    return ValidationResult(measurements.ids, measurements.components, errs[0], errs[1],
-                            measurements={"source": measurements.source,
-                                          "sha256": measurements.checksum},
-                            calibration=dict(calibration or {}))
+    out = ValidationResult(measurements.ids, measurements.components, errs[0], errs[1],
+                           measurements={"source": measurements.source,
+                                         "sha256": measurements.checksum},
+                           calibration=dict(calibration or {}))
+    if register is None:
+        return out
+    reg_errs, sessions = [], {}
+    for which, robot in (("before", nominal), ("after", calibrated)):
+        e, fitted = register_instrument(robot, measurements, frames, observe=observe,
+                                        by_session=by_session or {}, rot_weight=rot_weight)
+        e[:, ~comps] = 0.0
+        reg_errs.append(e)
+        for name, (I_reg, I_raw) in fitted.items():
+            moved, turned = _instrument_move(I_raw, I_reg)
+            entry = sessions.setdefault(name, {})
+            entry[f"instrument_T_base_{which}"] = [float(v) for v in I_reg]
+            if which == "after":
+                entry.update(moved_m=moved, turned_rad=turned,
+                             instrument_T_base_calibrated=None if I_raw is None
+                             else [float(v) for v in I_raw])
+    from dataclasses import replace
+
+    return replace(out, errors_before_registered=reg_errs[0], errors_after_registered=reg_errs[1],
+                   registration={"what": "instrument", "sessions": sessions})
 
 
-def validate_robot(calibrated: Any, nominal: Any, measurements: Measurements) -> ValidationResult:
+def _instrument_rows(I: Array | None, measurements: Measurements,
+                     by_session: Mapping[str, Array]) -> Array | None:
+    """Each row's instrument frame (N, 6): its session's, else ``I``; ``None`` if none."""
+    if I is None and not by_session:
+        return None
+    default = np.zeros(6) if I is None else np.asarray(I, dtype=float)
+    return np.array([by_session.get(s, default) for s in measurements.sessions])
+
+
+def _instrument_move(I_raw: Array | None, I_reg: Array) -> tuple[float, float]:
+    """How far the instrument is from where the calibration had it: the distance between
+    its origins and the angle between its axes (both seen from the robot's base)."""
+    from pincal.rotations import pose_to_transform, so3_log
+
+    R_raw, t_raw = pose_to_transform(np.zeros(6) if I_raw is None else I_raw)
+    R_reg, t_reg = pose_to_transform(I_reg)
+    origin_raw, origin_reg = -R_raw.T @ t_raw, -R_reg.T @ t_reg
+    return (float(np.linalg.norm(origin_reg - origin_raw)),
+            float(np.linalg.norm(so3_log(R_reg @ R_raw.T))))
+
+
+class _FixedRobot(ErrorModel):
+    """A robot whose geometry is held: no parameters (for registering frames alone)."""
+
+    name = "fixed"
+
+    def __init__(self, robot: Any, observe: Any) -> None:
+        self.robot, self._observe = robot, observe
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return ()
+
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        return self._observe(self.robot, readings, (None, None))
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        return np.zeros((np.atleast_2d(readings).shape[0], 6, 0))
+
+    def geometry(self, delta: Array) -> Any:
+        return self.robot
+
+
+def register_instrument(robot: Any, measurements: Measurements,
+                        frames: tuple[Array | None, Array | None], *, observe: Any,
+                        by_session: Mapping[str, Array] | None = None,
+                        rot_weight: float | None = None) -> tuple[Array, dict[str, Any]]:
+    """Re-fit each session's instrument frame to ``measurements`` with the robot's geometry
+    and the target frame held (least squares, from a closed-form first estimate).
+
+    Returns the pose errors (N, 6) [m, rad] after registration, in the base frame, and
+    per session ``(registered instrument_T_base, the frame it replaced or None)``.
+    """
+    import warnings as _warnings
+
+    from pincal.error_models.frames import WithMeasurementFrames, initial_frames
+    from pincal.identify.calibrate import calibrate
+
+    I_cal, T = frames
+    by_session = dict(by_session or {})
+    base = observe(robot, measurements.readings, (None, None))
+    errors = np.zeros((len(measurements), 6))
+    fitted: dict[str, Any] = {}
+    L = 1.0 if rot_weight is None else float(rot_weight)
+    if rot_weight is None and hasattr(robot, "characteristic_length"):
+        L = robot.characteristic_length()
+    for k, name in enumerate(measurements.session_names):
+        rows = measurements.session_index == k
+        part = measurements.subset(rows)
+        I_raw = by_session.get(name, I_cal)
+        I0, _ = initial_frames(part.poses, base[rows], instrument=True, target=False,
+                               position_only=part.position_only, output_T_target=T)
+        model = WithMeasurementFrames(_FixedRobot(robot, observe), instrument=True, target=False,
+                                      instrument_T_base=I0, output_T_target=T)
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")
+            fit = calibrate(model, part, method="ls", rot_weight=L)
+        I_reg, _ = model.frames(fit.delta)
+        errors[rows] = fit.residuals_after
+        fitted[name] = (I_reg, I_raw)
+    return errors, fitted
+
+
+def validate_robot(calibrated: Any, nominal: Any, measurements: Measurements, *,
+                   register: str | None = None) -> ValidationResult:
     """:func:`validate_calibration` for two robots without a calibration record: both
     observed through the calibrated robot's own measurement frames (if it has any)."""
     from pincal.mechanisms import mechanism_of
 
     frames = (getattr(calibrated, "instrument_T_base", None),
               getattr(calibrated, "output_T_target", None))
+    mech = mechanism_of(calibrated)
     return validate_calibration(nominal, calibrated, frames, measurements,
-                                observe=mechanism_of(calibrated).observe)
+                                observe=mech.observe, register=register,
+                                rot_weight=mech.rot_weight(calibrated))

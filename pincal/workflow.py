@@ -207,11 +207,16 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
 def validate(calibration: Calibration, measurements: Measurements, *,
              register: str | None = None) -> ValidationResult:
     """The paper's four indicators before and after ``calibration`` on measurements not
-    used in the fit (:mod:`pincal.validation`)."""
+    used in the fit (:mod:`pincal.validation`).
+
+    ``register="instrument"``: the instrument was moved since the calibration (a new
+    measurement session), so re-fit its frame to these measurements -- 6 parameters, the
+    robot's geometry held -- and report the indicators both raw and registered, with how
+    far the instrument moved. Rows whose ``session`` the calibration knows are seen
+    through that session's identified frame.
+    """
     from pincal.validation import validate_calibration
 
-    if register is not None:
-        raise UsageError(f"register={register!r}: not available yet (valid: None)")
     mech = mechanism(calibration.mechanism)
     if measurements.readings.shape[1] != calibration.measurements.readings.shape[1]:
         raise InputError(f"{measurements.readings.shape[1]} reading columns, but the calibration "
@@ -221,7 +226,9 @@ def validate(calibration: Calibration, measurements: Measurements, *,
         calibration.nominal, calibration.calibrated, calibration.frames.pair, measurements,
         observe=mech.observe,
         calibration={"model": calibration.model, "method": calibration.method,
-                     "robot": getattr(calibration.calibrated, "name", "")})
+                     "robot": getattr(calibration.calibrated, "name", "")},
+        by_session=calibration.frames.by_session, register=register,
+        rot_weight=calibration.rot_weight)
 
 
 def certify(calibration: Calibration, instrument_bound: float | None = None, *,

@@ -60,13 +60,50 @@ def test_placement_equals_physical_on_corresponding_parameters(setup):
     assert lm.geometry(d_place).equals(pm.geometry(d_phys), atol=1e-15)
 
 
-def test_measurement_frames_jacobian_matches_finite_differences(setup):
+def _residual_fd_jacobian(m, delta, s, measured, h=1e-7):
+    """Central differences of minus the residuals (the loop's sign convention)."""
+    J = np.empty((len(s), 6, m.n_params))
+    for j in range(m.n_params):
+        e = np.zeros(m.n_params)
+        e[j] = h
+        plus, _ = m.residuals(m.update(delta, e), s, measured)
+        minus, _ = m.residuals(m.update(delta, -e), s, measured)
+        J[:, :, j] = -(plus - minus) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("sessions", [1, 3])
+def test_measurement_frames_jacobian_matches_finite_differences(setup, sessions):
+    """The Jacobian of the base-frame residuals, at an exact fit (where the residual
+    rotation's own derivative, which multiplies the residual, vanishes)."""
     g, s, rng = setup
-    m = WithMeasurementFrames(PhysicalModel(g), instrument_T_base=[1.0, -2.0, 0.5, 0.3, -0.2, 1.2],
-                              output_T_target=[0.05, 0.02, 0.1, 0.2, 0.1, -0.3])
+    I = np.array([[1.0, -2.0, 0.5, 0.3, -0.2, 1.2]]) + rng.normal(0, 0.3, (sessions, 6))
+    m = WithMeasurementFrames(PhysicalModel(g), instrument_T_base=I,
+                              output_T_target=[0.05, 0.02, 0.1, 0.2, 0.1, -0.3],
+                              session_names=[f"day{k}" for k in range(sessions)],
+                              session_index=np.arange(len(s)) % sessions)
     delta = rng.normal(0, 1e-3, m.n_params)
-    J_fd, poses = fd_jacobian(m, delta, s)
-    np.testing.assert_allclose(m.jacobian(delta, s, poses), J_fd, rtol=0, atol=2e-8)
+    measured = m.predict(delta, s)
+    np.testing.assert_allclose(m.residuals(delta, s, measured)[0], 0.0, rtol=0, atol=1e-12)
+    J_fd = _residual_fd_jacobian(m, delta, s, measured)
+    np.testing.assert_allclose(m.jacobian(delta, s, measured), J_fd, rtol=0, atol=2e-8)
+    # The residuals do not depend on where the instrument stands: moving every session's
+    # instrument frame (and what it measured) by a rigid motion leaves them unchanged.
+    from pincal.error_models.frames import compose_poses, to_base_frame
+
+    off = m.predict(delta + rng.normal(0, 1e-4, m.n_params), s)
+    move = np.array([0.3, -1.0, 2.0, 0.5, -0.4, 2.0])
+    m2 = WithMeasurementFrames(PhysicalModel(g), instrument_T_base=compose_poses(
+                                   np.broadcast_to(move, I.shape), I),
+                               output_T_target=m.output_T_target,
+                               session_names=m.session_names, session_index=m.session_index)
+    d0 = delta.copy()
+    d0[42 : 42 + 6 * sessions] = 0.0  # (an instrument parameter is a perturbation in its frame)
+    r1, _ = m.residuals(d0, s, off)
+    r2, _ = m2.residuals(d0, s, compose_poses(np.broadcast_to(move, off.shape), off))
+    np.testing.assert_allclose(r2, r1, rtol=0, atol=1e-12)
+    assert to_base_frame(r1, None) is r1
+    assert m.for_rows(np.arange(4)).session_index.tolist() == (np.arange(4) % sessions).tolist()
 
 
 def test_seed60_jacobian_is_the_least_squares_solution_of_the_vector_chains(setup):

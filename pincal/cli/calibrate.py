@@ -39,7 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     add_geometry(p)
-    p.add_argument("measurements", metavar="MEASUREMENTS.csv")
+    p.add_argument("measurements", metavar="MEASUREMENTS.csv", nargs="+",
+                   help="one file, or one per measurement session (the instrument moved "
+                        "between them: each session gets its own instrument frame, so give "
+                        "--unknown-frames instrument); a 'session' column also labels sessions")
     p.add_argument("--method", choices=METHODS, default="linf", help="fit criterion (default linf)")
     p.add_argument("--model", choices=MODELS, default="physical", help="error model (default physical)")
     p.add_argument("--solver", choices=SOLVERS, default="proxsuite",
@@ -142,6 +145,25 @@ def summary_table(result: Any) -> str:
     return "\n".join(f"{r[0]:<{w}}  {r[1]:>12}  {r[2]:>12}" for r in rows)
 
 
+def session_text(cal: Any) -> str:
+    """Each session's instrument frame and the fit's residuals in it."""
+    from pincal.metrics import indicators
+
+    m = cal.fit_measurements
+    lines = [f"{len(m.session_names)} measurement sessions, each with its own instrument frame "
+             "(instrument_T_base: x, y, z [mm], roll, pitch, yaw [deg]):"]
+    for k, name in enumerate(m.session_names):
+        rows = m.session_index == k
+        ind = indicators(cal.residuals_after[rows], cal.components)
+        pose = cal.frames.by_session.get(name, cal.frames.instrument_T_base)
+        where = ("" if pose is None else
+                 "[" + ", ".join(f"{v * 1e3:.3f}" for v in pose[:3]) + ", "
+                 + ", ".join(f"{np.degrees(v):.4f}" for v in pose[3:]) + "]")
+        lines.append(f"  {name}: {int(rows.sum())} poses, frame {where}; after: max position "
+                     f"{ind.position_max * 1e3:.4f} mm, RMS {ind.position_rms * 1e3:.4f} mm")
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     from pincal.calibration import FOLDER_MARKERS
     from pincal.io.folders import check_folder_target
@@ -155,7 +177,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
     out = check_folder_target(args.output, force=args.force, markers=FOLDER_MARKERS)
     geometry = load_geometry(args.geometry)
-    meas = read_measurements(args.measurements, geometry)
+    parts = [read_measurements(path, geometry) for path in args.measurements]
+    if len(parts) == 1:
+        meas = parts[0]
+    else:
+        from pincal.measurements import combine_sessions
+
+        stems = [Path(path).stem for path in args.measurements]
+        if len(set(stems)) < len(stems):
+            stems = [f"{k + 1}-{stem}" for k, stem in enumerate(stems)]
+        meas = combine_sessions(parts, stems)
     val_meas = read_measurements(args.validation, geometry) if args.validation else None
     mode = "off" if args.no_outlier_check else ("exclude" if args.exclude_outliers else "detect")
     options = dict(model=args.model, method=args.method, solver=args.solver, rot_weight=rot,
@@ -165,7 +196,9 @@ def run(args: argparse.Namespace) -> int:
                    strategy=args.strategy, rcond=args.rcond)
     prov = provenance(
         {"geometry": args.geometry if Path(args.geometry).exists() else None,
-         "measurements": {"path": args.measurements, "sha256": meas.checksum},
+         **{("measurements" if k == 0 else f"measurements_{k + 1}"):
+            {"path": path, "sha256": part.checksum}
+            for k, (path, part) in enumerate(zip(args.measurements, parts))},
          **({"validation": {"path": args.validation, "sha256": val_meas.checksum}}
             if val_meas is not None else {})},
         command="calibrate", geometry_spec=args.geometry,
@@ -175,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     validation = validate(cal, val_meas) if val_meas is not None else None
     cal.write(out, force=args.force, validation=validation,
               header=f"Calibrated by pincal calibrate --model {args.model} --method "
-                     f"{args.method} from {args.measurements}")
+                     f"{args.method} from {', '.join(args.measurements)}")
     written = [out / "calibration.json", out / "calibrated.yaml", out / "nominal.yaml"]
     if validation is not None:
         written.append(out / "validation.json")
@@ -190,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
     if "left_out" in cal.notes:
         print(f"left out of calibrated.yaml: {', '.join(cal.notes['left_out'])} -- "
               f"{cal.notes.get('left_out_reason', '')}")
+    if len(meas.session_names) > 1:
+        print(session_text(cal))
     print(f"residuals: {cal.residual_space} space"
           + ("; actuator gains identified" if args.gains else "")
           + (f"; frames identified: {', '.join(frames)}" if frames else ""))

@@ -22,7 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("file", metavar="FILE", help="a file, or a calibration folder")
-    p.add_argument("--geometry", metavar="GEOMETRY", help="geometry for reading units (CSV files)")
+    p.add_argument("--geometry", metavar="GEOMETRY",
+                   help="geometry for reading units (CSV files); with a measurement file, also "
+                        "check that its poses are what its readings give on this geometry "
+                        "(units, gains, frames) as `pincal calibrate` does before fitting")
+    p.add_argument("--unknown-frames", metavar="instrument,target",
+                   help="the frames the calibration will identify (as for pincal calibrate)")
     p.set_defaults(func=run)
 
 
@@ -98,7 +103,22 @@ def run(args: argparse.Namespace) -> int:
 
             m = read_measurements(path, reading_unit=unit)
             kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
-            print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}")
+            sessions = "" if m.session_names == ("",) else \
+                f", {len(m.session_names)} sessions ({', '.join(m.session_names[:6])})"
+            print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}"
+                  + sessions)
+            if args.geometry:
+                from pincal.cli.common import geometry_arg
+                from pincal.mechanisms import mechanism_of
+                from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
+
+                g = geometry_arg(args.geometry)
+                frames = tuple(f.strip() for f in (args.unknown_frames or "").split(",")
+                               if f.strip())
+                check_readings_in_stroke(g, m.readings, source=str(path))
+                mechanism_of(g).check_plausible(g, m, unknown_frames=frames)
+                print(f"  plausible on {g.name!r}: the measured poses are what the readings give "
+                      "(units, gains" + (", frames" if "instrument" not in frames else "") + ")")
         elif has("s1"):
             t = read_table(path, required=[readings_group(unit)])
             print(f"{path}: {t.n_rows} readings in {t.units['readings']}")

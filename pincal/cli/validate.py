@@ -28,6 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("measurements", metavar="MEASUREMENTS.csv")
     p.add_argument("--nominal", metavar="GEOMETRY",
                    help="nominal geometry (file or preset; default: the calibration's)")
+    p.add_argument("--register", choices=("instrument",),
+                   help="instrument: the instrument was moved since the calibration (a new "
+                        "measurement session): re-fit its frame to MEASUREMENTS (6 parameters, "
+                        "the geometry held) and report the indicators raw and registered, with "
+                        "how far it moved")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("-o", "--output", metavar="FILE.json", help="also write the JSON result here")
     p.add_argument("--force", action="store_true")
@@ -76,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     cal, calibrated = calibration_or_geometry(args.calibrated)
     meas = read_measurements(args.measurements, calibrated)
     if cal is not None and args.nominal is None:
-        res = validate(cal, meas)
+        res = validate(cal, meas, register=args.register)
         nominal_name = cal.nominal.name
     else:
         if args.nominal is None:
@@ -84,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
                              "--nominal GEOMETRY, or give the calibration folder",
                              source=args.calibrated)
         nominal = geometry_arg(args.nominal)
-        res = validate_robot(calibrated, nominal, meas)
+        res = validate_robot(calibrated, nominal, meas, register=args.register)
         nominal_name = nominal.name
     from dataclasses import replace
 
@@ -102,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     print("per pose (absolute errors; position mm, orientation deg):")
     print(per_pose_text(res))
     print()
-    print(summary_text(res))
+    print(res.summary())
     if args.output:
         print(f"wrote {args.output}")
     return 0

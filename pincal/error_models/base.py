@@ -122,6 +122,11 @@ class ErrorModel(ABC):
         """Model-specific notes for reports (what a calibrated model leaves out, ...)."""
         return {}
 
+    def for_rows(self, rows: Any) -> ErrorModel:
+        """The model for a subset of the measurement rows it was built for (index or mask):
+        itself, unless it holds per-row data such as each row's measurement session."""
+        return self
+
     def index(self, names: Sequence[str]) -> list[int]:
         """Positions of parameters by name."""
         lookup = {p.name: i for i, p in enumerate(self.parameters)}

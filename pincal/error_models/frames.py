@@ -10,8 +10,12 @@ of the two unknown transforms (6 each, either or both): ``instrument.tx, ty,
 tz`` [m] and ``instrument.rx, ry, rz`` [rad] perturb ``instrument_T_base`` on
 the left (``R <- exp([r]x) R``, ``t <- t + δt`` in instrument coordinates);
 ``target.tx..tz`` [m] and ``target.rx..rz`` [rad] perturb ``output_T_target``
-on the right (in output/target coordinates). Predicted poses and their errors
-are then expressed in the instrument frame.
+on the right (in output/target coordinates). Predicted poses are expressed in
+the instrument frame; their errors (the residuals) are rotated back into the
+robot's base frame, so that a component-wise maximum (L-infinity), a sum of
+absolute values (L1) and per-axis weights mean the same whatever the
+instrument's placement. Measurement sessions (the instrument moved between
+them) each get their own instrument frame.
 
 Frame parameters trade off with the mechanism's own (a rigid shift of all
 base joints is an instrument translation); the identifiability analysis names
@@ -20,29 +24,40 @@ those combinations.
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pincal.error_models.base import ErrorModel, Parameter
-from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
+from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, skew, so3_exp
 
-__all__ = ["WithMeasurementFrames", "compose_poses", "initial_frames", "frame_parameters",
-           "FRAME_COMPONENTS"]
+__all__ = ["WithMeasurementFrames", "compose_poses", "observed_poses", "to_base_frame",
+           "initial_frames", "frame_parameters", "FRAME_COMPONENTS"]
 
 Array = NDArray[np.float64]
 FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
 
 
-def frame_parameters(instrument: bool, target: bool) -> list[Parameter]:
-    """The 6 + 6 parameters of the instrument and target frame perturbations."""
+def frame_parameters(instrument: bool, target: bool,
+                     sessions: Sequence[str] = ("",)) -> list[Parameter]:
+    """The 6 (per session) + 6 parameters of the instrument and target frame perturbations.
+
+    With one session the instrument's are ``instrument.tx`` ... ``instrument.rz``; with
+    several, ``instrument[day1].tx`` ... one frame per measurement session."""
     out: list[Parameter] = []
-    for flag, group, what in ((instrument, "instrument", "instrument_T_base"),
-                              (target, "target", "output_T_target")):
-        if flag:
-            out += [Parameter(f"{group}.{c}", "rad" if c[0] == "r" else "m", group,
-                              f"{what} perturbation {c}") for c in FRAME_COMPONENTS]
+    if instrument:
+        for name in sessions:
+            label = "instrument" if len(sessions) == 1 else f"instrument[{name}]"
+            where = "" if len(sessions) == 1 else f" (session {name})"
+            out += [Parameter(f"{label}.{c}", "rad" if c[0] == "r" else "m", "instrument",
+                              f"instrument_T_base perturbation {c}{where}")
+                    for c in FRAME_COMPONENTS]
+    if target:
+        out += [Parameter(f"target.{c}", "rad" if c[0] == "r" else "m", "target",
+                          f"output_T_target perturbation {c}") for c in FRAME_COMPONENTS]
     return out
 
 
@@ -56,13 +71,29 @@ def compose_poses(A: Array, B: Array) -> Array:
 def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
                    output_T_target: Array | None = None) -> Array:
     """What an instrument sees: ``instrument_T_base . base_T_output . output_T_target``
-    for poses (N, 6) of the output in the base frame; a ``None`` frame is the identity."""
+    for poses (N, 6) of the output in the base frame; a ``None`` frame is the identity.
+    ``instrument_T_base`` may be one pose (6,) or one per row (N, 6)."""
     P = np.asarray(base_poses, dtype=float)
     if instrument_T_base is not None:
         P = compose_poses(np.broadcast_to(instrument_T_base, P.shape), P)
     if output_T_target is not None:
         P = compose_poses(P, np.broadcast_to(output_T_target, P.shape))
     return P
+
+
+def to_base_frame(errors: Array, instrument_T_base: Array | None) -> Array:
+    """Pose errors (N, 6) seen in the instrument frame, re-expressed in the robot's base
+    frame (both the position and the rotation-vector part rotated by ``R_I^T``), so that
+    residual components, their weights and a component-wise maximum do not depend on where
+    the instrument stands. ``instrument_T_base``: one pose (6,) or one per row (N, 6)."""
+    if instrument_T_base is None:
+        return errors
+    R_I = rpy_to_matrix(np.asarray(instrument_T_base, dtype=float)[..., 3:])
+    e = np.asarray(errors, dtype=float)
+    if R_I.ndim == 2:
+        return np.concatenate([e[:, :3] @ R_I, e[:, 3:] @ R_I], axis=1)
+    return np.concatenate([np.einsum("nji,nj->ni", R_I, e[:, :3]),
+                           np.einsum("nji,nj->ni", R_I, e[:, 3:])], axis=1)
 
 
 def _perturb_left(pose: Array, d: Array) -> Array:
@@ -76,7 +107,17 @@ def _perturb_right(pose: Array, d: Array) -> Array:
 
 
 class WithMeasurementFrames(ErrorModel):
-    """An error model plus unknown instrument and/or target frames."""
+    """An error model plus unknown instrument and/or target frames.
+
+    Measurement *sessions* (the instrument moved between them, the robot did not) each
+    have their own instrument frame: ``session_index`` gives each measurement row's
+    session (0 .. S-1) and ``instrument_T_base`` one pose per session (S, 6); the
+    target frame and the robot's geometry are shared. Residuals are expressed in the
+    robot's base frame (:func:`to_base_frame`), so they do not depend on the instrument's
+    placement; the Jacobian is that of the base-frame residuals for a fixed rotation of
+    the residual (the rotation's own derivative multiplies the residual and vanishes at
+    an exact fit; a least-squares cost does not depend on it at all).
+    """
 
     def __init__(
         self,
@@ -86,14 +127,24 @@ class WithMeasurementFrames(ErrorModel):
         target: bool = True,
         instrument_T_base: Array | None = None,
         output_T_target: Array | None = None,
+        session_names: Sequence[str] = ("",),
+        session_index: Array | None = None,
     ) -> None:
         self.inner = inner
         self.name = inner.name
         self.estimate_instrument = instrument
         self.estimate_target = target
-        self.instrument_T_base = np.zeros(6) if instrument_T_base is None else np.array(instrument_T_base, float)
+        self.session_names = tuple(session_names) or ("",)
+        S = len(self.session_names)
+        I = np.zeros(6) if instrument_T_base is None else np.array(instrument_T_base, float)
+        self.instrument_T_base = np.broadcast_to(I, (S, 6)).copy() if I.ndim == 1 else I
+        if self.instrument_T_base.shape != (S, 6):
+            raise ValueError(f"instrument_T_base: expected one pose per session ({S}, 6), got "
+                             f"{self.instrument_T_base.shape}")
         self.output_T_target = np.zeros(6) if output_T_target is None else np.array(output_T_target, float)
-        self._params = tuple(inner.parameters) + tuple(frame_parameters(instrument, target))
+        self.session_index = None if session_index is None else np.asarray(session_index, dtype=int)
+        self._params = tuple(inner.parameters) + tuple(
+            frame_parameters(instrument, target, self.session_names))
         self._n_inner = inner.n_params
 
     @property
@@ -104,62 +155,104 @@ class WithMeasurementFrames(ErrorModel):
     def residual_space(self) -> str:  # type: ignore[override]
         return self.inner.residual_space
 
+    def for_rows(self, rows: Any) -> WithMeasurementFrames:
+        if self.session_index is None:
+            return self
+        out = copy.copy(self)
+        out.session_index = self.session_index[np.asarray(rows)]
+        return out
+
     def geometry(self, delta: Array) -> Any:
         """The inner model's calibrated geometry (frames are reported separately)."""
         inner, _, _ = self.split(delta)
         return self.inner.geometry(inner)
 
     def split(self, delta: Array) -> tuple[Array, Array, Array]:
+        """``(inner, d_instrument (S, 6), d_target (6,))``."""
         delta = np.asarray(delta, dtype=float)
         inner = delta[: self._n_inner]
         k = self._n_inner
-        d_inst = np.zeros(6)
+        S = len(self.session_names)
+        d_inst = np.zeros((S, 6))
         d_targ = np.zeros(6)
         if self.estimate_instrument:
-            d_inst = delta[k : k + 6]
-            k += 6
+            d_inst = delta[k : k + 6 * S].reshape(S, 6)
+            k += 6 * S
         if self.estimate_target:
             d_targ = delta[k : k + 6]
         return inner, d_inst, d_targ
 
+    def instrument_frames(self, delta: Array) -> Array:
+        """(S, 6) ``instrument_T_base`` of every session for ``delta``."""
+        _, d_inst, _ = self.split(delta)
+        return np.array([_perturb_left(I, d) for I, d in zip(self.instrument_T_base, d_inst)])
+
     def frames(self, delta: Array) -> tuple[Array, Array]:
-        """``(instrument_T_base, output_T_target)`` poses for ``delta`` (the given or identity
-        frames, perturbed where they are parameters)."""
-        _, d_inst, d_targ = self.split(delta)
-        return _perturb_left(self.instrument_T_base, d_inst), _perturb_right(self.output_T_target, d_targ)
+        """``(instrument_T_base, output_T_target)`` poses for ``delta`` (the first session's
+        instrument frame; :meth:`instrument_frames` gives all)."""
+        _, _, d_targ = self.split(delta)
+        return self.instrument_frames(delta)[0], _perturb_right(self.output_T_target, d_targ)
+
+    def _rows(self, I_all: Array, n: int) -> Array:
+        """The instrument frame of each of ``n`` rows (N, 6)."""
+        if self.session_index is None:
+            return np.broadcast_to(I_all[0], (n, 6))
+        if len(self.session_index) != n:
+            raise ValueError(f"the model's session map has {len(self.session_index)} rows, the "
+                             f"readings {n}: use for_rows() with the measurements' rows")
+        return I_all[self.session_index]
 
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
         inner, _, _ = self.split(delta)
-        I, T = self.frames(delta)
+        _, T = self.frames(delta)
         base_poses = self.inner.predict(inner, readings)
-        return observed_poses(base_poses, I, T)
+        return observed_poses(base_poses, self._rows(self.instrument_frames(delta),
+                                                     len(base_poses)), T)
+
+    def residuals(self, delta: Array, readings: Array, measured: Array,
+                  *, initial: Array | None = None) -> tuple[Array, Array]:
+        """Measured minus predicted instrument poses, expressed in the base frame."""
+        predicted = self.predict(delta, readings, initial=initial)
+        I_rows = self._rows(self.instrument_frames(delta), len(predicted))
+        return to_base_frame(pose_error(measured, predicted), I_rows), predicted
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
         inner, _, _ = self.split(delta)
-        I, T = self.frames(delta)
+        I_all = self.instrument_frames(delta)
+        _, T = self.frames(delta)
         base_poses = self.inner.predict(inner, readings)
         J_in = self.inner.jacobian(inner, readings, base_poses)  # (N, 6, P) base frame
         n = base_poses.shape[0]
-        R_I = rpy_to_matrix(I[3:])
+        I_rows = self._rows(I_all, n)
+        R_I = rpy_to_matrix(I_rows[:, 3:])  # (N, 3, 3)
         R_P = rpy_to_matrix(base_poses[:, 3:])
         R_T = rpy_to_matrix(T[3:])
         lever = np.einsum("nij,j->ni", R_P, T[:3])  # R_P t_T, base frame
         Jt, Jw = J_in[:, :3], J_in[:, 3:]
-        out_t = np.einsum("ij,njp->nip", R_I, Jt - skew(lever) @ Jw)
-        out_w = np.einsum("ij,njp->nip", R_I, Jw)
-        blocks = [np.concatenate([out_t, out_w], axis=1)]
-        pred = observed_poses(base_poses, I, T)
+        # Base-frame residuals: the inner model's pose change moves the target by
+        # δt + δω x (R_P t_T) and turns it by δω (the instrument's rotation cancels).
+        blocks = [np.concatenate([Jt - skew(lever) @ Jw, Jw], axis=1)]
         if self.estimate_instrument:
+            # A left perturbation [δt_I, δω_I] (instrument frame) of the session's frame
+            # moves the seen target by R_I^T δt_I + (R_I^T δω_I) x p, p = the target in the
+            # base frame, and turns it by R_I^T δω_I.
+            p = base_poses[:, :3] + lever
+            RIt = np.swapaxes(R_I, 1, 2)
             Ji = np.zeros((n, 6, 6))
-            Ji[:, :3, :3] = np.eye(3)
-            Ji[:, :3, 3:] = -skew(pred[:, :3] - I[:3])  # δω x (t_pred - t_I)
-            Ji[:, 3:, 3:] = np.eye(3)
-            blocks.append(Ji)
+            Ji[:, :3, :3] = RIt
+            Ji[:, :3, 3:] = -skew(p) @ RIt
+            Ji[:, 3:, 3:] = RIt
+            S = len(self.session_names)
+            which = np.zeros(n, dtype=int) if self.session_index is None else self.session_index
+            Jall = np.zeros((n, 6, 6 * S))
+            for s in range(S):
+                rows = which == s
+                Jall[rows, :, 6 * s : 6 * s + 6] = Ji[rows]
+            blocks.append(Jall)
         if self.estimate_target:
-            RIRP = np.einsum("ij,njk->nik", R_I, R_P)
             Jtg = np.zeros((n, 6, 6))
-            Jtg[:, :3, :3] = RIRP
-            Jtg[:, 3:, 3:] = RIRP @ R_T
+            Jtg[:, :3, :3] = R_P
+            Jtg[:, 3:, 3:] = R_P @ R_T
             blocks.append(Jtg)
         return np.concatenate(blocks, axis=2)
 
@@ -168,12 +261,12 @@ class WithMeasurementFrames(ErrorModel):
         s_inner, s_inst, s_targ = self.split(step)
         new_inner = self.inner.update(inner, s_inner)
         # Frame steps compose on the manifold; re-express as perturbations of the nominal.
-        I_new = _perturb_left(_perturb_left(self.instrument_T_base, d_inst), s_inst)
-        T_new = _perturb_right(_perturb_right(self.output_T_target, d_targ), s_targ)
         parts = [new_inner]
         if self.estimate_instrument:
-            parts.append(_left_delta(self.instrument_T_base, I_new))
+            for I0, d, st in zip(self.instrument_T_base, d_inst, s_inst):
+                parts.append(_left_delta(I0, _perturb_left(_perturb_left(I0, d), st)))
         if self.estimate_target:
+            T_new = _perturb_right(_perturb_right(self.output_T_target, d_targ), s_targ)
             parts.append(_right_delta(self.output_T_target, T_new))
         return np.concatenate(parts)
 
@@ -185,6 +278,10 @@ class WithMeasurementFrames(ErrorModel):
             "instrument_T_base": I.tolist() if self.estimate_instrument else None,
             "output_T_target": T.tolist() if self.estimate_target else None,
         }
+        if self.estimate_instrument and len(self.session_names) > 1:
+            out["measurement_frames"]["instrument_T_base_by_session"] = {
+                name: pose.tolist()
+                for name, pose in zip(self.session_names, self.instrument_frames(delta))}
         return out
 
 

@@ -12,10 +12,15 @@ Columns:
     correctly and nothing is guessed; ``q`` and ``-q`` are the same rotation,
   - a rotation matrix ``r11 … r33`` (row-major; ``R`` maps target coordinates
     to instrument coordinates),
+  - a rotation vector ``rx_<unit>, ry_<unit>, rz_<unit>`` (axis times angle, the
+    convention of most trackers and robot controllers that write ``rx, ry, rz``),
   or no orientation columns at all (position-only data, e.g. a laser tracker
   without orientation).
 
-An ``id`` column labels the rows in messages; other columns pass through.
+An ``id`` column labels the rows in messages; a ``session`` column says which
+measurement session a row belongs to (the instrument may have been moved between
+sessions: each gets its own instrument frame when that frame is identified);
+other columns pass through.
 Quaternions must have unit norm to 1e-6 and matrices must be rotations to
 1e-6 (orthonormal, determinant +1): anything else is an error naming the row.
 """
@@ -34,13 +39,14 @@ from pincal.io.tables import (
     POSITION,
     QUATERNION,
     ROTATION_MATRIX,
+    ROTATION_VECTOR,
     read_table,
     readings_group,
     write_table,
 )
 from pincal.measurements import FULL_POSE, POSITION_ONLY, Measurements
 from pincal.rotations import matrix_to_rpy
-from pincal.units import LENGTH_UNITS, from_si
+from pincal.units import ANGLE_UNITS, LENGTH_UNITS, from_si
 
 __all__ = ["read_measurements", "write_measurements", "quaternion_to_matrix"]
 
@@ -93,8 +99,18 @@ def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
         reading_unit = geometry.reading_unit_si
     src = str(path)
     t = read_table(path, required=[readings_group(reading_unit), POSITION],
-                   optional=[ORIENTATION, QUATERNION, ROTATION_MATRIX])
-    present = [g for g in ("orientation", "quaternion", "rotation_matrix") if g in t.values]
+                   optional=[ORIENTATION, QUATERNION, ROTATION_MATRIX, ROTATION_VECTOR])
+    angled = [c for c in t.passthrough if "_" in c and c.rsplit("_", 1)[1] in ANGLE_UNITS]
+    if angled:
+        raise InputError(
+            f"column{'s' if len(angled) > 1 else ''} {', '.join(angled)}: an angle that is no "
+            "orientation pincal knows (it would be ignored, turning the calibration into a "
+            "position-only one); orientation columns are roll_<unit>, pitch_<unit>, "
+            "yaw_<unit> (R = Rz Ry Rx), rx_<unit>, ry_<unit>, rz_<unit> (a rotation vector), "
+            "qw, qx, qy, qz (a unit quaternion) or r11 ... r33 (a rotation matrix); rename the "
+            "columns, or drop the unit suffix of a column that is only a note", source=src)
+    present = [g for g in ("orientation", "quaternion", "rotation_matrix", "rotation_vector")
+               if g in t.values]
     if len(present) > 1:
         raise InputError(f"orientation given twice ({' and '.join(present)} columns); keep one",
                          source=src)
@@ -106,9 +122,19 @@ def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
         poses[:, 3:] = _orientation_from_quaternions(t.values["quaternion"], src)
     elif present == ["rotation_matrix"]:
         poses[:, 3:] = _orientation_from_matrices(t.values["rotation_matrix"], src)
+    elif present == ["rotation_vector"]:
+        from pincal.rotations import so3_exp
+
+        poses[:, 3:] = matrix_to_rpy(so3_exp(t.values["rotation_vector"]))
     units = dict(t.units)
     units["orientation_format"] = present[0] if present else "none"
     ids = t.passthrough.get("id")
+    sessions = t.passthrough.get("session")
+    if sessions is not None:
+        blank = [k + 1 for k, v in enumerate(sessions) if not v.strip()]
+        if blank:
+            raise InputError("empty session label; give every row a session (or drop the "
+                             "column)", source=src, row=blank[0], column="session")
     return Measurements(
         readings=t.values["readings"],
         poses=poses,
@@ -118,6 +144,7 @@ def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
         passthrough=t.passthrough,
         units=units,
         checksum=t.checksum,
+        sessions=tuple(v.strip() for v in sessions) if sessions is not None else (),
     )
 
 
@@ -139,6 +166,8 @@ def write_measurements(
     cols: list[tuple[str, object]] = []
     if "id" not in m.passthrough:
         cols.append(("id", list(m.ids)))
+    if "session" not in m.passthrough and m.session_names != ("",):
+        cols.append(("session", list(m.sessions)))
     cols += list(m.passthrough.items())
     if reading_unit is None or reading_unit in LENGTH_UNITS or reading_unit == "m":
         ru = length_unit if reading_unit is None or reading_unit == "m" else reading_unit

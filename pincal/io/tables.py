@@ -37,6 +37,7 @@ __all__ = [
     "READINGS",
     "QUATERNION",
     "ROTATION_MATRIX",
+    "ROTATION_VECTOR",
     "readings_group",
     "read_table",
     "write_table",
@@ -86,6 +87,9 @@ QUATERNION = ColumnGroup("quaternion", ("qw", "qx", "qy", "qz"), "unitless")
 #: Orientation as a rotation matrix, row-major entries r11 ... r33.
 ROTATION_MATRIX = ColumnGroup("rotation_matrix",
                               tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)), "unitless")
+#: Orientation as a rotation vector (axis times angle), as trackers and robot controllers
+#: write ``rx, ry, rz`` with an angle unit.
+ROTATION_VECTOR = ColumnGroup("rotation_vector", ("rx", "ry", "rz"), "angle")
 
 
 def readings_group(unit: str) -> ColumnGroup:
@@ -96,7 +100,8 @@ def readings_group(unit: str) -> ColumnGroup:
     return ColumnGroup("readings", READINGS.columns, "reading", {unit: 1.0})
 
 #: Every quantity name pincal knows, so that a near-miss is an error, not an extra column.
-_KNOWN_QUANTITIES = {"x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz"} | {
+_KNOWN_QUANTITIES = {"x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz", "rx", "ry",
+                     "rz"} | {
     f"s{i}" for i in range(1, 13)
 } | {f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)}
 

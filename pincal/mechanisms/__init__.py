@@ -103,6 +103,13 @@ class Mechanism(ABC):
         """Identify the robot's errors from ``measurements`` (options as :func:`pincal.calibrate`)."""
 
     @abstractmethod
+    def check_plausible(self, robot: Any, measurements: Measurements, *,
+                        unknown_frames: Sequence[str] = ()) -> None:
+        """Refuse (InputError) measurements whose poses cannot come from their readings on
+        ``robot`` -- wrong units, a missing actuator gain, an unknown instrument frame --
+        naming the file, the columns and the likely cause."""
+
+    @abstractmethod
     def observe(self, robot: Any, readings: np.ndarray,
                 frames: tuple[np.ndarray | None, np.ndarray | None]) -> np.ndarray:
         """What the instrument sees (N, 6) [m, rad] when the robot is at ``readings``:

@@ -35,13 +35,17 @@ def make_model(
     residual: str = "pose",
     instrument_T_base: np.ndarray | None = None,
     output_T_target: np.ndarray | None = None,
+    session_names: Sequence[str] = ("",),
+    session_index: np.ndarray | None = None,
 ) -> ErrorModel:
     """The error model ``name`` of ``nominal``.
 
     ``unknown_frames`` adds the instrument and/or target frames as parameters;
     frames not declared unknown stay at the given (or the geometry's) values.
     ``gains`` adds the six actuator gains; ``residual`` chooses pose-space or
-    leg-space residuals (leg space: physical model only).
+    leg-space residuals (leg space: physical model only). ``session_names`` and each
+    measurement row's ``session_index``: measurement sessions, each with its own
+    instrument frame (``instrument_T_base`` then one pose per session).
     """
     frames = set(unknown_frames)
     bad = frames - set(FRAME_CHOICES)
@@ -52,13 +56,20 @@ def make_model(
     I = instrument_T_base if instrument_T_base is not None else nominal.instrument_T_base
     T = output_T_target if output_T_target is not None else nominal.output_T_target
     has_frames = bool(frames) or I is not None or T is not None
+    sessions = {"session_names": tuple(session_names) or ("",), "session_index": session_index}
+    if len(sessions["session_names"]) > 1 and "instrument" not in frames:
+        raise UsageError(f"the measurements come from {len(sessions['session_names'])} sessions "
+                         f"({', '.join(sessions['session_names'][:5])}): each has its own "
+                         "instrument frame, so identify it with --unknown-frames instrument "
+                         "(or give the sessions one label if the instrument did not move)")
     if residual == "leg":
         if name != "physical":
             raise UsageError(f"--residual leg works with --model physical, not {name!r}")
         from pincal.mechanisms.hexapod.leg_space import LegSpaceModel
 
         return LegSpaceModel(nominal, gains=gains, instrument="instrument" in frames,
-                             target="target" in frames, instrument_T_base=I, output_T_target=T)
+                             target="target" in frames, instrument_T_base=I, output_T_target=T,
+                             **sessions)
     if name == "physical":
         model: ErrorModel = PhysicalModel(nominal)
     elif name == "seed60":
@@ -76,7 +87,7 @@ def make_model(
     if has_frames:
         model = WithMeasurementFrames(model, instrument="instrument" in frames,
                                       target="target" in frames, instrument_T_base=I,
-                                      output_T_target=T)
+                                      output_T_target=T, **sessions)
     return model
 
 
@@ -120,13 +131,16 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
 
 def _pose_residuals(geometry: HexapodGeometry, measurements: Measurements, I: np.ndarray | None,
                     T: np.ndarray | None) -> np.ndarray:
-    """Measured minus predicted instrument pose, through the frames (pose space)."""
-    from pincal.error_models.frames import observed_poses
+    """Measured minus predicted instrument pose, through the frames, in the base frame
+    (``I``: one pose, one per session (S, 6), or ``None``)."""
+    from pincal.error_models.frames import observed_poses, to_base_frame
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
     from pincal.rotations import pose_error
 
+    if I is not None and np.ndim(I) == 2:
+        I = np.asarray(I)[measurements.session_index]
     P = observed_poses(forward_kinematics(geometry, measurements.readings).poses, I, T)
-    e = pose_error(measurements.poses, P)
+    e = to_base_frame(pose_error(measurements.poses, P), I)
     e[:, ~np.asarray(measurements.components)] = 0.0
     return e
 
@@ -145,8 +159,8 @@ def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_i
     for _ in range(rounds):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fit = calibrate(em, measurements.subset(keep), method="ls", rot_weight=L,
-                            max_iter=min(max_iter, 4), **fit_opts)
+            fit = calibrate(em.for_rows(keep), measurements.subset(keep), method="ls",
+                            rot_weight=L, max_iter=min(max_iter, 4), **fit_opts)
         if keep.all():  # the fit's own residuals are those of every pose
             r = fit.residuals_after
         else:
@@ -159,6 +173,37 @@ def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_i
             break
         keep = new_keep
     return report
+
+
+def _initial_frames(nominal: HexapodGeometry, measurements: Measurements,
+                    frames: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form first estimates of the unknown frames: ``(instrument_T_base, output_T_target)``
+    with one instrument frame per measurement session (S, 6) when there are several. The
+    target (shared) is estimated with the largest session's instrument frame; each other
+    session's instrument frame then with that target."""
+    from pincal.error_models.frames import initial_frames
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+    base = forward_kinematics(nominal, measurements.readings).poses
+    names, index = measurements.session_names, measurements.session_index
+    inst, targ = "instrument" in frames, "target" in frames
+    order = np.argsort([-np.count_nonzero(index == k) for k in range(len(names))], kind="stable")
+    rows = index == order[0]
+    I_first, T0 = initial_frames(
+        measurements.poses[rows], base[rows], instrument=inst, target=targ,
+        position_only=measurements.position_only, instrument_T_base=nominal.instrument_T_base,
+        output_T_target=nominal.output_T_target)
+    if len(names) == 1:
+        return I_first, T0
+    I0 = np.zeros((len(names), 6))
+    I0[order[0]] = I_first
+    for k in order[1:]:
+        rows = index == k
+        I0[k], _ = initial_frames(measurements.poses[rows], base[rows], instrument=inst,
+                                  target=False, position_only=measurements.position_only,
+                                  instrument_T_base=nominal.instrument_T_base,
+                                  output_T_target=T0)
+    return I0, T0
 
 
 def calibrate_hexapod(
@@ -196,23 +241,19 @@ def calibrate_hexapod(
     if outliers not in OUTLIER_MODES:
         raise UsageError(f"outliers {outliers!r}: valid: {', '.join(OUTLIER_MODES)}")
     frames = tuple(unknown_frames)
+    names = measurements.session_names
+    index = measurements.session_index if len(names) > 1 else None
     I0 = T0 = None
     if frames:
-        from pincal.error_models.frames import initial_frames
-        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
-
-        base = forward_kinematics(nominal, measurements.readings).poses
-        I0, T0 = initial_frames(
-            measurements.poses, base, instrument="instrument" in frames, target="target" in frames,
-            position_only=measurements.position_only, instrument_T_base=nominal.instrument_T_base,
-            output_T_target=nominal.output_T_target)
+        I0, T0 = _initial_frames(nominal, measurements, frames)
     em = make_model(nominal, model, frames, gains=gains, residual=residual,
-                    instrument_T_base=I0, output_T_target=T0)
+                    instrument_T_base=I0, output_T_target=T0, session_names=names,
+                    session_index=index)
     L = nominal.characteristic_length() if rot_weight is None else float(rot_weight)
     if max_iter is None:
         max_iter = 1 if model == "seed60" else 20
 
-    fit_meas = measurements
+    fit_meas, em_fit = measurements, em
     report = None
     if outliers != "off" and len(measurements) > 1:
         report = _screen_outliers(em, measurements, L, max_iter, outlier_threshold or DEFAULT_THRESHOLD,
@@ -233,8 +274,9 @@ def calibrate_hexapod(
             keep = np.ones(len(measurements), dtype=bool)
             keep[report.rows] = False
             fit_meas = measurements.subset(keep)
+            em_fit = em.for_rows(keep)
 
-    result = calibrate(em, fit_meas, method=method, solver=solver, rot_weight=L,
+    result = calibrate(em_fit, fit_meas, method=method, solver=solver, rot_weight=L,
                        max_iter=max_iter, **options)
     if report is not None:
         result.notes["outliers"] = report.to_dict()
@@ -242,21 +284,30 @@ def calibrate_hexapod(
             result.warnings.append(report.message())
     geometry = em.geometry(result.delta)
     I, T = em.frames(result.delta)
+    if index is not None:
+        I = em.instrument_frames(result.delta)  # (S, 6): one per session
     if frames:
         geometry, I, T = fix_gauge(geometry, nominal, I, T, base="instrument" in frames,
                                    platform="target" in frames)
         result.notes["gauge"] = (
             "unknown frames: the base frame (and/or platform frame) is the one in which the "
             "calibrated joints best match the nominal ones; measurements are unaffected")
+    I_all = None if I is None else np.atleast_2d(I)
     if I is not None or T is not None:
-        geometry = geometry.replace(instrument_T_base=I, output_T_target=T)
+        # The geometry file holds one instrument frame: the first session's.
+        geometry = geometry.replace(instrument_T_base=None if I_all is None else I_all[0],
+                                    output_T_target=T)
     mf = result.notes.get("measurement_frames")
     if mf:
         # The identified frames as they go with the calibrated (gauge-fixed) geometry.
         result.notes["measurement_frames"] = {
-            "instrument_T_base": None if mf.get("instrument_T_base") is None else list(map(float, I)),
+            "instrument_T_base": None if mf.get("instrument_T_base") is None
+            else list(map(float, I_all[0])),
             "output_T_target": None if mf.get("output_T_target") is None else list(map(float, T)),
         }
+        if index is not None and mf.get("instrument_T_base") is not None:
+            result.notes["measurement_frames"]["instrument_T_base_by_session"] = {
+                name: list(map(float, pose)) for name, pose in zip(names, I_all)}
     result.notes["residual"] = residual
     if residual == "leg":
         # Report pose accuracy too: leg residuals are not pose errors.
@@ -265,6 +316,8 @@ def calibrate_hexapod(
                "after_rms_mm": float(np.sqrt(np.mean(result.residuals_after ** 2)) * 1e3)}
         result.notes["leg_residuals"] = leg
         I_nom, T_nom = em.frames(em.zero())
+        if index is not None:
+            I_nom = em.instrument_frames(em.zero())
         result.residuals_before = _pose_residuals(nominal, fit_meas, I_nom, T_nom)
         result.residuals_after = _pose_residuals(geometry, fit_meas, I, T)
         result.weights = row_weights(L, options.get("axis_weights"))
@@ -316,7 +369,10 @@ def calibration_record(result: CalibrationResult, nominal: HexapodGeometry,
         converged=result.converged, iterations=result.iterations,
         parameters=tuple(result.parameters), identifiability=result.identifiability,
         frames=Frames(g.instrument_T_base, g.output_T_target, identified,
-                      str(result.notes.get("gauge", ""))),
+                      str(result.notes.get("gauge", "")),
+                      {k: np.array(v, dtype=float) for k, v in
+                       (result.notes.get("measurement_frames") or {}).get(
+                           "instrument_T_base_by_session", {}).items()}),
         measurements=measurements, fit_ids=tuple(result.row_ids),
         weights=np.asarray(result.weights, dtype=float),
         residuals_before=np.asarray(result.residuals_before, dtype=float),

@@ -262,7 +262,10 @@ def load_geometry(spec: str | os.PathLike[str]) -> HexapodGeometry:
     geometry = geometry_from_dict(data, source=str(p))
     from pincal.mechanisms.hexapod.input_checks import validate_geometry
 
-    validate_geometry(geometry, source=str(p))
+    # A calibrated geometry's home is a reference pose: if the real robot (as calibrated)
+    # needs a reading just outside the stroke there, that is worth a warning, not a refusal.
+    calibrated = "calibration" in geometry.metadata
+    validate_geometry(geometry, source=str(p), home_in_stroke="warn" if calibrated else "error")
     return geometry
 
 

@@ -6,6 +6,7 @@ warnings) before any computation silently produces a wrong number.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,8 @@ __all__ = [
     "check_poses_in_workspace",
     "check_measurements",
     "same_branch_as_home",
+    "home_outside_stroke",
+    "check_plausibility",
     "MIN_JOINT_SEPARATION",
 ]
 
@@ -36,12 +39,16 @@ def _rows(idx: NDArray[np.int64]) -> list[int]:
     return (np.asarray(idx) + 1).tolist()
 
 
-def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -> None:
+def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None,
+                      home_in_stroke: str = "error") -> None:
     """Raise :class:`InputError` for a geometry no real hexapod can have.
 
     Checks: distinct joints on the base and on the platform; joints not all
     collinear; positive leg lengths at home; the home pose non-singular; the
     home readings inside the stroke; the home pose inside the workspace box.
+    ``home_in_stroke="warn"`` makes a home pose that needs a reading outside the
+    stroke a warning (a calibrated geometry: its home is a reference pose, and the
+    calibration may show the real robot cannot quite reach it).
     """
     src = source or geometry.name
     for what, pts in (("platform_joints", geometry.a_platform), ("base_joints", geometry.b_base)):
@@ -72,19 +79,13 @@ def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -
             "the platform cannot be controlled there",
             source=src,
         )
-    s_home = geometry.readings_from_lengths(lengths)
     if geometry.stroke is not None:
         lo, hi = geometry.stroke
-        bad = np.where((s_home < lo - 1e-12) | (s_home > hi + 1e-12))[0]
-        if bad.size:
-            k = bad[0]
-            raise InputError(
-                f"leg {k + 1} cannot reach the home pose: it needs a reading of "
-                f"{format_reading(geometry, s_home[k])}, outside the stroke "
-                f"[{format_reading(geometry, lo, False)}, {format_reading(geometry, hi)}] "
-                "(check leg_offsets, stroke and home_pose)",
-                source=src,
-            )
+        message = home_outside_stroke(geometry)
+        if message and home_in_stroke == "warn":
+            warn(f"{src}: {message}")
+        elif message:
+            raise InputError(message + " (check leg_offsets, stroke and home_pose)", source=src)
         # Even the full stroke cannot span the distance between a_i and b_i: the platform
         # is larger than the legs allow.
         ends = geometry.lengths_from_readings(np.array([[lo] * 6, [hi] * 6]))
@@ -97,6 +98,21 @@ def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None) -
             raise InputError(
                 f"legs {legs}: leg_offsets + stroke minimum is not a positive length", source=src
             )
+
+
+def home_outside_stroke(geometry: HexapodGeometry) -> str:
+    """Why a leg cannot reach the home pose within the stroke, or ``""``."""
+    if geometry.stroke is None:
+        return ""
+    lo, hi = geometry.stroke
+    s_home = geometry.readings_from_lengths(np.linalg.norm(geometry.home_leg_vectors(), axis=1))
+    bad = np.where((s_home < lo - 1e-12) | (s_home > hi + 1e-12))[0]
+    if not bad.size:
+        return ""
+    k = bad[0]
+    return (f"leg {k + 1} cannot reach the home pose: it needs a reading of "
+            f"{format_reading(geometry, s_home[k])}, outside the stroke "
+            f"[{format_reading(geometry, lo, False)}, {format_reading(geometry, hi)}]")
 
 
 def format_reading(geometry: HexapodGeometry, value: float, unit: bool = True) -> str:
@@ -118,15 +134,146 @@ def check_readings_in_stroke(
     if bad_rows.size:
         r, leg = bad_rows[0], bad_legs[0]
         rows = sorted(set(_rows(bad_rows)))
+        span = max(abs(lo), abs(hi), 1e-300)
+        factor = float(np.max(np.abs(s))) / span
+        hint = ""
+        if factor > 20:
+            hint = (f"; the readings reach {factor:.3g} times the stroke: "
+                    + _unit_causes(factor, "readings", geometry))
         raise InputError(
             f"readings outside the stroke [{format_reading(geometry, lo, False)}, "
             f"{format_reading(geometry, hi)}] in rows "
             f"{rows[:10]}{'...' if len(rows) > 10 else ''} (first: row {r + 1}, leg {leg + 1}: "
-            f"{format_reading(geometry, s[r, leg])})",
+            f"{format_reading(geometry, s[r, leg])}){hint}",
             source=source,
             row=int(r + 1),
             column=f"s{leg + 1}",
         )
+
+
+#: Factors between two units a file is often written in by mistake, and what they mean.
+_UNIT_FACTORS = (
+    (1000.0, "metres written as millimetres (or mm under _m headers)"),
+    (25.4, "inches and millimetres"),
+    (180.0 / np.pi, "radians and degrees"),
+    (10.0, "centimetres and millimetres"),
+)
+
+
+def _unit_causes(factor: float, what: str, geometry: HexapodGeometry) -> str:
+    """The likely causes of ``what`` being ``factor`` times too large (or small)."""
+    f = factor if factor >= 1 else 1.0 / factor
+    for ref, text in _UNIT_FACTORS:
+        if abs(np.log(f / ref)) < np.log(1.15):
+            return f"a factor {ref:.4g}: {what} in the wrong unit ({text})?"
+    causes = f"a factor {f:.3g}, which is no common unit ratio"
+    if what == "readings" and geometry.readings_are_lengths:
+        causes += (": are the readings motor revolutions or encoder counts? then declare "
+                   "'actuators: {reading_unit: rev, gains: [...]}' in the geometry file")
+    elif what == "readings" and geometry.gains is not None:
+        causes += ": are the actuator gains right (leg length per reading unit)?"
+    return causes + "?"
+
+
+def _spread(points: NDArray[np.float64]) -> float:
+    """Median distance of points (N, 3) from their median: a robust size of a pose set."""
+    return float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
+
+
+def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
+                       unknown_frames: Sequence[str] = (), source: str | None = None,
+                       tolerance: float = 1.5) -> None:
+    """Refuse measurements that cannot be what their readings give on ``geometry``.
+
+    Before any fit, the measured poses are compared with the forward kinematics of the
+    readings on the (nominal) geometry through quantities no frame and no millimetre-size
+    geometric error can change by much: the spread of the measured positions (the median
+    distance from their median) against that of the predicted ones, and each pose's
+    rotation angle relative to a reference pose against the predicted one (invariant to
+    the instrument and target frames). A ratio beyond ``tolerance`` (either way) is an
+    error naming the file, the columns and the likely cause -- a factor 1000 (m vs mm),
+    25.4 (inches), 57.3 (rad vs deg), a missing actuator gain. With known frames, poses
+    measured far from where the readings put the target are an error too (measured in
+    the instrument's own frame without ``--unknown-frames instrument``?).
+    """
+    from pincal.error_models.frames import observed_poses
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+    from pincal.rotations import rpy_to_matrix, so3_log
+
+    src = source or getattr(measurements, "source", None)
+    units = dict(getattr(measurements, "units", {}) or {})
+    pos_cols = ", ".join(f"{c}_{units.get('position', '<unit>')}" for c in "xyz")
+    read_cols = f"s1..s6 ({units.get('readings', geometry.reading_unit_si)})"
+    n = len(measurements)
+    if n < 4:
+        return
+    fk = forward_kinematics(geometry, measurements.readings, raise_on_failure=False)
+    failed = int(np.count_nonzero(~fk.converged))
+    if failed > 0.2 * n:
+        raise InputError(
+            f"the forward kinematics of the readings ({read_cols}) fails at {failed} of {n} rows "
+            "on the nominal geometry: the readings cannot be leg readings of this robot -- in "
+            "another unit than their columns say, or of another robot?", source=src)
+    ok = fk.converged
+    P = fk.poses[ok]
+    M = measurements.poses[ok]
+    motion = _spread(P[:, :3])
+    seen = _spread(M[:, :3])
+    workspace = None if geometry.workspace is None else \
+        float(np.linalg.norm(geometry.workspace[:3, 1] - geometry.workspace[:3, 0]))
+    if motion > 1e-3 or seen > 1e-3:
+        ratio = seen / max(motion, 1e-12)
+        if not 1.0 / tolerance <= ratio <= tolerance:
+            # Which side is implausible: compare both with the workspace's size.
+            if workspace is not None and seen > 3 * workspace:
+                what, cols = "the measured positions", pos_cols
+            elif workspace is not None and motion < workspace / 300 and seen > motion:
+                what, cols = "the readings", read_cols
+            elif workspace is not None and motion > 3 * workspace:
+                what, cols = "the readings", read_cols
+            else:
+                what, cols = "the measured positions or the readings", f"{pos_cols}; {read_cols}"
+            cause = _unit_causes(ratio, "readings" if what == "the readings" else "positions",
+                                 geometry)
+            raise InputError(
+                f"implausible measurements: the measured positions spread {ratio:.4g} times as "
+                f"far as the forward kinematics of the readings on the nominal geometry "
+                f"predicts ({seen * 1e3:.4g} mm vs {motion * 1e3:.4g} mm, median distance from "
+                f"the median pose); check {what} (columns {cols}): {cause}",
+                source=src, column=cols.split(",")[0].split(";")[0].strip())
+    if not measurements.position_only:
+        R_m, R_p = rpy_to_matrix(M[:, 3:]), rpy_to_matrix(P[:, 3:])
+        k0 = int(np.argmin(np.linalg.norm(P[:, :3] - np.median(P[:, :3], axis=0), axis=1)))
+        ang_m = np.linalg.norm(so3_log(R_m @ R_m[k0].T), axis=1)
+        ang_p = np.linalg.norm(so3_log(R_p @ R_p[k0].T), axis=1)
+        use = ang_p > np.radians(0.5)
+        if np.count_nonzero(use) >= 3:
+            ratio = float(np.median(ang_m[use]) / np.median(ang_p[use]))
+            if not 1.0 / tolerance <= ratio <= tolerance:
+                fmt = units.get("orientation_format", "orientation")
+                cols = (", ".join(f"{c}_{units.get('orientation', '<unit>')}"
+                                  for c in ("roll", "pitch", "yaw"))
+                        if fmt == "orientation" else
+                        ", ".join(f"{c}_{units.get('rotation_vector', '<unit>')}"
+                                  for c in ("rx", "ry", "rz"))
+                        if fmt == "rotation_vector" else fmt)
+                raise InputError(
+                    f"implausible measurements: the measured orientations turn {ratio:.4g} times "
+                    "as far (median angle from a central pose) as the forward kinematics of the "
+                    f"readings predicts; check the orientation columns ({cols}): "
+                    + _unit_causes(ratio, "angles", geometry), source=src,
+                    column=cols.split(",")[0].strip())
+    if "instrument" not in unknown_frames:
+        pred = observed_poses(P, geometry.instrument_T_base, geometry.output_T_target)
+        off = float(np.median(np.linalg.norm(M[:, :3] - pred[:, :3], axis=1)))
+        limit = max(0.05, 0.2 * (workspace or 0.0))
+        if off > limit:
+            raise InputError(
+                f"the measured positions are {off * 1e3:.4g} mm (median) from where the readings "
+                "put the target on the nominal geometry, far more than geometric errors can "
+                "explain: are they measured in the instrument's own frame? Then identify it "
+                "with --unknown-frames instrument (and target, if the measured point is not the "
+                "platform's origin)", source=src, column=pos_cols.split(",")[0])
 
 
 def check_poses_in_workspace(

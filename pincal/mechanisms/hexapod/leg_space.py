@@ -20,6 +20,8 @@ leg's equation.
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -45,48 +47,69 @@ Array = NDArray[np.float64]
 
 
 def base_poses_from_measured(measured: Array, I: Array, T: Array) -> Array:
-    """``instrument_T_base^-1 . measured . output_T_target^-1`` for poses (N, 6)."""
+    """``instrument_T_base^-1 . measured . platform_T_target^-1`` for poses (N, 6);
+    ``I`` one pose (6,) or one per row (N, 6)."""
     R_I, t_I = pose_to_transform(I)
     R_T, t_T = pose_to_transform(T)
     R_M, t_M = pose_to_transform(measured)
     R_Q = R_M @ R_T.T
     t_Q = t_M - np.einsum("nij,j->ni", R_Q, t_T)
-    R_P = R_I.T @ R_Q
-    t_P = np.einsum("ij,nj->ni", R_I.T, t_Q - t_I)
+    R_It = np.swapaxes(R_I, -1, -2)
+    R_P = R_It @ R_Q
+    t_P = np.einsum("...ij,...j->...i", R_It, t_Q - t_I)
     return np.concatenate([t_P, matrix_to_rpy(R_P)], axis=1)
 
 
 class LegSpaceModel(ErrorModel):
-    """Physical parameters (+ gains, + frames) identified from leg-length residuals."""
+    """Physical parameters (+ gains, + frames) identified from leg-length residuals.
+
+    Measurement sessions each have their own instrument frame (``session_names``, and
+    each row's session in ``session_index``), as in
+    :class:`~pincal.error_models.frames.WithMeasurementFrames`.
+    """
 
     name = "physical"
     residual_space = "leg"
 
     def __init__(self, nominal: HexapodGeometry, *, gains: bool = False, instrument: bool = False,
                  target: bool = False, instrument_T_base: Array | None = None,
-                 output_T_target: Array | None = None) -> None:
+                 output_T_target: Array | None = None, session_names: Sequence[str] = ("",),
+                 session_index: Array | None = None) -> None:
         self.nominal = nominal
         self.estimate_gains, self.estimate_instrument, self.estimate_target = gains, instrument, target
-        self.instrument_T_base = np.zeros(6) if instrument_T_base is None else np.asarray(instrument_T_base, float)
+        self.session_names = tuple(session_names) or ("",)
+        S = len(self.session_names)
+        I = np.zeros(6) if instrument_T_base is None else np.asarray(instrument_T_base, float)
+        self.instrument_T_base = np.broadcast_to(I, (S, 6)).copy() if I.ndim == 1 else I
         self.output_T_target = np.zeros(6) if output_T_target is None else np.asarray(output_T_target, float)
+        self.session_index = None if session_index is None else np.asarray(session_index, dtype=int)
         params = list(physical_parameters())
         if gains:
             params += list(gain_parameters(nominal))
-        params += frame_parameters(instrument, target)
+        params += frame_parameters(instrument, target, self.session_names)
         self._params = tuple(params)
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
         return self._params
 
+    def for_rows(self, rows: Any) -> LegSpaceModel:
+        if self.session_index is None:
+            return self
+        out = copy.copy(self)
+        out.session_index = self.session_index[np.asarray(rows)]
+        return out
+
     # ------------------------------------------------------------------ parts
     def split(self, delta: Array) -> tuple[Array, Array, Array, Array]:
+        """``(physical (42,), gains (6,), instrument (S, 6), target (6,))``."""
         d = np.asarray(delta, dtype=float)
+        S = len(self.session_names)
         phys, k = d[:42], 42
         dk = d[k : k + 6] if self.estimate_gains else np.zeros(6)
         k += 6 if self.estimate_gains else 0
-        di = d[k : k + 6] if self.estimate_instrument else np.zeros(6)
-        k += 6 if self.estimate_instrument else 0
+        di = d[k : k + 6 * S].reshape(S, 6) if self.estimate_instrument else np.zeros((S, 6))
+        k += 6 * S if self.estimate_instrument else 0
         dt = d[k : k + 6] if self.estimate_target else np.zeros(6)
         return phys, dk, di, dt
 
@@ -98,9 +121,19 @@ class LegSpaceModel(ErrorModel):
             g = g.replace(gains=self.nominal.gain_values + dk)
         return g
 
+    def instrument_frames(self, delta: Array) -> Array:
+        """(S, 6) ``instrument_T_base`` of every session for ``delta``."""
+        _, _, di, _ = self.split(delta)
+        return np.array([_perturb_left(I, d) for I, d in zip(self.instrument_T_base, di)])
+
     def frames(self, delta: Array) -> tuple[Array, Array]:
-        _, _, di, dt = self.split(delta)
-        return _perturb_left(self.instrument_T_base, di), _perturb_right(self.output_T_target, dt)
+        _, _, _, dt = self.split(delta)
+        return self.instrument_frames(delta)[0], _perturb_right(self.output_T_target, dt)
+
+    def _rows(self, I_all: Array, n: int) -> Array:
+        if self.session_index is None:
+            return np.broadcast_to(I_all[0], (n, 6))
+        return I_all[self.session_index]
 
     # ------------------------------------------------------------------ model
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
@@ -108,13 +141,16 @@ class LegSpaceModel(ErrorModel):
         from pincal.error_models.frames import observed_poses
 
         P = forward_kinematics(self.geometry(delta), readings).poses
-        return observed_poses(P, *self.frames(delta))
+        _, T = self.frames(delta)
+        return observed_poses(P, self._rows(self.instrument_frames(delta), len(P)), T)
 
     def residuals(self, delta: Array, readings: Array, measured: Array, *,
                   initial: Array | None = None) -> tuple[Array, Array]:
         g = self.geometry(delta)
-        I, T = self.frames(delta)
-        base = base_poses_from_measured(np.atleast_2d(measured), I, T)
+        measured = np.atleast_2d(measured)
+        _, T = self.frames(delta)
+        base = base_poses_from_measured(measured, self._rows(self.instrument_frames(delta),
+                                                             len(measured)), T)
         R, t = pose_to_transform(base)
         v = np.einsum("nij,kj->nki", R, g.a_platform) + t[:, None, :] - g.b_base
         r = g.lengths_from_readings(readings) - np.linalg.norm(v, axis=-1)
@@ -142,17 +178,25 @@ class LegSpaceModel(ErrorModel):
             blocks.append(D)
         if self.estimate_instrument or self.estimate_target:
             J_leg = np.concatenate([u, np.cross(aR, u)], axis=-1)  # dL_pose / d[δt, δω]_base
-            I, T = self.frames(delta)
-            R_I, _ = pose_to_transform(I)
+            _, T = self.frames(delta)
             R_T, t_T = pose_to_transform(T)
             if self.estimate_instrument:
                 # Base-pose change per instrument perturbation [δt_I, δω_I]:
                 # δt_P = -R_I^T δt_I + [t_P]x R_I^T δω_I,   δω_P = -R_I^T δω_I.
+                R_I, _ = pose_to_transform(self._rows(self.instrument_frames(delta), n))
+                R_It = np.swapaxes(R_I, -1, -2)
                 Dp = np.zeros((n, 6, 6))
-                Dp[:, :3, :3] = -R_I.T
-                Dp[:, :3, 3:] = skew(t) @ R_I.T
-                Dp[:, 3:, 3:] = -R_I.T
-                blocks.append(J_leg @ Dp)
+                Dp[:, :3, :3] = -R_It
+                Dp[:, :3, 3:] = skew(t) @ R_It
+                Dp[:, 3:, 3:] = -R_It
+                Ji = J_leg @ Dp
+                S = len(self.session_names)
+                which = np.zeros(n, dtype=int) if self.session_index is None else self.session_index
+                Jall = np.zeros((n, N_LEGS, 6 * S))
+                for k in range(S):
+                    rows = which == k
+                    Jall[rows, :, 6 * k : 6 * k + 6] = Ji[rows]
+                blocks.append(Jall)
             if self.estimate_target:
                 # δt_P = -R_P δt_T - [R_P t_T]x R_P R_T δω_T,   δω_P = -R_P R_T δω_T.
                 RPRT = R @ R_T
@@ -170,8 +214,8 @@ class LegSpaceModel(ErrorModel):
         if self.estimate_gains:
             parts.append(dk + s_k)
         if self.estimate_instrument:
-            I_new = _perturb_left(_perturb_left(self.instrument_T_base, di), s_i)
-            parts.append(_left_delta(self.instrument_T_base, I_new))
+            for I0, d, st in zip(self.instrument_T_base, di, s_i):
+                parts.append(_left_delta(I0, _perturb_left(_perturb_left(I0, d), st)))
         if self.estimate_target:
             T_new = _perturb_right(_perturb_right(self.output_T_target, dt), s_t)
             parts.append(_right_delta(self.output_T_target, T_new))
@@ -181,6 +225,11 @@ class LegSpaceModel(ErrorModel):
         if not (self.estimate_instrument or self.estimate_target):
             return {}
         I, T = self.frames(delta)
-        return {"measurement_frames": {
+        out: dict[str, Any] = {"measurement_frames": {
             "instrument_T_base": I.tolist() if self.estimate_instrument else None,
             "output_T_target": T.tolist() if self.estimate_target else None}}
+        if self.estimate_instrument and len(self.session_names) > 1:
+            out["measurement_frames"]["instrument_T_base_by_session"] = {
+                name: pose.tolist()
+                for name, pose in zip(self.session_names, self.instrument_frames(delta))}
+        return out

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pincal.choices import EXPORTS, SIMULATED_INSTRUMENTS
-from pincal.exceptions import UsageError
+from pincal.exceptions import UsageError, warn
 from pincal.mechanisms import Mechanism
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
 
@@ -127,8 +127,17 @@ class HexapodMechanism(Mechanism):
         )
 
         check_readings_in_stroke(robot, measurements.readings, source=measurements.source)
+        self.check_plausible(robot, measurements, unknown_frames=options.get("unknown_frames", ()))
         check_measurements(robot, measurements, source=measurements.source)
         result = calibrate_hexapod(robot, measurements, **options)
+        from pincal.mechanisms.hexapod.input_checks import home_outside_stroke
+
+        message = home_outside_stroke(result.calibrated)
+        if message:
+            message = (f"the calibrated geometry: {message}; its home is a reference pose, "
+                       "commands near it may need readings outside the stroke")
+            warn(message)
+            result.warnings.append(message)
         recorded = dict(options)
         rot = options.get("rot_weight")
         recorded["rot_weight"] = robot.characteristic_length() if rot is None else float(rot)
@@ -137,6 +146,20 @@ class HexapodMechanism(Mechanism):
             recorded["axis_weights"] = [float(v) for v in recorded["axis_weights"]]
         return calibration_record(result, robot, measurements, options=recorded,
                                   provenance=dict(provenance or {}))
+
+    def check_plausible(self, robot: HexapodGeometry, measurements: Measurements, *,
+                        unknown_frames: Sequence[str] = ()) -> None:
+        """Refuse measurements whose poses cannot come from their readings (wrong units, a
+        missing gain, an unknown instrument frame), per measurement session."""
+        from pincal.mechanisms.hexapod.input_checks import check_plausibility
+
+        names = measurements.session_names
+        for k in range(len(names)):
+            part = measurements if len(names) == 1 else measurements.subset(
+                measurements.session_index == k)
+            check_plausibility(robot, part, unknown_frames=unknown_frames,
+                               source=measurements.source if len(names) == 1
+                               else f"{measurements.source} (session {names[k]})")
 
     def observe(self, robot: HexapodGeometry, readings: np.ndarray,
                 frames: tuple[np.ndarray | None, np.ndarray | None]) -> np.ndarray:
