@@ -177,6 +177,9 @@ def _print_summary(summary: dict[str, Any], out: Path, echo: Any) -> None:
                      np.degrees(getattr(i, f"orientation_{key}"))]
         echo(f"{label:24s} " + " ".join(f"{v:10.4f}" if i % 2 == 0 else f"{v:10.5f}"
                                         for i, v in enumerate(vals)))
+    from pincal.validation import RANGE_DEFINITION
+
+    echo(f"({RANGE_DEFINITION})")
     for m in ("linf", "ls"):
         r = summary["runs"][m]
         echo(f"{m}: {r['iterations']} iterations ({r['solver']}), rank {r['rank']}/42, parameter "

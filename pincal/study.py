@@ -457,4 +457,6 @@ def markdown_table7(t7: dict) -> str:
             ind = t7[which]
             row += [fmt(ind, "position", key, 1e3), fmt(ind, "orientation", key, np.degrees(1.0))]
         lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines)
+    from pincal.validation import RANGE_DEFINITION
+
+    return "\n".join(lines) + f"\n\n({RANGE_DEFINITION})"

@@ -33,10 +33,13 @@ from pincal.metrics import Indicators, indicators, pose_error_norms
 from pincal.rotations import pose_error
 
 __all__ = ["ValidationResult", "validate_calibration", "validate_robot", "register_instrument",
-           "SCHEMA"]
+           "SCHEMA", "RANGE_DEFINITION"]
 
 Array = NDArray[np.float64]
 SCHEMA = "pincal.validation/1"
+#: How every table that shows a "range" defines it.
+RANGE_DEFINITION = ("range = largest minus smallest signed error component, over the poses "
+                    "and the three axes (the paper's Table 7)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +110,7 @@ class ValidationResult:
             return lines
 
         lines = table(self.before, self.after, f"{len(self.ids)} poses")
+        footnote = RANGE_DEFINITION
         if self.registered:
             assert self.before_registered is not None and self.after_registered is not None
             lines += [""] + table(self.before_registered, self.after_registered,
@@ -115,7 +119,7 @@ class ValidationResult:
                 lines.append(f"instrument frame{f' of session {name}' if name else ''} re-fitted: the "
                              f"instrument moved {r['moved_m'] * 1e3:.4f} mm and turned "
                              f"{np.degrees(r['turned_rad']):.5f} deg from the calibration's")
-        return "\n".join(lines)
+        return "\n".join([*lines, footnote])
 
     def __str__(self) -> str:
         return self.summary()

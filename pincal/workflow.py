@@ -150,7 +150,7 @@ def perturb(nominal: Any, *, errors: str | None = None, sigma: float | None = No
 
 
 def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
-              model: str = "physical", solver: str = "proxsuite", rot_weight: float | None = None,
+              model: str = "physical", solver: str = "auto", rot_weight: float | None = None,
               axis_weights: ArrayLike | None = None, unknown_frames: Sequence[str] = (),
               gains: bool = False, residual: str = "pose", outliers: str = "detect",
               outlier_threshold: float | None = None, max_iter: int | None = None,
@@ -168,7 +168,8 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
         ``physical`` (per leg ``l0``, ``a``, ``b``), ``seed60`` (the paper's
         60-parameter model), ``placement`` (generic Pinocchio placements).
     solver:
-        LP backend ``proxsuite`` or ``highs`` (the other is tried on failure).
+        LP backend: ``auto`` (HiGHS for ``l1``, proxsuite for ``linf``), ``proxsuite`` or
+        ``highs`` (the other is tried on failure).
     rot_weight:
         Length per radian weighting orientation residuals [m/rad] (default:
         the mean platform-joint radius).

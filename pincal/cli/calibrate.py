@@ -45,8 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "--unknown-frames instrument); a 'session' column also labels sessions")
     p.add_argument("--method", choices=METHODS, default="linf", help="fit criterion (default linf)")
     p.add_argument("--model", choices=MODELS, default="physical", help="error model (default physical)")
-    p.add_argument("--solver", choices=SOLVERS, default="proxsuite",
-                   help="LP backend for linf / l1 (default proxsuite; the other is tried on failure)")
+    p.add_argument("--solver", choices=("auto", *SOLVERS), default="auto",
+                   help="LP backend for linf / l1: auto (default) = HiGHS for l1, proxsuite for "
+                        "linf; the other is tried on failure")
     p.add_argument("--strategy", choices=STRATEGIES, default="auto",
                    help="how L-infinity steps are solved: auto = row exchange on a working set "
                         "(exact, with a full feasibility check; default), full = one LP over all "

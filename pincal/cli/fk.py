@@ -61,14 +61,14 @@ def run(args: argparse.Namespace) -> int:
         poses, _ = HexapodClosedChain(geometry).forward_kinematics(readings)
     else:
         poses = forward_kinematics(geometry, readings).poses
-    check_poses_in_workspace(geometry, poses, source=args.readings)
+    lu = length_unit or (table.units["readings"] if geometry.readings_are_lengths
+                         else geometry.metadata.get("units", {}).get("length", "mm"))
+    au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")
+    check_poses_in_workspace(geometry, poses, source=args.readings, units=(lu, au))
     if args.frame == "instrument":
         from pincal.error_models.frames import observed_poses
 
         poses = observed_poses(poses, *frames_or_error(geometry))
-    lu = length_unit or (table.units["readings"] if geometry.readings_are_lengths
-                         else geometry.metadata.get("units", {}).get("length", "mm"))
-    au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")
     cols = table.passthrough_columns() + pose_columns(poses, lu, au)
     write_table(args.output, cols, force=args.force)
     print(f"wrote {table.n_rows} poses to {args.output}")

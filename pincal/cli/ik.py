@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
 
         poses = base_poses_from_measured(poses, *frames_or_error(geometry))
-    check_poses_in_workspace(geometry, poses, source=args.poses)
+    check_poses_in_workspace(geometry, poses, source=args.poses,
+                             units=(table.units["position"], table.units["orientation"]))
     cond = jacobian_condition(geometry, leg_jacobian(geometry, poses))
     bad = (cond > SINGULAR_CONDITION).nonzero()[0]
     if bad.size:

@@ -51,7 +51,9 @@ def summary_text(res: Any) -> str:
                      f"{getattr(a, f'position_{key}') * 1e3:15.4f} "
                      f"{np.degrees(getattr(b, f'orientation_{key}')):16.5f} "
                      f"{np.degrees(getattr(a, f'orientation_{key}')):16.5f}")
-    return "\n".join(lines)
+    from pincal.validation import RANGE_DEFINITION
+
+    return "\n".join([*lines, RANGE_DEFINITION])
 
 
 def per_pose_text(res: Any) -> str:

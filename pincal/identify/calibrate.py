@@ -197,7 +197,7 @@ def calibrate(
     measurements: Measurements,
     *,
     method: str = "linf",
-    solver: str = "proxsuite",
+    solver: str = "auto",
     rot_weight: float,
     axis_weights: Array | None = None,
     max_iter: int = 20,
@@ -383,21 +383,25 @@ class _IteratedFit:
         prefer = np.array([p.geometric for p in self.model.parameters])
         ident = analyse_identifiability(prob.A, names, units, rcond=self.rcond, prefer=prefer)
         self.ident, self.base = ident, ident.identifiable_index
+        rows = prob.A.shape[0]
+        per_pose = max(1, rows // max(len(m), 1))
+        # The minimum for the model's parameters (a pose set this small also caps the rank,
+        # so a count from the rank would understate it).
+        need = len(names) // per_pose + 1
+        if rows <= ident.rank or rows < len(names):
+            if rows <= ident.rank:
+                raise InputError(
+                    f"{len(m)} poses give {rows} residual rows for {len(names)} parameters: the "
+                    f"fit would be exact and could not reveal any error; measure at least "
+                    f"{need} poses ({per_pose} rows each; 3 or more times that is advisable)",
+                    source=m.source)
+            self._warn(f"only {rows} residual rows for {len(names)} parameters ({len(m)} poses, "
+                       f"{per_pose} rows each): measure at least {need} poses, 3 or more times "
+                       "that is advisable")
         if not ident.full_rank:
             self._warn(f"{len(ident.dropped)} of {len(names)} parameters are not identifiable "
                        f"from these {len(m)} poses and stay at nominal: "
                        f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
-        if prob.A.shape[0] <= ident.rank:
-            per_pose = max(1, prob.A.shape[0] // max(len(m), 1))
-            need = ident.rank // per_pose + 1
-            raise InputError(
-                f"{len(m)} poses give {prob.A.shape[0]} residual rows for "
-                f"{ident.rank} identifiable parameters: the fit would be exact and could not "
-                f"reveal any error; measure at least {need} poses (3 or more times that is "
-                "advisable)", source=m.source)
-        if prob.A.shape[0] < len(names):
-            self._warn(f"only {prob.A.shape[0]} residual rows for {len(names)} parameters "
-                       f"({len(m)} poses); measure more poses")
         if self.regularization > 0:
             col = np.linalg.norm(prob.A, axis=0)
             if self.prior_sigma is not None:

@@ -335,7 +335,7 @@ def solve(
     b: Array,
     *,
     method: str = "linf",
-    solver: str = "proxsuite",
+    solver: str = "auto",
     penalty: Array | None = None,
     penalty_center: Array | None = None,
     fallback: bool = True,
@@ -343,6 +343,11 @@ def solve(
     warm_start: tuple[NDArray[np.int64], Array] | None = None,
 ) -> Solution:
     """Solve ``A x ≈ b`` (see module docstring).
+
+    ``solver``: the LP backend, ``proxsuite`` or ``highs``; ``auto`` (default) takes
+    HiGHS for L1 (its LPs have 2m + P variables: proxsuite's dense ADMM needed 77 s where
+    HiGHS's simplex took 1.7 s on a 108-pose campaign) and proxsuite for L∞ (whose steps
+    mostly go to the exchange algorithm anyway). The other backend is the fallback.
 
     ``penalty`` adds ``sum_j penalty_j (x_j - c_j)^2`` with ``c = penalty_center``
     (default 0); penalty in SI (per parameter unit squared, times the objective's unit).
@@ -366,8 +371,10 @@ def _solve(A: Array, b: Array, *, method: str, solver: str, penalty: Array | Non
            warm_start: tuple[NDArray[np.int64], Array] | None = None) -> Solution:
     if method not in METHODS:
         raise UsageError(f"method {method!r}: valid methods are {', '.join(METHODS)}")
+    if solver == "auto":
+        solver = "highs" if method == "l1" else "proxsuite"
     if solver not in SOLVERS and solver != "lapack":
-        raise UsageError(f"solver {solver!r}: valid solvers are {', '.join(SOLVERS)}")
+        raise UsageError(f"solver {solver!r}: valid solvers are auto, {', '.join(SOLVERS)}")
     if strategy not in STRATEGIES:
         raise UsageError(f"strategy {strategy!r}: valid strategies are {', '.join(STRATEGIES)}")
     if strategy == "exchange" and (method != "linf" or penalty is not None):

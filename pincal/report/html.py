@@ -238,8 +238,12 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
                 row += [_fmt(v["after"]["position"][key]), _fmt(v["after"]["orientation"][key])]
             t7.append(row)
         n = vals[0][1]["n_poses"]
+        from pincal.validation import RANGE_DEFINITION
+
         parts.append(f"<section><h2>Validation indicators at {n} poses not used in the fit "
-                     "(paper Table 7 layout)</h2>" + _table(head, t7) + "</section>")
+                     "(paper Table 7 layout)</h2>" + _table(head, t7)
+                     + f"<p>{_e(RANGE_DEFINITION[0].upper() + RANGE_DEFINITION[1:])}.</p>"
+                     + "</section>")
 
         # Figures 13-14
         ids = [p["id"] for p in vals[0][1]["per_pose"]]

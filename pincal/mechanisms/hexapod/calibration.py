@@ -212,7 +212,7 @@ def calibrate_hexapod(
     *,
     model: str = "physical",
     method: str = "linf",
-    solver: str = "proxsuite",
+    solver: str = "auto",
     rot_weight: float | None = None,
     unknown_frames: Sequence[str] = (),
     gains: bool = False,

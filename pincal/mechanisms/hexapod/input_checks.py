@@ -283,8 +283,15 @@ def check_poses_in_workspace(
     source: str | None = None,
     strict: bool = False,
     tol: float = 1e-9,
+    units: tuple[str, str] | None = None,
 ) -> NDArray[np.bool_]:
-    """Flag poses outside the workspace box; warn (or raise if ``strict``). Returns the mask."""
+    """Flag poses outside the workspace box; warn (or raise if ``strict``). Returns the mask.
+
+    The message gives the offending coordinate relative to the home pose, as the geometry
+    file defines the workspace, in ``units`` (length, angle; default the geometry file's).
+    """
+    from pincal.units import from_si
+
     q = np.atleast_2d(np.asarray(poses, dtype=float))
     if geometry.workspace is None:
         return np.zeros(q.shape[0], dtype=bool)
@@ -295,10 +302,17 @@ def check_poses_in_workspace(
         r = int(np.where(mask)[0][0])
         c = int(np.where(out[r])[0][0])
         rows = _rows(np.where(mask)[0])
+        if units is None:
+            u = geometry.metadata.get("units") or {"length": "mm", "angle": "deg"}
+            units = (u["length"], u["angle"])
+        unit = units[0] if c < 3 else units[1]
+        rel = from_si(q[r, c] - geometry.home_pose[c], unit)
+        lo, hi = (from_si(v, unit) for v in geometry.workspace[c])
         msg = (
             f"{int(mask.sum())} pose(s) outside the workspace, rows {rows[:10]}"
-            f"{'...' if len(rows) > 10 else ''} (first: row {r + 1}, {POSE_NAMES[c]} = "
-            f"{q[r, c]:.6g} outside [{lim[c, 0]:.6g}, {lim[c, 1]:.6g}] in SI units)"
+            f"{'...' if len(rows) > 10 else ''} (first: row {r + 1}, {POSE_NAMES[c]} "
+            f"{rel:+.6g} {unit} from home, outside the workspace [{lo:.6g}, {hi:.6g}] {unit} "
+            "relative to home)"
         )
         if strict:
             raise InputError(msg, source=source, row=r + 1, column=POSE_NAMES[c])
