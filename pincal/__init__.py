@@ -67,6 +67,8 @@ _LAZY: dict[str, str] = {
     "forward_kinematics": "pincal.workflow",
     "inverse_kinematics": "pincal.workflow",
     "run_demo": "pincal.demo",
+    "compensate": "pincal.compensation",
+    "correction_grid": "pincal.compensation",
     # results
     "Calibration": "pincal.calibration",
     "Frames": "pincal.calibration",
@@ -76,6 +78,8 @@ _LAZY: dict[str, str] = {
     "Measurements": "pincal.measurements",
     "Indicators": "pincal.metrics",
     "Identifiability": "pincal.identify.identifiability",
+    "Compensation": "pincal.compensation",
+    "CorrectionGrid": "pincal.compensation",
     "identifiability": "pincal.workflow",
     # building blocks for notebooks and studies
     "analyse_identifiability": "pincal.identify.identifiability",

@@ -456,16 +456,20 @@ class Calibration:
 
         return mechanism(self.mechanism).write_urdf(self.calibrated, path, force=force)
 
-    def export(self, *, force: bool = False, **outputs: str | os.PathLike[str]) -> list[Path]:
+    def export(self, *, force: bool = False, controller: Any = None,
+               **outputs: str | os.PathLike[str]) -> list[Path]:
         """The calibrated robot for other tools: ``urdf=``, ``control=``, ``ros2=``,
-        ``python=``, ``c_header=`` paths (``ros2_node=`` names the ROS 2 node)."""
+        ``python=``, ``c_header=`` paths (``ros2_node=`` names the ROS 2 node). The Python
+        module and the C header also hold the command correction for a controller that keeps
+        the nominal robot (or ``controller``, a robot)."""
         from pincal.mechanisms import mechanism
 
         node = outputs.pop("ros2_node", None)
         if not outputs:
             raise UsageError("nothing to export: give at least one of urdf=, control=, ros2=, "
                              "python=, c_header=")
-        extra = {} if node is None else {"ros2_node": str(node)}
+        extra: dict[str, Any] = {} if node is None else {"ros2_node": str(node)}
+        extra["controller"] = self.nominal if controller is None else controller
         return mechanism(self.mechanism).export(self.calibrated, outputs, force=force, **extra)
 
     def with_provenance(self, provenance: Mapping[str, Any]) -> Calibration:

@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
                "and statistical certificates)",
     "report": "write a self-contained HTML report (and PNGs) of a calibration folder",
     "export": "export a calibrated geometry: URDF, control JSON, ROS 2 parameters, Python, C",
+    "compensate": "corrected commands for a controller that keeps its nominal model (poses or a "
+                  "grid)",
     "plan": "design measurement poses (random, factorial, coordinate exchange)",
     "simulate": "simulate instrument measurements of an actual robot at planned poses",
     "perturb": "make an 'actual' geometry: nominal plus a paper error table or random errors",

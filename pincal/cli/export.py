@@ -18,7 +18,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "its calibrated.yaml; any geometry file or preset works too) for other tools: --urdf "
             "(regenerated from the xacro, with its closure sidecar), --control (JSON, SI, with "
             "conventions), --ros2 (ROS 2 parameter YAML), --python (a dependency-free module "
-            "with the compensated inverse kinematics), --c-header (the same in C99)."
+            "with the compensated inverse kinematics), --c-header (the same in C99). For a "
+            "calibration, the Python module and the C header also hold the command correction "
+            "for a controller that keeps the nominal model (or the --controller geometry): "
+            "compensate() / pincal_compensate(), as `pincal compensate` computes it."
         ),
     )
     p.add_argument("calibrated", metavar="CALIBRATION",
@@ -29,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ros2-node", default="hexapod_controller", metavar="NAME")
     p.add_argument("--python", metavar="OUT.py")
     p.add_argument("--c-header", metavar="OUT.h")
+    p.add_argument("--controller", metavar="GEOMETRY",
+                   help="the model the controller keeps, for the command correction in --python "
+                        "and --c-header (default: the calibration's nominal geometry; none for a "
+                        "plain geometry)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=run)
 
@@ -43,8 +50,11 @@ def run(args: argparse.Namespace) -> int:
     if not outputs:
         raise UsageError("nothing to export: give at least one of --urdf, --control, --ros2, "
                          "--python, --c-header")
-    _, robot = calibration_or_geometry(args.calibrated)
-    written = mechanism_of(robot).export(robot, outputs, force=args.force,
-                                         ros2_node=args.ros2_node)
+    cal, robot = calibration_or_geometry(args.calibrated)
+    mech = mechanism_of(robot)
+    controller = mech.load(args.controller) if args.controller else \
+        None if cal is None else cal.nominal
+    written = mech.export(robot, outputs, force=args.force, ros2_node=args.ros2_node,
+                          controller=controller)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -73,7 +73,9 @@ class Mechanism(ABC):
     def export(self, robot: Any, outputs: Mapping[str, str | os.PathLike[str]], *,
                force: bool, **options: Any) -> list[Path]:
         """The robot for other tools: ``outputs`` maps a kind (``urdf``, ``control``, ``ros2``,
-        ``python``, ``c_header``) to a path."""
+        ``python``, ``c_header``) to a path; the option ``controller`` (a robot: the model a
+        controller keeps) adds the command correction for it to the ``python`` and
+        ``c_header`` outputs."""
 
     @abstractmethod
     def read_measurements(self, path: str | os.PathLike[str], robot: Any) -> Measurements:
@@ -96,6 +98,17 @@ class Mechanism(ABC):
     @abstractmethod
     def forward_kinematics(self, robot: Any, readings: np.ndarray) -> np.ndarray:
         """Output poses (N, 6) [m, rad] in the base frame for actuator readings (N, k)."""
+
+    # ------------------------------------------------------------ limits (optional)
+    def workspace_box(self, robot: Any) -> np.ndarray | None:
+        """(6, 2) absolute limits ``[lo, hi]`` of the output pose coordinates [m, rad] the
+        controller accepts, or ``None`` when the robot states none (the default)."""
+        return None
+
+    def reading_limits(self, robot: Any) -> np.ndarray | None:
+        """(k, 2) limits ``[lo, hi]`` of each actuator reading (the robot's reading unit,
+        lengths in m), or ``None`` when the robot states none (the default)."""
+        return None
 
     # ------------------------------------------------------------ the workflow
     @abstractmethod

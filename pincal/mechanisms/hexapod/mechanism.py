@@ -67,7 +67,8 @@ class HexapodMechanism(Mechanism):
         return list(write_urdf(robot, path, force=force))
 
     def export(self, robot: HexapodGeometry, outputs: Mapping[str, str | os.PathLike[str]], *,
-               force: bool, ros2_node: str = "hexapod_controller", **options: Any) -> list[Path]:
+               force: bool, ros2_node: str = "hexapod_controller",
+               controller: HexapodGeometry | None = None, **options: Any) -> list[Path]:
         from pincal import export as ex
         from pincal.io.atomic import check_writable
 
@@ -86,9 +87,11 @@ class HexapodMechanism(Mechanism):
             written.append(ex.export_ros2_params(robot, outputs["ros2"], node=ros2_node,
                                                  force=force))
         if "python" in outputs:
-            written.append(ex.export_python_module(robot, outputs["python"], force=force))
+            written.append(ex.export_python_module(robot, outputs["python"],
+                                                   controller=controller, force=force))
         if "c_header" in outputs:
-            written.append(ex.export_c_header(robot, outputs["c_header"], force=force))
+            written.append(ex.export_c_header(robot, outputs["c_header"], controller=controller,
+                                              force=force))
         return written
 
     def read_measurements(self, path: str | os.PathLike[str],
@@ -116,6 +119,12 @@ class HexapodMechanism(Mechanism):
         from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 
         return forward_kinematics(robot, readings).poses
+
+    def workspace_box(self, robot: HexapodGeometry) -> np.ndarray | None:
+        return None if robot.workspace is None else robot.workspace_absolute()
+
+    def reading_limits(self, robot: HexapodGeometry) -> np.ndarray | None:
+        return None if robot.stroke is None else np.tile(np.asarray(robot.stroke, float), (6, 1))
 
     # ------------------------------------------------------------ the workflow
     def calibrate(self, robot: HexapodGeometry, measurements: Measurements, *,
