@@ -191,6 +191,8 @@ def test_exported_python_compensate_equals_pincal(exported, nominal):
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
 def test_exported_c_compensate_equals_pincal(exported, nominal, tmp_path):
     cal, out = exported
+    header = (out / "hexapod.h").read_text()
+    assert "Cost: about" in header and "tools/bench.py" in header  # measured, and by what
     main = tmp_path / "main.c"
     main.write_text(f'''#include <stdio.h>
 #include "{(out / "hexapod.h").as_posix()}"

@@ -18,6 +18,9 @@ interleaved, ``--repeats`` times (median reported, min in brackets). Baselines:
   (``h = 1e-7``), per pose.
 * Calibration: the same iterated L∞ calibration with full-LP steps by proxsuite
   (the previous default).
+* Command correction: the exported C ``pincal_compensate`` in a compiled loop
+  against the exported C inverse kinematics in the same loop; pincal's batched
+  ``compensate`` against the exported pure-Python function per pose.
 
 Accuracy columns: FK, the largest leg-length residual at the returned poses [m];
 L∞, the relative difference of the objective from HiGHS's; Jacobians, the
@@ -413,6 +416,103 @@ def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
     return rows
 
 
+_COMPENSATE_MAIN = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "HEADER"
+static double now(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts);
+                          return ts.tv_sec + 1e-9 * ts.tv_nsec; }
+int main(int argc, char **argv) {
+    const long n = atol(argv[2]); const int reps = atoi(argv[3]);
+    double *p = malloc(sizeof(double) * 6 * n), *c = malloc(sizeof(double) * 6 * n);
+    FILE *f = fopen(argv[1], "rb");
+    if (!f || fread(p, sizeof(double), 6 * n, f) != (size_t)(6 * n)) return 2;
+    fclose(f);
+    int status = 0; double sink = 0.0;
+    for (int r = 0; r <= reps; ++r) {  /* r = 0: untimed warm-up */
+        double t0 = now();
+        for (long i = 0; i < n; ++i) status |= pincal_compensate(p + 6 * i, c + 6 * i);
+        double t1 = now();
+        for (long i = 0; i < n; ++i) { double s[6]; status |= pincal_inverse_kinematics(p + 6 * i, s);
+                                       sink += s[i % 6]; }
+        double t2 = now();
+        if (r) printf("%.9e %.9e\n", t1 - t0, t2 - t1);
+    }
+    fprintf(stderr, "%d %g\n", status, sink);
+    f = fopen(argv[4], "wb"); fwrite(c, sizeof(double), 6 * n, f); fclose(f);
+    return 0;
+}
+"""
+
+
+def case_compensate(sizes: list[int], repeats: int) -> list[Row]:
+    """The exported C correction (``pincal_compensate``: calibrated IK + Newton on the
+    controller's legs from the desired pose) per pose in a compiled loop, against the
+    exported IK alone in the same loop; and pincal's batched numpy ``compensate`` against
+    the exported pure-Python function."""
+    import importlib.util
+    import shutil
+    import tempfile
+
+    from pincal.compensation import compensate
+    from pincal.export import export_c_header, export_python_module
+    from pincal.mechanisms.hexapod.error_tables import load_error_set
+
+    cc = shutil.which("gcc") or shutil.which("cc")
+    actual = load_error_set("table2").actual(GEOMETRY)
+    lim = GEOMETRY.workspace_absolute()
+    inner = lim.mean(axis=1)[:, None] + 0.97 * (lim - lim.mean(axis=1)[:, None])
+    rng = np.random.default_rng(7)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        export_c_header(actual, d / "h.h", controller=GEOMETRY)
+        export_python_module(actual, d / "m.py", controller=GEOMETRY)
+        if cc is None:
+            rows.append(Row("compensate, C (compiled loop)", "-", None, "C inverse kinematics",
+                            None, "no C compiler", True))
+        else:
+            (d / "main.c").write_text(_COMPENSATE_MAIN.replace("HEADER", str(d / "h.h")))
+            subprocess.run([cc, "-std=c99", "-O2", str(d / "main.c"), "-o", str(d / "bench"),
+                            "-lm"], check=True, capture_output=True)
+            cc_version = subprocess.run([cc, "--version"], capture_output=True, text=True,
+                                        check=False).stdout.splitlines()[0]
+            for n in sizes:
+                q = rng.uniform(inner[:, 0], inner[:, 1], size=(n, 6))
+                q.tofile(d / "poses.bin")
+                out = subprocess.run([str(d / "bench"), str(d / "poses.bin"), str(n),
+                                      str(repeats), str(d / "cmd.bin")], capture_output=True,
+                                     text=True, check=True).stdout
+                t = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
+                got = np.fromfile(d / "cmd.bin").reshape(n, 6)
+                want = compensate(actual, q, controller=GEOMETRY).commands
+                diff = float(np.max(np.abs(got - want)))
+                tc, tik = np.median(t[:, 0]), np.median(t[:, 1])
+                rows.append(Row("compensate, C (compiled loop, gcc -O2)", f"{n} poses", tc / n,
+                                "C inverse kinematics", tik / n,
+                                f"{tc / tik:.1f}x the IK; vs pincal {diff:.1e}", True,
+                                float(t[:, 0].min()) / n, float(t[:, 1].min()) / n,
+                                target="(report)", extra={"compiler": cc_version}))
+        spec = importlib.util.spec_from_file_location("bench_export", d / "m.py")
+        mod = importlib.util.module_from_spec(spec)
+        assert spec.loader is not None
+        spec.loader.exec_module(mod)
+        for n in sizes:
+            q = rng.uniform(inner[:, 0], inner[:, 1], size=(n, 6))
+            sub = q[:min(n, 500)]
+            (tp, tpm, res), (tb, tbm, py) = interleaved(
+                lambda q=q: compensate(actual, q, controller=GEOMETRY),
+                lambda sub=sub: [mod.compensate(*p) for p in sub], repeats,
+                repeats_b=max(1, repeats // 2))
+            diff = float(np.max(np.abs(np.array(py) - res.commands[:len(sub)])))
+            rows.append(Row("compensate, pincal (numpy, batched, checked)", f"{n} poses", tp / n,
+                            "exported pure Python/pose", tb / len(sub), f"diff {diff:.1e}", True,
+                            tpm / n, tbm / len(sub), target="(report)"))
+    return rows
+
+
 def case_study(run: bool) -> list[Row]:
     """The default ``pincal study`` grid on all cores, if this pincal has it."""
     try:
@@ -474,7 +574,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="BLAS threads (sets OPENBLAS/OMP/MKL_NUM_THREADS before numpy loads; "
                          "default: the library's own choice)")
     ap.add_argument("--only", default=None,
-                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,study")
+                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,"
+                         "compensate,study")
     args = ap.parse_args(argv)
     quick = args.quick
     rep = args.repeats or (3 if quick else 5)
@@ -509,6 +610,8 @@ def main(argv: list[str] | None = None) -> int:
                                                                   10 if quick else 25)))
     if want("calibration"):
         steps.append(("calibration", lambda: case_calibration([32, 64, 128], rep)))
+    if want("compensate"):
+        steps.append(("compensate", lambda: case_compensate([1000, 10_000, 100_000], rep)))
     for name, fn in steps:
         t0 = time.perf_counter()
         rows += fn()
