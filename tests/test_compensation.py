@@ -141,6 +141,20 @@ def test_refusals_name_the_rows(calibrations, nominal):
         compensate(cal, q, outside_workspace="ignore")
 
 
+def test_actuators_read_in_revolutions_with_gain_errors(nominal):
+    """Readings in revolutions: the controller's gains are nominal, the robot's are not."""
+    ctrl = nominal.replace(reading_unit="rev", gains=np.full(6, 5e-3), stroke=(-180.0, 180.0))
+    rng = np.random.default_rng(12)
+    actual = ctrl.perturbed(delta_b_base=rng.normal(0, 1e-3, (6, 3)),
+                            delta_leg_offsets=rng.normal(0, 1e-3, 6),
+                            delta_gains=rng.normal(0, 5e-5, 6))
+    q = _workspace_poses(nominal, 500, seed=13)[64:]
+    res = compensate(actual, q, controller=ctrl, outside_workspace="allow")
+    pos, rot = _true_error(actual, ctrl, res.commands, q)
+    assert pos <= 1e-9 and rot <= 1e-9
+    assert _true_error(actual, ctrl, q, q)[0] > 1e-4
+
+
 def test_controller_with_other_reading_units_is_refused(calibrations, nominal):
     _, cal = calibrations["table2"]
     rev = nominal.replace(reading_unit="rev", gains=np.full(6, 5e-3), stroke=(-180.0, 180.0))
