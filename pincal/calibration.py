@@ -118,6 +118,7 @@ def _measurements_to_dict(m: Measurements) -> dict[str, Any]:
         "units": "readings in the robot's reading unit (lengths in m), poses in m, rad",
         "components": list(m.components),
         "ids": list(m.ids),
+        "sessions": list(m.sessions),
         "readings": m.readings.tolist(),
         "poses": m.poses.tolist(),
         "passthrough": {k: list(v) for k, v in m.passthrough.items()},
@@ -134,6 +135,7 @@ def _measurements_from_dict(d: Mapping[str, Any]) -> Measurements:
         passthrough={k: list(v) for k, v in d.get("passthrough", {}).items()},
         units=dict(d.get("units_in_file", {})),
         checksum=d.get("sha256"),
+        sessions=tuple(d.get("sessions", ())),
     )
 
 

@@ -115,6 +115,9 @@ class ValidationResult:
             assert self.before_registered is not None and self.after_registered is not None
             lines += [""] + table(self.before_registered, self.after_registered,
                                   "registered")
+            for name in self.registration.get("unknown_sessions", []):
+                lines.append(f"session {name} is not one of the calibration's: its raw numbers "
+                             "use the calibration's first instrument frame")
             for name, r in self.registration.get("sessions", {}).items():
                 lines.append(f"instrument frame{f' of session {name}' if name else ''} re-fitted: the "
                              f"instrument moved {r['moved_m'] * 1e3:.4f} mm and turned "
@@ -250,8 +253,11 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
                              else [float(v) for v in I_raw])
     from dataclasses import replace
 
+    unknown = [s for s in measurements.session_names if s not in (by_session or {})
+               and (by_session or s != "")]
     return replace(out, errors_before_registered=reg_errs[0], errors_after_registered=reg_errs[1],
-                   registration={"what": "instrument", "sessions": sessions})
+                   registration={"what": "instrument", "sessions": sessions,
+                                 "unknown_sessions": unknown})
 
 
 def _instrument_rows(I: Array | None, measurements: Measurements,

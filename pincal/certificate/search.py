@@ -45,10 +45,26 @@ def structured_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_
         faces[2 * k, k] = bounds[k, 0]
         faces[2 * k + 1, k] = bounds[k, 1]
     pts = np.vstack([corners, faces, centre[None]])
+    anchor = centre
     if not feasible(centre[None])[0]:
-        raise InputError("the centre of the workspace box is not commandable (stroke or "
-                         "singularity); check the workspace")
-    return _shrink_to_feasible(feasible, pts, centre)
+        # The box's centre is not commandable (a calibrated robot whose home needs a reading
+        # just outside the stroke, say): pull the points towards the commandable pose
+        # nearest to it instead (deterministic candidates: the centre moved along fixed
+        # directions by growing fractions of the box).
+        half = 0.5 * (bounds[:, 1] - bounds[:, 0])
+        dirs = np.random.default_rng(0).normal(size=(256, 6))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        for frac in (0.01, 0.03, 0.1, 0.3, 0.6, 1.0):
+            cand = np.clip(centre + frac * dirs * half, bounds[:, 0], bounds[:, 1])
+            ok = feasible(cand)
+            if np.any(ok):
+                anchor = cand[np.nonzero(ok)[0][0]]
+                break
+        else:
+            raise InputError("no pose near the centre of the workspace box is commandable "
+                             "(stroke or singularity); check the workspace and the stroke")
+        pts[-1] = anchor
+    return _shrink_to_feasible(feasible, pts, anchor)
 
 
 def sample_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_]], n: int,

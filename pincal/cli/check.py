@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             m = read_measurements(path, reading_unit=unit)
             kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
             sessions = "" if m.session_names == ("",) else \
-                f", {len(m.session_names)} sessions ({', '.join(m.session_names[:6])})"
+                f", {len(m.session_names)} session{'s' if len(m.session_names) > 1 else ''} ({', '.join(m.session_names[:6])})"
             print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}"
                   + sessions)
             if args.geometry:

@@ -127,10 +127,29 @@ def read_poses(path: str) -> Table:
 
 def read_readings(path: str, geometry: Any = None) -> Table:
     """Readings in a length unit, or in the geometry's actuator unit (``s1_rev``)."""
-    from pincal.io.tables import read_table, readings_group
+    from pincal.exceptions import InputError
+    from pincal.io.tables import POSITION, read_table, readings_group
 
     unit = "m" if geometry is None else geometry.reading_unit_si
-    return read_table(path, required=[readings_group(unit)])
+    try:
+        return read_table(path, required=[readings_group(unit)])
+    except InputError as err:
+        # A measurement file (readings and measured poses) given where readings go.
+        try:
+            read_table(path, required=[readings_group(unit), POSITION],
+                       optional=_orientations())
+        except InputError:
+            raise err from None
+        raise InputError("holds measured poses as well as readings: this command writes the "
+                         "poses the readings give, so give a file with the readings (and any "
+                         "other columns) only; to compare measured and predicted poses use "
+                         "`pincal validate`", source=str(path)) from None
+
+
+def _orientations() -> list[Any]:
+    from pincal.io.tables import ORIENTATION, QUATERNION, ROTATION_MATRIX, ROTATION_VECTOR
+
+    return [ORIENTATION, QUATERNION, ROTATION_MATRIX, ROTATION_VECTOR]
 
 
 def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[tuple[str, np.ndarray]]:

@@ -122,6 +122,18 @@ class ErrorModel(ABC):
         """Model-specific notes for reports (what a calibrated model leaves out, ...)."""
         return {}
 
+    def base_alignment(self, delta: Array) -> Array | None:
+        """Rotation (3, 3) from the model's base frame at ``delta`` to a canonical one that
+        does not move with the gauge, or ``None`` when the base frame is canonical.
+
+        With an unknown instrument frame, a rigid motion of the base frame is invisible to
+        every measurement (the gauge); residual *components* -- what a component-wise
+        maximum or per-axis weights see -- are then expressed in this canonical frame (a
+        mechanism defines it from its own geometry, the hexapod by its base joints best
+        matching the nominal ones), so that equivalent parametrisations and instrument
+        placements give the same L∞ and L1 optimum."""
+        return None
+
     def for_rows(self, rows: Any) -> ErrorModel:
         """The model for a subset of the measurement rows it was built for (index or mask):
         itself, unless it holds per-row data such as each row's measurement session."""

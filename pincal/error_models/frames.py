@@ -209,12 +209,29 @@ class WithMeasurementFrames(ErrorModel):
         return observed_poses(base_poses, self._rows(self.instrument_frames(delta),
                                                      len(base_poses)), T)
 
+    def _alignment(self, delta: Array) -> Array | None:
+        """The canonical base frame's rotation, when the instrument frame (the gauge) is
+        identified and the inner model defines one."""
+        if not self.estimate_instrument:
+            return None
+        inner, _, _ = self.split(delta)
+        return self.inner.base_alignment(inner)
+
+    def base_alignment(self, delta: Array) -> Array | None:
+        inner, _, _ = self.split(delta)
+        return self.inner.base_alignment(inner)
+
     def residuals(self, delta: Array, readings: Array, measured: Array,
                   *, initial: Array | None = None) -> tuple[Array, Array]:
-        """Measured minus predicted instrument poses, expressed in the base frame."""
+        """Measured minus predicted instrument poses, expressed in the base frame (the
+        canonical one when the instrument frame is identified)."""
         predicted = self.predict(delta, readings, initial=initial)
         I_rows = self._rows(self.instrument_frames(delta), len(predicted))
-        return to_base_frame(pose_error(measured, predicted), I_rows), predicted
+        r = to_base_frame(pose_error(measured, predicted), I_rows)
+        A = self._alignment(delta)
+        if A is not None:
+            r = np.concatenate([r[:, :3] @ A.T, r[:, 3:] @ A.T], axis=1)
+        return r, predicted
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
         inner, _, _ = self.split(delta)
@@ -254,7 +271,12 @@ class WithMeasurementFrames(ErrorModel):
             Jtg[:, :3, :3] = R_P
             Jtg[:, 3:, 3:] = R_P @ R_T
             blocks.append(Jtg)
-        return np.concatenate(blocks, axis=2)
+        J = np.concatenate(blocks, axis=2)
+        A = self._alignment(delta)
+        if A is not None:  # residuals in the canonical base frame (see residuals())
+            J = np.concatenate([np.einsum("ij,njp->nip", A, J[:, :3]),
+                                np.einsum("ij,njp->nip", A, J[:, 3:])], axis=1)
+        return J
 
     def update(self, delta: Array, step: Array) -> Array:
         inner, d_inst, d_targ = self.split(delta)

@@ -76,3 +76,7 @@ class WithGains(ErrorModel):
     def describe(self, delta: Array) -> dict[str, Any]:
         inner, _ = self.split(delta)
         return self.inner.describe(inner)
+
+    def base_alignment(self, delta: Array) -> Array:
+        inner, _ = self.split(delta)
+        return self.inner.base_alignment(inner)

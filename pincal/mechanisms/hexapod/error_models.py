@@ -36,11 +36,21 @@ from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 from pincal.rotations import rpy_to_matrix, skew
 
-__all__ = ["HexapodErrorModel", "PhysicalModel", "Seed60Model", "physical_parameters"]
+__all__ = ["HexapodErrorModel", "PhysicalModel", "Seed60Model", "physical_parameters",
+           "base_alignment"]
 
 Array = NDArray[np.float64]
 _AXES = ("x", "y", "z")
 _JAC_CHUNK = 4096
+
+
+def base_alignment(geometry: HexapodGeometry, nominal: HexapodGeometry) -> Array:
+    """Rotation (3, 3) of the rigid motion that best maps ``geometry``'s base joints onto
+    ``nominal``'s (least squares): the canonical base frame of a calibration whose
+    instrument frame is unknown."""
+    from pincal.instruments import fit_pose_to_points
+
+    return rpy_to_matrix(fit_pose_to_points(geometry.b_base, nominal.b_base[None])[0, 3:])
 
 
 def physical_parameters() -> tuple[Parameter, ...]:
@@ -66,6 +76,11 @@ class HexapodErrorModel(ErrorModel):
 
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
         return forward_kinematics(self.geometry(delta), readings, initial_poses=initial).poses
+
+    def base_alignment(self, delta: Array) -> Array:
+        """The canonical base frame: the one in which the base joints best match the
+        nominal ones (as the gauge is fixed after a calibration with unknown frames)."""
+        return base_alignment(self.geometry(delta), self.nominal)
 
     @staticmethod
     def _legs(geometry: HexapodGeometry, poses: Array) -> tuple[Array, Array, Array, Array]:

@@ -138,8 +138,9 @@ def check_readings_in_stroke(
         factor = float(np.max(np.abs(s))) / span
         hint = ""
         if factor > 20:
-            hint = (f"; the readings reach {factor:.3g} times the stroke: "
-                    + _unit_causes(factor, "readings", geometry))
+            hint = (f"; the readings reach {factor:.3g} times the stroke's limits: they are "
+                    "likely in a smaller unit than their columns say (millimetres under _m "
+                    "headers: a factor 1000; counts under _rev: the encoder's resolution)")
         raise InputError(
             f"readings outside the stroke [{format_reading(geometry, lo, False)}, "
             f"{format_reading(geometry, hi)}] in rows "
@@ -233,8 +234,12 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                 what, cols = "the readings", read_cols
             else:
                 what, cols = "the measured positions or the readings", f"{pos_cols}; {read_cols}"
-            cause = _unit_causes(ratio, "readings" if what == "the readings" else "positions",
-                                 geometry)
+            if what == "the measured positions or the readings":
+                cause = (_unit_causes(ratio, "positions", geometry).rstrip("?")
+                         + "; or, for the readings, " + _unit_causes(ratio, "readings", geometry))
+            else:
+                cause = _unit_causes(ratio, "readings" if what == "the readings" else "positions",
+                                     geometry)
             raise InputError(
                 f"implausible measurements: the measured positions spread {ratio:.4g} times as "
                 f"far as the forward kinematics of the readings on the nominal geometry "

@@ -136,6 +136,12 @@ class HexapodMechanism(Mechanism):
         )
 
         check_readings_in_stroke(robot, measurements.readings, source=measurements.source)
+        if len(measurements.session_names) > 1 and "instrument" not in options.get(
+                "unknown_frames", ()):
+            from pincal.mechanisms.hexapod.calibration import make_model
+
+            make_model(robot, "physical", options.get("unknown_frames", ()),
+                       session_names=measurements.session_names)  # raises the UsageError
         self.check_plausible(robot, measurements, unknown_frames=options.get("unknown_frames", ()))
         check_measurements(robot, measurements, source=measurements.source)
         result = calibrate_hexapod(robot, measurements, **options)

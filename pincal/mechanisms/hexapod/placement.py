@@ -60,6 +60,11 @@ class HexapodPlacementModel(PlacementModel):
             g = g.replace(gains=self.gain_values(delta))
         return g
 
+    def base_alignment(self, delta: Array) -> Array:
+        from pincal.mechanisms.hexapod.error_models import base_alignment
+
+        return base_alignment(self.geometry(delta), self.nominal)
+
     def describe(self, delta: Array) -> dict[str, Any]:
         left = {p.name: float(d) for p, d in zip(self.select, delta[: self._n_place])
                 if p.name not in PHYSICAL_NAME_OF}

@@ -1,0 +1,143 @@
+"""Unit mix-ups are refused before any fit, with their cause named (one test each)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pincal
+from pincal.io.tables import write_table
+from pincal.rotations import matrix_to_rpy, rpy_to_matrix, so3_log
+
+
+@pytest.fixture(scope="module")
+def campaign():
+    robot = pincal.load_geometry("seed-hexapod")
+    actual = pincal.perturb(robot, errors="table4")
+    poses = pincal.plan(robot, 30, design="random", seed=3).poses
+    return robot, pincal.simulate(robot, actual, poses, instrument="pose", noise=1e-5, seed=4)
+
+
+def write(path, meas, *, pos_scale=1.0, ang_scale=1.0, read_scale=1.0, pos_unit="mm",
+          ang_unit="deg", read_unit="mm", orientation=("roll", "pitch", "yaw"),
+          rotation_vector=False):
+    """A measurement file whose numbers are ``scale`` times what its headers say."""
+    from pincal.units import from_si
+
+    cols: list = [("id", list(meas.ids))]
+    cols += [(f"s{k + 1}_{read_unit}", from_si(meas.readings[:, k], read_unit) * read_scale)
+             for k in range(6)]
+    cols += [(f"{c}_{pos_unit}", from_si(meas.poses[:, k], pos_unit) * pos_scale)
+             for k, c in enumerate("xyz")]
+    angles = so3_log(rpy_to_matrix(meas.poses[:, 3:])) if rotation_vector else meas.poses[:, 3:]
+    cols += [(f"{c}_{ang_unit}", from_si(angles[:, k], ang_unit) * ang_scale)
+             for k, c in enumerate(orientation)]
+    write_table(path, cols, force=True)
+    return path
+
+
+def refused(robot, path, match, **kw):
+    meas = pincal.read_measurements(path, robot)
+    with pytest.raises(pincal.InputError, match=match) as err:
+        pincal.calibrate(robot, meas, method="ls", **kw)
+    assert str(path) in str(err.value)
+    return str(err.value)
+
+
+def test_the_correct_file_is_accepted(campaign, tmp_path):
+    robot, meas = campaign
+    cal = pincal.calibrate(robot, pincal.read_measurements(write(tmp_path / "ok.csv", meas), robot),
+                           method="ls")
+    assert cal.after.position_max < 1e-4
+
+
+def test_metres_under_mm_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    msg = refused(robot, write(tmp_path / "m.csv", meas, pos_scale=1e-3), "factor 1000",
+                  unknown_frames=("instrument",))
+    assert "x_mm" in msg and "positions" in msg
+
+
+def test_inches_under_mm_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    msg = refused(robot, write(tmp_path / "in.csv", meas, pos_scale=1 / 25.4),
+                  "factor 25.4", unknown_frames=("instrument",))
+    assert "inches" in msg
+
+
+def test_radians_under_deg_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    msg = refused(robot, write(tmp_path / "r.csv", meas, ang_scale=np.pi / 180), "factor 57.3")
+    assert "roll_deg" in msg and "radians and degrees" in msg
+
+
+def test_degrees_under_rad_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    refused(robot, write(tmp_path / "d.csv", meas, ang_unit="rad", ang_scale=180 / np.pi),
+            "orientation columns .roll_rad")
+
+
+def test_readings_in_metres_under_mm_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    msg = refused(robot, write(tmp_path / "s.csv", meas, read_scale=1e-3), "factor 1000")
+    assert "s1..s6" in msg and "the readings" in msg
+
+
+def test_revolutions_without_a_gain_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    # The actuators report revolutions (5 mm each) but the geometry treats them as mm.
+    msg = refused(robot, write(tmp_path / "rev.csv", meas, read_scale=1 / 5.0),
+                  "revolutions or encoder counts")
+    assert "actuators:" in msg
+
+
+def test_a_tracker_frame_not_declared_unknown_is_named(campaign, tmp_path):
+    robot, meas = campaign
+    tracker = np.array([2.0, -1.5, 0.4, 0.1, -0.2, 1.5])
+    from pincal.error_models.frames import compose_poses
+    from pincal.measurements import Measurements
+
+    seen = Measurements(meas.readings, compose_poses(np.broadcast_to(tracker, meas.poses.shape),
+                                                     meas.poses), ids=meas.ids)
+    msg = refused(robot, write(tmp_path / "t.csv", seen), "instrument's own frame")
+    assert "--unknown-frames instrument" in msg
+    # Declared unknown, the same file calibrates.
+    cal = pincal.calibrate(robot, pincal.read_measurements(tmp_path / "t.csv", robot),
+                           method="ls", unknown_frames=("instrument",))
+    assert cal.after.position_max < 1e-4
+
+
+def test_rx_ry_rz_columns_are_a_rotation_vector(campaign, tmp_path):
+    robot, meas = campaign
+    path = write(tmp_path / "rv.csv", meas, orientation=("rx", "ry", "rz"), rotation_vector=True)
+    read = pincal.read_measurements(path, robot)
+    assert not read.position_only and read.units["orientation_format"] == "rotation_vector"
+    np.testing.assert_allclose(rpy_to_matrix(read.poses[:, 3:]), rpy_to_matrix(meas.poses[:, 3:]),
+                               rtol=0, atol=1e-9)
+    assert matrix_to_rpy(rpy_to_matrix(read.poses[:, 3:])).shape == (30, 3)
+
+
+def test_orientation_columns_pincal_does_not_know_are_an_error(campaign, tmp_path):
+    robot, meas = campaign
+    path = write(tmp_path / "abc.csv", meas, orientation=("a", "b", "c"))  # KUKA-style A, B, C
+    with pytest.raises(pincal.InputError, match="a_deg, b_deg, c_deg: an angle") as err:
+        pincal.read_measurements(path, robot)
+    assert "roll_<unit>" in str(err.value) and "rx_<unit>" in str(err.value)
+
+
+def test_readings_far_beyond_the_stroke_name_the_factor(campaign, tmp_path):
+    robot, meas = campaign
+    path = write(tmp_path / "big.csv", meas, read_unit="m", read_scale=1e3)  # mm under _m
+    msg = refused(robot, path, "readings outside the stroke")
+    assert "factor 1000" in msg
+
+
+def test_check_runs_the_same_plausibility_check(campaign, tmp_path, run_cli):
+    robot, meas = campaign
+    good = write(tmp_path / "ok.csv", meas)
+    code, out, err = run_cli("check", good, "--geometry", "seed-hexapod")
+    assert code == 0 and "plausible" in out, err
+    bad = write(tmp_path / "bad.csv", meas, pos_scale=1e-3)
+    code, out, err = run_cli("check", bad, "--geometry", "seed-hexapod", "--unknown-frames",
+                             "instrument")
+    assert code == 3 and "factor 1000" in err and "internal error" not in err

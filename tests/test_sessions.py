@@ -1,0 +1,192 @@
+"""Measurement sessions, re-registration of a moved instrument, gauge-invariant answers."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pincal
+from pincal.error_models.frames import compose_poses
+from pincal.measurements import Measurements, combine_sessions
+from pincal.validation import validate_robot
+
+TRACKERS = {
+    "day1": np.array([2.1, -1.4, 0.35, np.radians(1.5), np.radians(-2.0), np.radians(95.0)]),
+    "day2": np.array([-1.8, 2.6, 0.2, np.radians(-1.0), np.radians(0.8), np.radians(-130.0)]),
+}
+MOVE = np.array([0.0012, -0.0011, 0.0004, np.radians(0.15), np.radians(-0.2), 0.0])
+PROBE = np.array([0.045, -0.03, 0.055, 0.0, 0.0, np.radians(30.0)])
+
+
+@pytest.fixture(scope="module")
+def robots():
+    nominal = pincal.load_geometry("seed-hexapod").replace(
+        reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    truth = pincal.perturb(nominal, errors="table4")
+    rng = np.random.default_rng(5)
+    truth = truth.replace(gains=nominal.gain_values * (1 + rng.uniform(-0.03, 0.03, 6)))
+    return nominal, truth
+
+
+def session(nominal, truth, tracker, n, seed, noise=0.0, name=""):
+    robot = truth.replace(instrument_T_base=tracker, output_T_target=PROBE)
+    poses = pincal.plan(nominal, n, design="random", seed=seed).poses
+    m = pincal.simulate(nominal, robot, poses, instrument="pose", noise=noise, seed=seed + 1000)
+    return m if not name else Measurements(m.readings, m.poses, ids=m.ids,
+                                           sessions=(name,) * len(m))
+
+
+def two_days(nominal, truth, noise=0.0):
+    return combine_sessions([session(nominal, truth, TRACKERS["day1"], 40, 1, noise),
+                             session(nominal, truth, TRACKERS["day2"], 40, 2, noise)],
+                            ["day1", "day2"])
+
+
+def calibrate(nominal, meas, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        return pincal.calibrate(nominal, meas, gains=True, unknown_frames=("instrument", "target"),
+                                **kw)
+
+
+@pytest.mark.parametrize("residual", ["pose", "leg"])
+def test_a_moved_instrument_registered_explains_a_third_session_to_1e_9(robots, residual):
+    nominal, truth = robots
+    meas = two_days(nominal, truth)
+    assert meas.session_names == ("day1", "day2") and len(set(meas.ids)) == 80
+    cal = calibrate(nominal, meas, method="ls", residual=residual)
+    assert set(cal.frames.by_session) == {"day1", "day2"}
+    # Each session's frame, re-expressed in the true base frame, is the true one: the
+    # calibrated robot and frames predict every measurement exactly.
+    assert np.max(np.abs(cal.residuals_after)) < 1e-9
+    third = session(nominal, truth, compose_poses(MOVE, TRACKERS["day2"]), 25, 3, name="day2")
+    v = pincal.validate(cal, third, register="instrument")
+    assert np.max(np.abs(v.errors_after_registered)) < 1e-9
+    assert v.after.position_rms > 1e-3  # raw: the bump of the tracker, seen over the lever arm
+    moved = v.registration["sessions"]["day2"]
+    assert moved["moved_m"] == pytest.approx(np.linalg.norm(
+        -_R(MOVE).T @ MOVE[:3]), rel=0.05)  # ~1.7 mm
+    assert np.degrees(moved["turned_rad"]) == pytest.approx(0.25, rel=0.01)
+    back = pincal.ValidationResult.from_dict(v.to_dict())
+    np.testing.assert_array_equal(back.errors_after_registered, v.errors_after_registered)
+
+
+def _R(pose):
+    from pincal.rotations import rpy_to_matrix
+
+    return rpy_to_matrix(pose[3:])
+
+
+def test_registered_validation_is_within_10_percent_of_the_oracle(robots):
+    nominal, truth = robots
+    meas = two_days(nominal, truth, noise=1e-4)
+    cal = calibrate(nominal, meas, method="ls")
+    tracker3 = compose_poses(MOVE, TRACKERS["day2"])
+    third = session(nominal, truth, tracker3, 40, 7, noise=1e-4, name="day3")
+    mine = pincal.validate(cal, third, register="instrument").after_registered.position_rms
+    oracle_robot = truth.replace(instrument_T_base=tracker3, output_T_target=PROBE)
+    oracle = validate_robot(oracle_robot, nominal, third,
+                            register="instrument").after_registered.position_rms
+    assert mine <= 1.10 * oracle, (mine, oracle)
+    assert oracle == pytest.approx(np.sqrt(3) * 1e-4, rel=0.3)  # the noise, nothing else
+
+
+def test_sessions_need_their_instrument_frame_identified(robots):
+    nominal, truth = robots
+    meas = two_days(nominal, truth)
+    with pytest.raises(pincal.UsageError, match="--unknown-frames instrument"):
+        pincal.calibrate(nominal, meas, gains=True)
+
+
+def test_sessions_from_files_or_a_column_on_the_command_line(robots, tmp_path, run_cli):
+    nominal, truth = robots
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
+
+    write_geometry(tmp_path / "g.yaml", nominal)
+    pincal.write_measurements(tmp_path / "mon.csv",
+                              session(nominal, truth, TRACKERS["day1"], 40, 1), nominal)
+    pincal.write_measurements(tmp_path / "tue.csv",
+                              session(nominal, truth, TRACKERS["day2"], 40, 2), nominal)
+    code, out, err = run_cli("calibrate", tmp_path / "g.yaml", tmp_path / "mon.csv",
+                             tmp_path / "tue.csv", "--method", "ls", "--gains",
+                             "--unknown-frames", "instrument,target", "-o", tmp_path / "cal")
+    assert code == 0, err
+    assert "2 measurement sessions" in out and "mon: 40 poses" in out and "tue: 40 poses" in out
+    cal = pincal.Calibration.read(tmp_path / "cal")
+    assert cal.measurements.session_names == ("mon", "tue")
+    assert cal.measurements.ids[0] == "mon/row 1"  # ids repeated across files are prefixed
+    np.testing.assert_allclose(cal.calibrated.instrument_T_base, cal.frames.by_session["mon"],
+                               rtol=0, atol=0)
+    # One file with a session column reads the same sessions.
+    merged = combine_sessions([pincal.read_measurements(tmp_path / p, nominal)
+                               for p in ("mon.csv", "tue.csv")], ["mon", "tue"])
+    pincal.write_measurements(tmp_path / "both.csv", merged, nominal)
+    again = pincal.read_measurements(tmp_path / "both.csv", nominal)
+    assert again.session_names == ("mon", "tue") and again.sessions == merged.sessions
+
+
+# ---------------------------------------------------------------------- gauge invariance
+@pytest.fixture(scope="module")
+def probe_at_origin(robots):
+    """One session whose probe sits at the platform origin: the target frame's parameters
+    are then redundant (the platform joints absorb them)."""
+    nominal, truth = robots
+    robot = truth.replace(instrument_T_base=TRACKERS["day1"], output_T_target=None)
+    poses = pincal.plan(nominal, 48, design="random", seed=11).poses
+    check = pincal.plan(nominal, 20, design="random", seed=12).poses
+    sim = pincal.simulate(nominal, robot, poses, instrument="pose", noise=5e-5, seed=13)
+    val = pincal.simulate(nominal, robot, check, instrument="pose", noise=0.0, seed=14)
+    return nominal, sim, val
+
+
+def _fit(nominal, meas, frames, method):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        return pincal.calibrate(nominal, meas, method=method, gains=True, unknown_frames=frames,
+                                outliers="off")
+
+
+#: Agreement of equivalent set-ups: 1e-6 for least squares (a unique smooth optimum); for
+#: L∞ and L1 (an optimal face, tie-broken to the least-squares point within 1e-6 of the
+#: minimax value, then one nonlinear step) the tie-break's slack leaves ~2e-6.
+AGREE = {"ls": 1e-6, "linf": 1e-5, "l1": 1e-5}
+
+
+@pytest.mark.parametrize("method", ["ls", "linf", "l1"])
+def test_redundant_frame_parameters_in_or_out_give_the_same_answers(probe_at_origin, method):
+    nominal, sim, val = probe_at_origin
+    a = _fit(nominal, sim, ("instrument",), method)
+    b = _fit(nominal, sim, ("instrument", "target"), method)
+    assert len(b.parameters) == len(a.parameters) + 6 and b.rank == a.rank
+    scale = np.max(np.abs(a.residuals_after))
+    tol = AGREE[method]
+    assert b.objective_after == pytest.approx(a.objective_after, rel=tol)
+    # The same point: the same predicted measurements at the fit poses ...
+    np.testing.assert_allclose(b.residuals_after, a.residuals_after, rtol=0, atol=tol * scale)
+    # ... and at poses not used in the fit.
+    va, vb = pincal.validate(a, val), pincal.validate(b, val)
+    np.testing.assert_allclose(vb.errors_after, va.errors_after, rtol=0,
+                               atol=tol * max(scale, np.max(np.abs(va.errors_after))))
+
+
+@pytest.mark.parametrize("method", ["ls", "linf"])
+def test_poses_re_expressed_in_another_instrument_frame_give_the_same_answers(probe_at_origin,
+                                                                              method):
+    nominal, sim, val = probe_at_origin
+    move = np.array([0.4, -2.0, 1.1, np.radians(30.0), np.radians(-50.0), np.radians(120.0)])
+
+    def moved(m):
+        return Measurements(m.readings, compose_poses(np.broadcast_to(move, m.poses.shape), m.poses),
+                            ids=m.ids)
+
+    a = _fit(nominal, sim, ("instrument", "target"), method)
+    b = _fit(nominal, moved(sim), ("instrument", "target"), method)
+    scale = np.max(np.abs(a.residuals_after))
+    tol = AGREE[method]
+    assert b.objective_after == pytest.approx(a.objective_after, rel=tol)
+    np.testing.assert_allclose(b.residuals_after, a.residuals_after, rtol=0, atol=tol * scale)
+    assert b.calibrated.equals(a.calibrated, atol=1e-7)  # the gauge-fixed geometry is the same
+    va, vb = pincal.validate(a, val), pincal.validate(b, moved(val))
+    np.testing.assert_allclose(vb.errors_after, va.errors_after, rtol=0, atol=tol * scale)
