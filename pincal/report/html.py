@@ -169,6 +169,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
     """Write ``DIR/report.html`` and ``DIR/figures/*.png``; return the HTML path."""
     from pincal.report.plots import (
         _plt,
+        outside_legend,
         plot_error_bars,
         plot_histograms,
         plot_singular_values,
@@ -269,7 +270,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
 
     # ---------------------------------------------------------------- fit vs validation
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
     labels = [label for _, label, _, _ in data]
     for ax, kind, unit in ((axes[0], "position", "mm"), (axes[1], "orientation", "deg")):
         fit_max = [rep["fit"]["after"][kind]["maximum"] for _, _, rep, _ in data]
@@ -283,7 +284,7 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
         ax.set_xticks(x, labels)
         ax.set_ylabel(f"{kind} error after [{unit}]")
         ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=8)
+    outside_legend(fig)
     fv = save_figure(fig, figdir / "fit_vs_validation.png")
     parts.append("<section><h2>Fit vs validation residuals (after calibration)</h2>"
                  + _img(fv, "fit vs validation") + "</section>")

@@ -19,6 +19,7 @@ from pincal.io.atomic import atomic_write
 
 __all__ = [
     "save_figure",
+    "outside_legend",
     "plot_verification",
     "plot_identification_by_pose_set",
     "plot_reduction_vs_noise",
@@ -37,6 +38,16 @@ def _plt():
     return plt
 
 
+def outside_legend(target: Any, **kw: Any) -> Any:
+    """A legend to the right of the axes (or of the figure), where it can hide no bar, line
+    or label; ``savefig(bbox_inches="tight")`` keeps it in the picture."""
+    kw.setdefault("fontsize", 8)
+    if hasattr(target, "legends"):  # a figure: one legend for all its axes
+        handles, labels = target.axes[0].get_legend_handles_labels()
+        return target.legend(handles, labels, loc="outside right upper", **kw)
+    return target.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
+
+
 def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
@@ -51,7 +62,7 @@ def plot_verification(true: np.ndarray, predicted: dict[str, np.ndarray], path_p
     out = []
     for kind, sl, scale, unit, path in (("position", slice(0, 3), 1e3, "mm", path_pos),
                                          ("orientation", slice(3, 6), np.degrees(1.0), "deg", path_rot)):
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, layout="constrained")
         labels = ("x", "y", "z") if kind == "position" else ("ωx", "ωy", "ωz")
         for k, ax in enumerate(axes):
             n = np.arange(1, len(true) + 1)
@@ -60,7 +71,7 @@ def plot_verification(true: np.ndarray, predicted: dict[str, np.ndarray], path_p
                 ax.plot(n, pred[:, sl][:, k] * scale, style, lw=1.5, label=f"{name} model")
             ax.set_ylabel(f"δ{labels[k]} [{unit}]")
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8, loc="upper right")
+        outside_legend(axes[0])
         axes[-1].set_xlabel("pose along the path")
         fig.suptitle(f"Model verification: {kind} error (paper Section 5.1)")
         out.append(save_figure(fig, path))
@@ -82,7 +93,8 @@ def plot_identification_by_pose_set(rows: Sequence[dict], error_set: str, path: 
     noises = sorted({r["noise_mm"] for r in sub})
     models = sorted({r["model"] for r in sub})
     methods = sorted({r["method"] for r in sub})
-    fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 4), squeeze=False)
+    fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 4), squeeze=False,
+                             layout="constrained")
     means = _mean_by(sub, ("model", "method", "noise_mm", "pose_set"), "param_reduction_pct")
     for ax, model in zip(axes[0], models):
         width = 0.8 / (len(methods) * len(noises))
@@ -98,7 +110,7 @@ def plot_identification_by_pose_set(rows: Sequence[dict], error_set: str, path: 
         ax.set_title(f"{model} model")
         ax.axhline(0, color="k", lw=0.8)
         ax.grid(alpha=0.3, axis="y")
-    axes[0][0].legend(fontsize=7)
+    outside_legend(fig, fontsize=7)
     fig.suptitle(f"Parameter error set {error_set}: identification vs pose set (paper Figures 6-8)")
     return save_figure(fig, path)
 
@@ -109,7 +121,7 @@ def plot_reduction_vs_noise(rows: Sequence[dict], value: str, ylabel: str, path:
     plt = _plt()
     sub = [r for r in rows if r["pose_set"] == pose_set and r["model"] == model]
     means = _mean_by(sub, ("error_set", "method", "noise_mm"), value)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
     for es in sorted({r["error_set"] for r in sub}):
         for method, style in zip(sorted({r["method"] for r in sub}), ("-o", "--s")):
             noises = sorted({r["noise_mm"] for r in sub})
@@ -118,7 +130,7 @@ def plot_reduction_vs_noise(rows: Sequence[dict], value: str, ylabel: str, path:
     ax.set_xlabel("measurement noise σ [mm]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     ax.set_title(f"pose set {pose_set}, {model} model (paper Figures 9-10)")
     return save_figure(fig, path)
 
@@ -130,7 +142,7 @@ def plot_error_bars(ids: Sequence[str], before: np.ndarray, after: dict[str, np.
     n = len(ids)
     k = 1 + len(after)
     width = 0.8 / k
-    fig, ax = plt.subplots(figsize=(max(8, 0.35 * n), 4))
+    fig, ax = plt.subplots(figsize=(max(8, 0.35 * n), 4), layout="constrained")
     x = np.arange(n)
     ax.bar(x - 0.4 + width / 2, before, width, label="before", color="#999999")
     for j, (name, vals) in enumerate(after.items(), start=1):
@@ -139,14 +151,14 @@ def plot_error_bars(ids: Sequence[str], before: np.ndarray, after: dict[str, np.
     ax.set_yscale("log")  # before and after differ by orders of magnitude
     ax.set_ylabel(f"absolute error [{unit}] (log scale)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     ax.grid(alpha=0.3, axis="y")
     return save_figure(fig, path)
 
 
 def plot_histograms(data: dict[str, np.ndarray], unit: str, title: str, path: str | Path) -> Path:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
     allv = np.concatenate([v for v in data.values() if len(v)])
     bins = np.linspace(0, allv.max() * 1.05 if allv.size and allv.max() > 0 else 1, 30)
     for name, v in data.items():
@@ -154,13 +166,13 @@ def plot_histograms(data: dict[str, np.ndarray], unit: str, title: str, path: st
     ax.set_xlabel(f"absolute error [{unit}]")
     ax.set_ylabel("poses")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     return save_figure(fig, path)
 
 
 def plot_singular_values(sv: np.ndarray, rank: int, path: str | Path) -> Path:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
     k = np.arange(1, len(sv) + 1)
     ax.semilogy(k[:rank], sv[:rank], "o", label="identifiable")
     if rank < len(sv):
@@ -169,5 +181,5 @@ def plot_singular_values(sv: np.ndarray, rank: int, path: str | Path) -> Path:
     ax.set_ylabel("singular value (column-scaled)")
     ax.set_title("Singular values of the identification Jacobian")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     return save_figure(fig, path)
