@@ -7,7 +7,12 @@ is rotated 90 deg about z, 20 and -15 deg about x and y and shifted by
 80 random poses of which 2 (2.5 %) carry a gross error; 40 validation poses.
 Least squares with ``--gains --unknown-frames instrument,target --exclude-outliers``
 against an oracle (true frames to start from, true outliers removed) and two
-ablations (outliers kept, gains not identified).
+ablations (outliers kept, gains not identified). Then the tracker is moved (by
+1.7 mm and 0.25 deg) before 40 more validation poses: their validation raw and with
+the instrument frame re-registered (``--register instrument``), against the oracle
+(the true geometry, registered the same way); and the 80 poses measured as two
+sessions (40 and 40, the tracker moved and turned by 120 deg in between) in one
+calibration, validated on the moved tracker's poses.
 
     python tools/campaign_report.py [--noise-mm 0.1 0.3 1.0] [--seed 91]
 
@@ -71,6 +76,16 @@ def position_error(result, nominal, check) -> tuple[float, float]:
     return after.position_rms * 1e3, after.position_max * 1e3
 
 
+MOVE = np.array([0.0012, -0.0011, 0.0004, np.radians(0.15), np.radians(-0.2), 0.0])
+SECOND_PLACE = np.array([-1.8, 2.6, 0.2, np.radians(-1.0), np.radians(0.8), np.radians(-30.0)])
+
+
+def registered_rms(robot, nominal, check) -> tuple[float, float]:
+    """Validation position RMS [mm]: raw (the robot's own frames) and registered."""
+    v = validate(robot, nominal, check, register="instrument")
+    return v.after.position_rms * 1e3, v.after_registered.position_rms * 1e3
+
+
 def run(noise: float, seed: int) -> dict[str, object]:
     nominal, actual, rng = robots(seed)
     meas = measure(nominal, actual, 80, noise, rng, OUTLIER_ROWS, max(20 * noise, 5e-3))
@@ -89,7 +104,29 @@ def run(noise: float, seed: int) -> dict[str, object]:
         oracle = calibrate_hexapod(oracle_nominal, meas.subset(keep), gains=True, outliers="off", **kw)
         kept = calibrate_hexapod(nominal, meas, gains=True, outliers="off", **kw)
         no_gains = calibrate_hexapod(nominal, meas, gains=False, outliers="exclude", **kw)
+    # The tracker was moved before a second validation set.
+    from pincal.error_models.frames import compose_poses
+
+    moved = actual.replace(instrument_T_base=compose_poses(MOVE, INSTRUMENT_T_BASE))
+    check_moved = measure(nominal, moved, 40, noise, np.random.default_rng(seed + 2))
+    raw, reg = registered_rms(pose.calibrated, nominal, check_moved)
+    _, oracle_reg = registered_rms(moved, nominal, check_moved)
+    # Two sessions: the same 80 poses, the second half from another tracker place.
+    from pincal.measurements import combine_sessions
+
+    elsewhere = actual.replace(instrument_T_base=SECOND_PLACE)
+    rng2 = np.random.default_rng(seed + 3)
+    day1 = measure(nominal, actual, 40, noise, rng2, (7,), max(20 * noise, 5e-3))
+    day2 = measure(nominal, elsewhere, 40, noise, rng2, (1,), max(20 * noise, 5e-3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PincalWarning)
+        sessions = calibrate_hexapod(nominal, combine_sessions([day1, day2], ["day1", "day2"]),
+                                     gains=True, outliers="exclude", **kw)
+    _, sessions_reg = registered_rms(sessions.calibrated, nominal, check_moved)
     return {
+        "moved_raw": raw, "moved_registered": reg, "moved_oracle": oracle_reg,
+        "sessions_registered": sessions_reg,
+        "sessions_named": sorted(sessions.notes.get("outliers", {}).get("ids", [])),
         "pose": position_error(pose, nominal, check),
         "leg": position_error(leg, nominal, check),
         "oracle": position_error(oracle, nominal, check),
@@ -110,8 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     print("| tracker noise | pincal, pose space | pincal, leg space | oracle | outliers kept "
           "| without the gains | outliers named (pose / leg) | max gain error | time (pose) |")
     print("|---|---:|---:|---:|---:|---:|---|---:|---:|")
+    results = {}
     for noise_mm in args.noise_mm:
-        r = run(noise_mm * 1e-3, args.seed)
+        r = results[noise_mm] = run(noise_mm * 1e-3, args.seed)
 
         def cell(key: str, r: dict = r) -> str:
             rms, mx = r[key]
@@ -122,6 +160,17 @@ def main(argv: list[str] | None = None) -> int:
               f"| {100 * r['gain_error']:.3f} % | {r['seconds']:.2f} s |")
     print("\n(validation position error at 40 fresh poses, RMS / max in mm; gain error relative "
           "to the nominal 5 mm/rev)")
+    print("\nThe tracker moved by 1.7 mm and 0.25 deg before 40 more validation poses "
+          "(validation position RMS, mm):\n")
+    print("| tracker noise | raw (the calibration's frame) | registered (`--register instrument`) "
+          "| oracle, registered | two sessions in one calibration, registered | outliers named "
+          "(two sessions) |")
+    print("|---|---:|---:|---:|---:|---|")
+    for noise_mm in args.noise_mm:
+        r = results[noise_mm]
+        print(f"| {noise_mm:g} mm | {r['moved_raw']:.4f} | {r['moved_registered']:.4f} | "
+              f"{r['moved_oracle']:.4f} | {r['sessions_registered']:.4f} | "
+              f"{', '.join(r['sessions_named'])} |")
     return 0
 
 
