@@ -416,6 +416,38 @@ def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
     return rows
 
 
+def case_campaign(repeats: int) -> list[Row]:
+    """A real-looking campaign (issue 13's): 108 poses, readings in revolutions with gains,
+    both frames unknown, two gross errors excluded. L1 and L∞ with the default solver
+    against least squares of the same options in the same run (target: <= 2 s)."""
+    import pincal
+
+    nominal = GEOMETRY.replace(reading_unit="rev", gains=np.full(6, 5e-3), stroke=(-180.0, 180.0))
+    actual = pincal.perturb(nominal, errors="table4").replace(
+        gains=np.full(6, 5e-3) * (1 + np.array([0.01, -0.02, 0.015, 0.03, -0.01, 0.02])),
+        instrument_T_base=np.array([2.0, -1.5, 0.4, np.radians(90), np.radians(20), np.radians(-15)]),
+        output_T_target=np.array([0.05, 0.06, 0.01, 0.0, 0.0, np.radians(40)]))
+    poses = pincal.plan(nominal, 108, design="random", seed=1).poses
+    m = pincal.simulate(nominal, actual, poses, instrument="pose", noise=1e-4, seed=2)
+    P = m.poses.copy()
+    P[7, :3] += 0.004
+    P[41, 0] -= 0.005
+    m = Measurements(m.readings, P, ids=m.ids)
+    opts = dict(gains=True, unknown_frames=("instrument", "target"), outliers="exclude")
+    rows = []
+    for method in ("l1", "linf"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PincalWarning)
+            (tp, tpm, cal), (tb, tbm, _) = interleaved(
+                lambda method=method: pincal.calibrate(nominal, m, method=method, **opts),
+                lambda: pincal.calibrate(nominal, m, method="ls", **opts), repeats)
+        rows.append(Row(f"Campaign calibration, {method} (default solver {cal.solver})",
+                        "108 poses", tp, "least squares, same options", tb,
+                        f"{cal.iterations} iterations; outliers {', '.join(cal.outliers['ids'])}",
+                        False, tpm, tbm, target="≤2 s", met="yes" if tp <= 2.0 else "NO"))
+    return rows
+
+
 _COMPENSATE_MAIN = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -575,7 +607,7 @@ def main(argv: list[str] | None = None) -> int:
                          "default: the library's own choice)")
     ap.add_argument("--only", default=None,
                     help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,"
-                         "compensate,study")
+                         "campaign,compensate,study")
     args = ap.parse_args(argv)
     quick = args.quick
     rep = args.repeats or (3 if quick else 5)
@@ -610,6 +642,8 @@ def main(argv: list[str] | None = None) -> int:
                                                                   10 if quick else 25)))
     if want("calibration"):
         steps.append(("calibration", lambda: case_calibration([32, 64, 128], rep)))
+    if want("campaign"):
+        steps.append(("campaign", lambda: case_campaign(max(1, rep // 2))))
     if want("compensate"):
         steps.append(("compensate", lambda: case_compensate([1000, 10_000, 100_000], rep)))
     for name, fn in steps:
