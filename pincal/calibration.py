@@ -41,7 +41,7 @@ from pincal.exceptions import InputError, UsageError
 from pincal.identify.calibrate import IterationRecord, ParameterEstimate, fit_objective
 from pincal.identify.identifiability import Identifiability
 from pincal.measurements import Measurements
-from pincal.metrics import Indicators, indicators
+from pincal.metrics import FitIndicators
 
 if TYPE_CHECKING:
     from pincal.validation import ValidationResult
@@ -140,7 +140,7 @@ def _measurements_from_dict(d: Mapping[str, Any]) -> Measurements:
 
 
 @dataclass(frozen=True, eq=False)
-class Calibration:
+class Calibration(FitIndicators):
     """One calibration's result (see the module docstring).
 
     Attributes
@@ -230,23 +230,6 @@ class Calibration:
             return self.measurements
         where = {pid: k for k, pid in enumerate(self.measurements.ids)}
         return self.measurements.subset([where[pid] for pid in self.fit_ids])
-
-    @property
-    def before(self) -> Indicators:
-        """Indicators of the nominal robot on the fit's measurements [m, rad]."""
-        return indicators(self.residuals_before, self.components)
-
-    @property
-    def after(self) -> Indicators:
-        """Indicators of the calibrated robot on the fit's measurements [m, rad]."""
-        return indicators(self.residuals_after, self.components)
-
-    @property
-    def linear_fit(self) -> Indicators | None:
-        """Indicators of the last linearised model (``r - J step``), if recorded."""
-        if self.linear_fit_residuals is None:
-            return None
-        return indicators(self.linear_fit_residuals, self.components)
 
     @property
     def rank(self) -> int:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Indicators", "indicators", "pose_error_norms"]
+__all__ = ["FitIndicators", "Indicators", "indicators", "pose_error_norms"]
 
 Array = NDArray[np.float64]
 
@@ -90,3 +90,32 @@ def indicators(errors: Array, components: tuple[bool, ...] = (True,) * 6) -> Ind
         axis_max=tuple(float(v) for v in np.max(np.abs(e), axis=0)) if n else (0.0,) * 6,
         axis_rms=tuple(float(v) for v in np.sqrt(np.mean(e**2, axis=0))) if n else (0.0,) * 6,
     )
+
+
+class FitIndicators:
+    """Indicators of a fit's residuals, for results that hold ``residuals_before``,
+    ``residuals_after`` and ``linear_fit_residuals`` ((N, 6) [m, rad], the last may be
+    ``None``) with the measured ``components``."""
+
+    residuals_before: Array
+    residuals_after: Array
+    linear_fit_residuals: Array | None
+    components: tuple[bool, ...]
+
+    @property
+    def before(self) -> Indicators:
+        """Indicators of the nominal model on the fit's measurements [m, rad]."""
+        return indicators(self.residuals_before, self.components)
+
+    @property
+    def after(self) -> Indicators:
+        """Indicators of the calibrated model on the fit's measurements [m, rad]."""
+        return indicators(self.residuals_after, self.components)
+
+    @property
+    def linear_fit(self) -> Indicators | None:
+        """Residuals of the last linearised model (``r - J step``): what a purely linear
+        error model such as the paper's predicts after calibration."""
+        if self.linear_fit_residuals is None:
+            return None
+        return indicators(self.linear_fit_residuals, self.components)

@@ -25,7 +25,7 @@ from pincal.identify.minimax import least_squares_among_minimax
 from pincal.identify.problem import LinearProblem, build_problem, row_weights
 from pincal.identify.solvers import METHODS, Solution, solve
 from pincal.measurements import Measurements
-from pincal.metrics import Indicators, indicators
+from pincal.metrics import FitIndicators
 
 #: Above this many residual rows the L∞ tie-break QP is skipped (dense QP too large).
 TIEBREAK_MAX_ROWS = 20_000
@@ -76,7 +76,7 @@ def fit_objective(method: str, weighted_residuals: Array) -> float:
 
 
 @dataclass
-class CalibrationResult:
+class CalibrationResult(FitIndicators):
     """Everything a calibration produced; :meth:`to_dict` is the ``report.json`` content."""
 
     model: str
@@ -100,22 +100,6 @@ class CalibrationResult:
     row_ids: tuple[str, ...] = ()
     solution: Solution | None = None
     linear_fit_residuals: Array | None = None
-
-    @property
-    def linear_fit(self) -> Indicators | None:
-        """Residuals of the last linearised model (``r - J step``): what a purely linear
-        error model such as the paper's predicts after calibration."""
-        if self.linear_fit_residuals is None:
-            return None
-        return indicators(self.linear_fit_residuals, self.components)
-
-    @property
-    def before(self) -> Indicators:
-        return indicators(self.residuals_before, self.components)
-
-    @property
-    def after(self) -> Indicators:
-        return indicators(self.residuals_after, self.components)
 
     @property
     def rank(self) -> int:
