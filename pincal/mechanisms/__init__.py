@@ -23,7 +23,6 @@ from pincal.exceptions import UsageError
 if TYPE_CHECKING:
     import numpy as np
 
-    from pincal.calibration import Calibration
     from pincal.certificate.results import Certificate
     from pincal.design import DesignSpace
     from pincal.error_models.base import ErrorModel
@@ -112,8 +111,9 @@ class Mechanism(ABC):
 
     # ------------------------------------------------------------ the workflow
     @abstractmethod
-    def calibrate(self, robot: Any, measurements: Measurements, **options: Any) -> Calibration:
-        """Identify the robot's errors from ``measurements`` (options as :func:`pincal.calibrate`)."""
+    def calibrate(self, robot: Any, measurements: Measurements, **options: Any) -> Any:
+        """Identify the robot's errors from ``measurements`` (options as :func:`pincal.calibrate`);
+        a :class:`pincal.Calibration` (which reads this registry, so it is not imported here)."""
 
     @abstractmethod
     def check_plausible(self, robot: Any, measurements: Measurements, *,
@@ -129,9 +129,10 @@ class Mechanism(ABC):
         ``instrument_T_base . base_T_output(readings) . output_T_target``."""
 
     @abstractmethod
-    def certify(self, calibration: Calibration, measurements: Measurements,
+    def certify(self, calibration: Any, measurements: Measurements,
                 **options: Any) -> Certificate:
-        """Accuracy certificates of the calibrated robot over its workspace."""
+        """Accuracy certificates of the calibrated robot (a :class:`pincal.Calibration`) over
+        its workspace."""
 
     @abstractmethod
     def design_space(self, robot: Any, *, model: str, components: Sequence[bool],
