@@ -13,6 +13,16 @@ On disk a calibration is a folder::
     calibrated.yaml    the calibrated robot as a geometry file (for fk, ik, export, ...)
     nominal.yaml       the nominal robot it started from
 
+A calibration may carry **no geometry**: the paper's linear 60-parameter model
+(``seed60``) predicts pose errors without one, and the geometry of its
+geometric parameters is written only when it assembles and improves the robot
+(:mod:`pincal.mechanisms.hexapod.seed60_geometry`). Then :attr:`Calibration.calibrated`
+is ``None``, no ``calibrated.yaml`` is written, :attr:`Calibration.geometry_gate`
+says why, and everything that needs a geometry (validate, certify, export, URDF)
+refuses with that reason (:meth:`Calibration.require_geometry`); the record still
+holds the identified parameters and the model's pose-error prediction at every
+measured pose (:attr:`Calibration.linear_prediction`).
+
 :meth:`Calibration.write` builds the folder beside the target and renames it
 into place (the folder appears whole or not at all; an existing one is replaced
 only with ``force``). :meth:`Calibration.read` accepts the folder, its
@@ -134,7 +144,9 @@ class Calibration:
     mechanism:
         The robot's mechanism (``"hexapod"``).
     nominal, calibrated:
-        The robot before and after, SI units (the mechanism's geometry object).
+        The robot before and after, SI units (the mechanism's geometry object);
+        ``calibrated`` is ``None`` when no geometry was written (see
+        :attr:`geometry_gate`).
     model, method, solver, solver_status:
         Error model, fit criterion (``linf``, ``ls``, ``l1``), the backend that
         solved the last step and its status.
@@ -157,11 +169,21 @@ class Calibration:
         (``L`` the length per radian) [m/m, m/rad].
     residuals_before, residuals_after:
         (N, 6) residuals of the fit's measurements before and after [m, rad]
-        (leg-space fits: pose residuals through the forward kinematics).
+        (leg-space fits: pose residuals through the forward kinematics; without a
+        geometry, the linear model's residuals ``δΩ_m - J δp``: see :attr:`after_model`).
     residual_space:
         ``pose`` or ``leg``: what the fit minimised.
     linear_fit_residuals:
         Residuals of the last linearised model (the paper's evaluation), if any.
+    linear_prediction:
+        (N, 6) pose errors ``J δp`` the linear model (``seed60``, eq. 22) predicts at
+        the fit's measurements [m, rad], or ``None``.
+    after_model:
+        What :attr:`residuals_after` are residuals of: ``"geometry"`` (the calibrated
+        robot) or ``"linear model"`` (no geometry written).
+    geometry_gate:
+        Whether a geometry was written and why (the criteria and their numbers), for
+        models whose geometry is checked (``seed60``); ``None`` otherwise.
     history, timings:
         One entry per linearisation; seconds spent in model, solver, total.
     options:
@@ -195,6 +217,9 @@ class Calibration:
     residuals_after: Array
     residual_space: str = "pose"
     linear_fit_residuals: Array | None = None
+    linear_prediction: Array | None = None
+    after_model: str = "geometry"
+    geometry_gate: Mapping[str, Any] | None = None
     history: tuple[IterationRecord, ...] = ()
     timings: Mapping[str, float] = field(default_factory=dict)
     options: Mapping[str, Any] = field(default_factory=dict)
@@ -202,6 +227,8 @@ class Calibration:
     warnings: tuple[str, ...] = ()
     notes: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
+    #: The folder it was read from ('' for one made in memory); not part of the record.
+    source: str = field(default="", compare=False)
 
     # ------------------------------------------------------------ what users ask next
     @property
@@ -218,13 +245,39 @@ class Calibration:
         return self.measurements.subset([where[pid] for pid in self.fit_ids])
 
     @property
+    def has_geometry(self) -> bool:
+        """Whether a calibrated geometry was written (``False`` only for a linear model
+        whose geometry did not pass its checks, see :attr:`geometry_gate`)."""
+        return self.calibrated is not None
+
+    @property
+    def no_geometry_reason(self) -> str:
+        """Why no geometry was written ('' when there is one)."""
+        if self.has_geometry:
+            return ""
+        return str((self.geometry_gate or {}).get("reason", "")) or "no geometry was written"
+
+    def require_geometry(self, action: str) -> Any:
+        """The calibrated geometry, or an :class:`~pincal.exceptions.InputError` saying that
+        ``action`` (``"validate"``, ``"export"``, ...) needs one and why there is none."""
+        if self.calibrated is not None:
+            return self.calibrated
+        raise InputError(
+            f"{action} needs a calibrated geometry, and this {self.model} calibration has none: "
+            f"{self.no_geometry_reason}. Its {len(self.parameters)} identified parameters and the "
+            f"pose errors its linear model predicts at every measured pose are in "
+            f"{RECORD_FILE} (parameters, residuals.linear_prediction); for a geometry "
+            "calibrate with --model physical", source=self.source or None)
+
+    @property
     def before(self) -> Indicators:
         """Indicators of the nominal robot on the fit's measurements [m, rad]."""
         return indicators(self.residuals_before, self.components)
 
     @property
     def after(self) -> Indicators:
-        """Indicators of the calibrated robot on the fit's measurements [m, rad]."""
+        """Indicators of the calibrated robot on the fit's measurements [m, rad] (of the
+        linear model when no geometry was written: :attr:`after_model`)."""
         return indicators(self.residuals_after, self.components)
 
     @property
@@ -299,16 +352,20 @@ class Calibration:
             f"{'converged' if self.converged else 'NOT converged'}",
             f"identifiable parameters: {self.rank} of {len(self.parameters)} (condition number "
             f"{self.condition_number:.3g})",
-            f"max position error {b.position_max * 1e3:.4f} mm -> {a.position_max * 1e3:.4f} mm",
+            f"max position error {b.position_max * 1e3:.4f} mm -> {a.position_max * 1e3:.4f} mm"
+            + ("" if self.after_model == "geometry" else f" ({self.after_model})"),
         ]
         if any(self.components[3:]):
             lines.append(f"max orientation error {np.degrees(b.orientation_max):.5f} deg -> "
                          f"{np.degrees(a.orientation_max):.5f} deg")
+        if not self.has_geometry:
+            lines.append(f"no calibrated geometry: {self.no_geometry_reason}")
         lines += [f"warning: {p}" for p in self.problems]
         return "\n".join(lines)
 
     def __repr__(self) -> str:
-        return (f"Calibration({self.mechanism} {getattr(self.calibrated, 'name', '')!r}, "
+        return (f"Calibration({self.mechanism} "
+                f"{getattr(self.calibrated, 'name', '(no geometry)')!r}, "
                 f"{self.model}/{self.method}, {len(self.fit_ids)} poses, rank {self.rank}/"
                 f"{len(self.parameters)}, max position error "
                 f"{self.after.position_max * 1e3:.4g} mm)")
@@ -334,6 +391,7 @@ class Calibration:
             "converged": bool(self.converged),
             "iterations": int(self.iterations),
             "residual_space": self.residual_space,
+            "after_model": self.after_model,
             "summary": {
                 "units": {"position": length, "orientation": angle},
                 "rank": self.rank,
@@ -342,9 +400,11 @@ class Calibration:
                 "fit_before": self.before.to_dict(length, angle),
                 "fit_after": self.after.to_dict(length, angle),
                 "problems": self.problems,
+                "geometry_written": self.has_geometry,
             },
             "nominal": mech.robot_to_dict(self.nominal),
-            "calibrated": mech.robot_to_dict(self.calibrated),
+            "calibrated": None if self.calibrated is None else mech.robot_to_dict(self.calibrated),
+            "geometry_gate": None if self.geometry_gate is None else dict(self.geometry_gate),
             "parameters": [{"name": p.name, "unit": p.unit, "group": p.group,
                             "value": float(p.value), "identifiable": bool(p.identifiable),
                             "geometric": bool(p.geometric), "description": p.description}
@@ -358,7 +418,9 @@ class Calibration:
                           "before": np.asarray(self.residuals_before).tolist(),
                           "after": np.asarray(self.residuals_after).tolist(),
                           "linear_fit": None if self.linear_fit_residuals is None
-                          else np.asarray(self.linear_fit_residuals).tolist()},
+                          else np.asarray(self.linear_fit_residuals).tolist(),
+                          "linear_prediction": None if self.linear_prediction is None
+                          else np.asarray(self.linear_prediction).tolist()},
             "history": [dict(vars(h)) for h in self.history],
             "timings_s": dict(self.timings),
             "options": dict(self.options),
@@ -381,10 +443,13 @@ class Calibration:
             names = [p.name for p in params]
             units = [p.unit for p in params]
             lin = d["residuals"].get("linear_fit")
+            pred = d["residuals"].get("linear_prediction")
+            calibrated = d["calibrated"]
             return cls(
                 mechanism=mech.name,
                 nominal=mech.robot_from_dict(d["nominal"], source=f"{source} (nominal)"),
-                calibrated=mech.robot_from_dict(d["calibrated"], source=f"{source} (calibrated)"),
+                calibrated=None if calibrated is None
+                else mech.robot_from_dict(calibrated, source=f"{source} (calibrated)"),
                 model=str(d["model"]), method=str(d["method"]), solver=str(d["solver"]),
                 solver_status=str(d["solver_status"]), converged=bool(d["converged"]),
                 iterations=int(d["iterations"]), parameters=params,
@@ -397,6 +462,9 @@ class Calibration:
                 residuals_after=np.array(d["residuals"]["after"], dtype=float).reshape(-1, 6),
                 residual_space=str(d.get("residual_space", "pose")),
                 linear_fit_residuals=None if lin is None else np.array(lin, dtype=float).reshape(-1, 6),
+                linear_prediction=None if pred is None else np.array(pred, dtype=float).reshape(-1, 6),
+                after_model=str(d.get("after_model", "geometry")),
+                geometry_gate=d.get("geometry_gate"),
                 history=tuple(IterationRecord(**h) for h in d.get("history", [])),
                 timings=dict(d.get("timings_s", {})),
                 options=dict(d.get("options", {})),
@@ -419,7 +487,8 @@ class Calibration:
         The folder is built beside ``folder`` and renamed into place, so it appears
         whole or not at all; an existing one is replaced only with ``force`` (and only
         if it is a calibration folder). ``validation`` (of held-out measurements) is
-        written into it as ``validation.json``.
+        written into it as ``validation.json``. Without a geometry (:attr:`has_geometry`)
+        no ``calibrated.yaml`` is written.
         """
         from pincal.io.folders import folder_being_written
         from pincal.io.records import write_record
@@ -427,9 +496,11 @@ class Calibration:
 
         mech = mechanism(self.mechanism)
         with folder_being_written(folder, force=force, markers=FOLDER_MARKERS) as tmp:
-            mech.write_robot(tmp / CALIBRATED_FILE, self.calibrated,
-                             header=header or f"Calibrated by pincal ({self.model} model, "
-                                                f"{self.method} fit); the record is {RECORD_FILE}")
+            if self.calibrated is not None:
+                mech.write_robot(tmp / CALIBRATED_FILE, self.calibrated,
+                                 header=header or f"Calibrated by pincal ({self.model} model, "
+                                                    f"{self.method} fit); the record is "
+                                                    f"{RECORD_FILE}")
             mech.write_robot(tmp / NOMINAL_FILE, self.nominal,
                              header="The nominal geometry this calibration started from")
             if validation is not None:
@@ -444,7 +515,8 @@ class Calibration:
         from pincal.io.records import read_record
 
         record = calibration_record_path(path)
-        cal = cls.from_dict(read_record(record, SCHEMA), source=str(record))
+        cal = replace(cls.from_dict(read_record(record, SCHEMA), source=str(record)),
+                      source=str(record.parent))
         given = Path(path)
         if given.is_file() and given.name != RECORD_FILE:
             _check_geometry_file_matches(cal, given)
@@ -454,7 +526,8 @@ class Calibration:
         """The calibrated robot's URDF (and its closure sidecar) at ``path``."""
         from pincal.mechanisms import mechanism
 
-        return mechanism(self.mechanism).write_urdf(self.calibrated, path, force=force)
+        robot = self.require_geometry("a URDF")
+        return mechanism(self.mechanism).write_urdf(robot, path, force=force)
 
     def export(self, *, force: bool = False, **outputs: str | os.PathLike[str]) -> list[Path]:
         """The calibrated robot for other tools: ``urdf=``, ``control=``, ``ros2=``,
@@ -466,7 +539,8 @@ class Calibration:
             raise UsageError("nothing to export: give at least one of urdf=, control=, ros2=, "
                              "python=, c_header=")
         extra = {} if node is None else {"ros2_node": str(node)}
-        return mechanism(self.mechanism).export(self.calibrated, outputs, force=force, **extra)
+        robot = self.require_geometry("export")
+        return mechanism(self.mechanism).export(robot, outputs, force=force, **extra)
 
     def with_provenance(self, provenance: Mapping[str, Any]) -> Calibration:
         """A copy with ``provenance`` (what produced it: the command, its inputs)."""
@@ -482,6 +556,8 @@ def calibration_record_path(path: str | os.PathLike[str]) -> Path:
             raise InputError(f"no {RECORD_FILE} here: expected a calibration folder written by "
                              "`pincal calibrate` (calibration.json, calibrated.yaml)", source=str(p))
         return record
+    if not p.exists() and p.name == CALIBRATED_FILE and p.with_name(RECORD_FILE).is_file():
+        return p.with_name(RECORD_FILE)  # a calibration that wrote no geometry: the record says why
     if not p.exists():
         raise InputError("calibration not found: give the folder `pincal calibrate -o DIR` "
                          "wrote, or its calibrated.yaml", source=str(p))
@@ -502,6 +578,10 @@ def _check_geometry_file_matches(cal: Calibration, path: Path) -> None:
 
     mech = mechanism(cal.mechanism)
     which = {CALIBRATED_FILE: cal.calibrated, NOMINAL_FILE: cal.nominal}.get(path.name)
+    if which is None and path.name == CALIBRATED_FILE:
+        raise InputError(f"{RECORD_FILE} beside it says this calibration wrote no geometry "
+                         f"({cal.no_geometry_reason}), so {CALIBRATED_FILE} is not its own: "
+                         "remove it, or recalibrate", source=str(path))
     if which is None:
         return
     on_disk = mech.load(path)

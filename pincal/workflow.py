@@ -155,6 +155,7 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
               gains: bool = False, residual: str = "pose", outliers: str = "detect",
               outlier_threshold: float | None = None, max_iter: int | None = None,
               regularization: float = 0.0, rcond: float | None = None, strategy: str = "auto",
+              held_out: Measurements | None = None,
               provenance: dict[str, Any] | None = None) -> Calibration:
     """Identify the robot's geometric errors from ``measurements``; a
     :class:`~pincal.calibration.Calibration`.
@@ -182,6 +183,11 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
         ``pose`` (the paper's) or ``leg`` (leg lengths from the measured poses).
     outliers:
         ``detect`` (warn, naming them), ``exclude`` (also leave them out), ``off``.
+    held_out:
+        Measurements not used in the fit. ``seed60`` writes the geometry of its
+        ``δl, δa, δb`` only if it lowers the error there (without them: in a
+        cross-validation on the fit's poses); the result then has no geometry
+        (``calibration.has_geometry``) and says why. Other models ignore it.
     provenance:
         What produced the inputs (the command line passes its arguments).
     """
@@ -191,6 +197,8 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
         extra: dict[str, Any] = {"rcond": float(rcond)}
     else:
         extra = {}
+    if held_out is not None and model == "seed60":
+        extra["held_out"] = held_out
     options = dict(method=method, model=model, solver=solver, rot_weight=rot_weight,
                    axis_weights=None if axis_weights is None else np.asarray(axis_weights, float),
                    unknown_frames=tuple(unknown_frames), gains=bool(gains), residual=residual,
@@ -200,7 +208,8 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
         {"measurements": {"path": measurements.source, "sha256": measurements.checksum}},
         command="pincal.calibrate", robot=getattr(robot, "name", None),
         **{k: (v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v)
-           for k, v in options.items()})
+           for k, v in options.items() if k != "held_out"},
+        **({} if held_out is None else {"held_out": held_out.source}))
     return mechanism_of(robot).calibrate(robot, measurements, provenance=prov, **options)
 
 
@@ -212,6 +221,7 @@ def validate(calibration: Calibration, measurements: Measurements, *,
 
     if register is not None:
         raise UsageError(f"register={register!r}: not available yet (valid: None)")
+    calibration.require_geometry("validate")
     mech = mechanism(calibration.mechanism)
     if measurements.readings.shape[1] != calibration.measurements.readings.shape[1]:
         raise InputError(f"{measurements.readings.shape[1]} reading columns, but the calibration "
@@ -241,6 +251,7 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
     fitted to (kept in the record; ``measurements`` overrides them, and must be
     the same poses).
     """
+    calibration.require_geometry("certify")
     for name, v in (("instrument_bound", instrument_bound), ("angle_bound", angle_bound),
                     ("sigma", sigma)):
         if v is not None and not (np.isfinite(v) and v > 0):

@@ -14,6 +14,16 @@ def seed_geometry() -> HexapodGeometry:
     return load_geometry("seed-hexapod")
 
 
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory):
+    """``pincal demo`` (seed 0, no HTML report) run once per session: (folder, summary)."""
+    from pincal.demo import run_demo
+
+    out = tmp_path_factory.mktemp("golden") / "demo"
+    summary = run_demo(out, echo=lambda *a: None, report=False)
+    return out, summary
+
+
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)

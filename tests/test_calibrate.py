@@ -166,19 +166,22 @@ def test_position_only_measurements(seed_geometry, rng):
     assert res.after.position_max < 1e-9
 
 
-def test_seed60_calibration_is_reproducible_but_flagged(seed_geometry, rng):
+def test_seed60_calibration_is_the_papers_linear_fit_without_a_bad_geometry(seed_geometry, rng):
     actual = load_error_set("table2").actual(seed_geometry)
     meas = simulate(seed_geometry, actual, random_poses(seed_geometry, 32, rng))
-    with pytest.warns(PincalWarning) as rec:
+    with pytest.warns(PincalWarning):  # 24 of 60 parameters are not identifiable
         res = calibrate_hexapod(seed_geometry, meas, model="seed60")
-    messages = " ".join(str(w.message) for w in rec)
     assert res.rank == 36 and res.iterations == 1
     assert "left_out" in res.notes and len(res.notes["left_out"]) == 18
-    assert "du1_x" in res.calibrated.metadata["calibration"]["left_out"]
-    # Its own linear model fits; the geometry it can write out does not: say so.
+    # Its own linear model fits (after = the linear model's residuals) ...
+    assert res.after_model == "linear model"
+    np.testing.assert_allclose(res.residuals_after, res.linear_fit_residuals, rtol=0, atol=1e-15)
     assert res.linear_fit.position_max < res.before.position_max
-    if res.after.position_max > res.before.position_max:
-        assert "WORSE than the nominal" in messages
+    # ... the geometry of its δl, δa, δb does not: none is written, and it says why.
+    assert res.calibrated is None
+    gate = res.notes["geometry"]
+    assert not gate["written"] and "worse than the nominal robot" in gate["reason"]
+    assert gate["fit"]["geometry"]["weighted_max_m"] > gate["fit"]["nominal"]["weighted_max_m"]
 
 
 def test_regularisation_reduces_parameter_norm(seed_geometry, rng):

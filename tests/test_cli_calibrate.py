@@ -45,15 +45,18 @@ def test_calibrate_writes_a_loadable_geometry_and_report(meas_file, tmp_path, ru
         rtol=0, atol=1e-9)
 
 
-def test_calibrate_seed60_reports_what_it_left_out(meas_file, tmp_path, run_cli):
+def test_calibrate_seed60_reports_what_it_wrote_and_why(meas_file, tmp_path, run_cli):
     path, _ = meas_file
     code, stdout, stderr = run_cli("calibrate", "seed-hexapod", path, "--model", "seed60",
                                    "-o", tmp_path / "s60")
     assert code == 0, stderr
-    assert "36 of 60" in stdout and "left out of calibrated.yaml: du1_x" in stdout
-    assert "linear model fit" in stdout
-    cal = load_geometry(tmp_path / "s60" / "calibrated.yaml")  # still a valid geometry
-    assert "du3_y" in cal.metadata["calibration"]["left_out"]
+    assert "36 of 60" in stdout and "fit of the linear model" in stdout
+    # Table 5 errors: the geometry of its δl, δa, δb makes the robot worse; none is written.
+    assert "no calibrated.yaml: the geometry of the identified δl, δa, δb" in stdout
+    assert not (tmp_path / "s60" / "calibrated.yaml").exists()
+    record = Calibration.read(tmp_path / "s60")
+    assert record.calibrated is None and record.after_model == "linear model"
+    assert "du3_y" in record.notes["left_out"]
 
 
 def test_calibrate_options_and_errors(meas_file, tmp_path, run_cli):

@@ -19,12 +19,8 @@ REL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    from pincal.demo import run_demo
-
-    out = tmp_path_factory.mktemp("golden") / "demo"
-    summary = run_demo(out, echo=lambda *a: None, report=False)
-    return out, summary
+def demo(demo_run):
+    return demo_run  # (folder, summary) of one run per session, shared with other tests
 
 
 def _close(actual, expected, what, rel=REL, abs_=0.0):

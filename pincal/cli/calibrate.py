@@ -27,7 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
             "suffix). Writes the folder DIR: calibration.json (the record every other command "
             "reads), calibrated.yaml (the calibrated geometry file), nominal.yaml; the folder "
             "appears whole or not at all. The fit is iterated: forward kinematics with the "
-            "updated geometry, re-linearise, solve, until the step is below tolerance."
+            "updated geometry, re-linearise, solve, until the step is below tolerance.\n\n"
+            "--model seed60 is the paper's linear 60-parameter model, solved once as the paper "
+            "does; it always completes. calibration.json holds its 60 parameters and the pose "
+            "errors it predicts at every pose; calibrated.yaml (the geometry of its dl, da, db) "
+            "is written only if that geometry assembles at every measured pose, fits them no "
+            "worse than the nominal robot and lowers the error at held-out poses (--validation, "
+            "else a 4-fold cross-validation); otherwise the command says why and writes none."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
@@ -73,7 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-outlier-check", action="store_true", help="skip the outlier screening")
     p.add_argument("--validation", metavar="FILE.csv",
                    help="measurements not used in the fit: report the four indicators on them and "
-                        "write DIR/validation.json")
+                        "write DIR/validation.json (seed60: also the held-out poses its geometry "
+                        "must improve to be written)")
     p.add_argument("--regularization", type=float, default=0.0, metavar="LAMBDA",
                    help="Tikhonov weight on column-scaled parameters (default 0)")
     p.add_argument("--rcond", type=float, default=None, metavar="R",
@@ -143,7 +150,7 @@ def summary_table(result: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.calibration import FOLDER_MARKERS
+    from pincal.calibration import FOLDER_MARKERS, RECORD_FILE
     from pincal.io.folders import check_folder_target
     from pincal.provenance import provenance
     from pincal.workflow import calibrate, load_geometry, read_measurements, validate
@@ -171,12 +178,13 @@ def run(args: argparse.Namespace) -> int:
         command="calibrate", geometry_spec=args.geometry,
         **{k: (list(v) if isinstance(v, tuple) else v.tolist() if isinstance(v, np.ndarray) else v)
            for k, v in options.items()}, validation=args.validation)
-    cal = calibrate(geometry, meas, provenance=prov, **options)
-    validation = validate(cal, val_meas) if val_meas is not None else None
+    cal = calibrate(geometry, meas, provenance=prov, held_out=val_meas, **options)
+    validation = validate(cal, val_meas) if val_meas is not None and cal.has_geometry else None
     cal.write(out, force=args.force, validation=validation,
               header=f"Calibrated by pincal calibrate --model {args.model} --method "
                      f"{args.method} from {args.measurements}")
-    written = [out / "calibration.json", out / "calibrated.yaml", out / "nominal.yaml"]
+    written = [out / "calibration.json"] + ([out / "calibrated.yaml"] if cal.has_geometry
+                                            else []) + [out / "nominal.yaml"]
     if validation is not None:
         written.append(out / "validation.json")
     print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {cal.solver} "
@@ -187,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
           f"(condition number {cal.condition_number:.3g})")
     if cal.identifiability.dropped:
         print(cal.identifiability.summary())
-    if "left_out" in cal.notes:
+    if "left_out" in cal.notes and cal.has_geometry:
         print(f"left out of calibrated.yaml: {', '.join(cal.notes['left_out'])} -- "
               f"{cal.notes.get('left_out_reason', '')}")
     print(f"residuals: {cal.residual_space} space"
@@ -197,6 +205,9 @@ def run(args: argparse.Namespace) -> int:
         o = cal.outliers
         print(f"outliers: {o['count']} pose(s) {', '.join(o['ids'][:12])} "
               f"({'excluded' if o['excluded'] else 'kept; --exclude-outliers drops them'})")
+    if cal.after_model != "geometry":
+        print(f"fit of the {cal.after_model} (after = δΩ_m - J δp at the fit poses, the paper's "
+              "evaluation):")
     print(summary_table(cal))
     if validation is not None:
         from pincal.cli.validate import summary_text
@@ -204,8 +215,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"validation at {len(val_meas)} poses not used in the fit ({args.validation}):")
         print(summary_text(validation))
     lf = cal.linear_fit
-    if args.model == "seed60" and lf is not None:
+    if args.model == "seed60" and lf is not None and cal.after_model == "geometry":
         print(f"seed60 linear model fit (the paper's evaluation, δu included): max position "
               f"{lf.position_max * 1e3:.4f} mm, max orientation {np.degrees(lf.orientation_max):.5f} deg")
+    if cal.geometry_gate is not None:
+        if cal.has_geometry:
+            print(f"calibrated.yaml written (geometry of the identified δl, δa, δb; δu left out): "
+                  f"{cal.geometry_gate['reason']}")
+        else:
+            print(f"no calibrated.yaml: {cal.no_geometry_reason}")
+            print(f"  {RECORD_FILE} holds the {len(cal.parameters)} identified parameters (names, "
+                  "SI units) and the pose errors the linear model predicts at every pose "
+                  "(residuals.linear_prediction); validate, certify and export need a geometry: "
+                  "use --model physical")
+            if val_meas is not None:
+                print(f"  (the {len(val_meas)} poses of {args.validation} were the held-out poses "
+                      "of that check; no validation.json without a geometry)")
     print("wrote " + ", ".join(str(t) for t in written))
     return 0

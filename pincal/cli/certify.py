@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
         targets = parse(args.targets_mm)
     cal = calibration_arg(args.directory)
+    cal.require_geometry("pincal certify")
     folder = Path(args.directory)
     if not folder.is_dir():
         folder = folder.parent

@@ -92,9 +92,16 @@ def parse_units(text: str | None) -> tuple[str | None, str | None]:
 
 
 def geometry_arg(spec: str) -> Any:
-    """The robot of a GEOMETRY argument (a file path or a preset name)."""
+    """The robot of a GEOMETRY argument (a file path or a preset name). The missing
+    calibrated.yaml of a calibration that wrote no geometry is refused with its reason."""
+    from pathlib import Path
+
+    from pincal.calibration import CALIBRATED_FILE, RECORD_FILE, Calibration
     from pincal.workflow import load_geometry
 
+    p = Path(spec)
+    if p.name == CALIBRATED_FILE and not p.exists() and p.with_name(RECORD_FILE).is_file():
+        return Calibration.read(p).require_geometry(f"a GEOMETRY argument ({p})")
     return load_geometry(spec)
 
 
@@ -105,17 +112,21 @@ def calibration_arg(spec: str) -> Calibration:
     return Calibration.read(spec)
 
 
-def calibration_or_geometry(spec: str) -> tuple[Calibration | None, Any]:
+def calibration_or_geometry(spec: str, action: str = "this command") -> tuple[Calibration | None, Any]:
     """``(calibration, calibrated robot)`` for a calibration folder or its files, or
-    ``(None, robot)`` for a plain geometry file or preset (no calibration record beside it)."""
+    ``(None, robot)`` for a plain geometry file or preset (no calibration record beside it).
+    A calibration without a geometry (a seed60 one whose geometry was not written) is
+    refused with the reason, naming ``action``."""
     from pathlib import Path
 
-    from pincal.calibration import RECORD_FILE, Calibration
+    from pincal.calibration import CALIBRATED_FILE, RECORD_FILE, Calibration
 
     p = Path(spec)
-    if p.is_dir() or p.name == RECORD_FILE or (p.is_file() and p.with_name(RECORD_FILE).is_file()):
+    beside = p.with_name(RECORD_FILE).is_file()
+    if p.is_dir() or p.name == RECORD_FILE or (p.is_file() and beside) \
+            or (p.name == CALIBRATED_FILE and beside):
         cal = Calibration.read(p)
-        return cal, cal.calibrated
+        return cal, cal.require_geometry(action)
     return None, geometry_arg(spec)
 
 

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if not outputs:
         raise UsageError("nothing to export: give at least one of --urdf, --control, --ros2, "
                          "--python, --c-header")
-    _, robot = calibration_or_geometry(args.calibrated)
+    _, robot = calibration_or_geometry(args.calibrated, "pincal export")
     written = mechanism_of(robot).export(robot, outputs, force=args.force,
                                          ros2_node=args.ros2_node)
     print("wrote " + ", ".join(str(p) for p in written))

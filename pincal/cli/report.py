@@ -34,5 +34,13 @@ def run(args: argparse.Namespace) -> int:
     if folder.is_file():  # a calibration's calibrated.yaml or calibration.json
         folder = folder.parent
     path = build_report(folder, title=args.title, scene=not args.no_scene)
+    from pincal.calibration import RECORD_FILE, Calibration
+
+    if (folder / RECORD_FILE).is_file():
+        cal = Calibration.read(folder)
+        if not cal.has_geometry:
+            print(f"note: {folder} has no calibrated geometry ({cal.no_geometry_reason}); the "
+                  f"report shows the {cal.model} {cal.after_model}'s fit and parameters, no 3-D "
+                  "view, validation or certificate")
     print(f"wrote {path}")
     return 0

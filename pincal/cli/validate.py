@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.output:
         check_writable(args.output, force=args.force)
-    cal, calibrated = calibration_or_geometry(args.calibrated)
+    cal, calibrated = calibration_or_geometry(args.calibrated, "pincal validate")
     meas = read_measurements(args.measurements, calibrated)
     if cal is not None and args.nominal is None:
         res = validate(cal, meas)

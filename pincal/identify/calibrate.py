@@ -100,6 +100,11 @@ class CalibrationResult:
     row_ids: tuple[str, ...] = ()
     solution: Solution | None = None
     linear_fit_residuals: Array | None = None
+    #: (N, 6) pose errors a linear model predicts at the fit poses (``seed60``), [m, rad].
+    linear_prediction: Array | None = None
+    #: What ``residuals_after`` are residuals of: ``"geometry"`` (the calibrated model) or
+    #: ``"linear model"`` (a linear error model with no geometry written).
+    after_model: str = "geometry"
 
     @property
     def linear_fit(self) -> Indicators | None:

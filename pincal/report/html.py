@@ -295,7 +295,14 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
         warn = "".join(f'<li class="warn">{_e(w)}</li>' for w in rep.get("warnings", []))
         notes = rep.get("notes", {})
         left = ""
-        if notes.get("left_out"):
+        cal_rec = rep["calibration"]
+        if not cal_rec.has_geometry:
+            left = (f"<p class='warn'>No calibrated geometry (no calibrated.yaml): "
+                    f"{_e(cal_rec.no_geometry_reason)}. The fit's 'after' is the "
+                    f"{_e(cal_rec.after_model)}'s (the paper's evaluation, δΩ_m − J δp); the "
+                    "identified parameters and the predicted pose errors are in "
+                    "calibration.json. Validation, certificates and exports need a geometry.</p>")
+        elif notes.get("left_out"):
             left = (f"<p class='warn'>Left out of calibrated.yaml: {_e(', '.join(notes['left_out']))}. "
                     f"{_e(notes.get('left_out_reason', ''))}</p>")
         prov = rep.get("provenance", {})

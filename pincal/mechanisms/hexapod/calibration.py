@@ -69,6 +69,9 @@ def make_model(
         model = HexapodPlacementModel(nominal, estimate_gains=gains)
     else:
         raise UsageError(f"model {name!r}: valid models are {', '.join(MODELS)}")
+    if gains and name == "seed60":
+        raise UsageError("--gains works with --model physical or placement; seed60 is the "
+                         "paper's model as published, which has no actuator gains")
     if gains and name != "placement":
         from pincal.mechanisms.hexapod.actuators import WithGains
 
@@ -176,9 +179,12 @@ def calibrate_hexapod(
     outlier_threshold: float | None = None,
     max_iter: int | None = None,
     nominal_spec: str | None = None,
+    held_out: Measurements | None = None,
+    geometry_check: bool = True,
     **options: Any,
 ) -> CalibrationResult:
-    """Calibrate ``nominal`` from ``measurements``; ``result.calibrated`` is the new geometry.
+    """Calibrate ``nominal`` from ``measurements``; ``result.calibrated`` is the new geometry
+    (``None`` for a ``seed60`` estimate whose geometry is not written, see below).
 
     ``rot_weight`` defaults to the mean distance of the platform joints from
     the platform's z axis [m/rad]. ``max_iter`` defaults to 20 (1 for
@@ -188,6 +194,15 @@ def calibrate_hexapod(
     ``outliers``: ``detect`` flags poses with gross errors after a robust L1
     fit and warns, naming them; ``exclude`` also leaves them out of the fit
     (reporting the fit with them too); ``off`` skips the check.
+
+    ``seed60`` is the paper's linear model: its residuals after are the paper's
+    ``δΩ_m - J δp``, and ``result.linear_prediction`` holds ``J δp`` at every fit pose.
+    The geometry of its ``δl, δa, δb`` becomes ``result.calibrated`` only when it passes
+    :func:`~pincal.mechanisms.hexapod.seed60_geometry.geometry_gate` (assembles at every
+    measured pose, fits them no worse than nominal, lowers the error at the
+    ``held_out`` measurements or, without them, in a cross-validation); then
+    ``residuals_after`` are that geometry's. ``result.notes["geometry"]`` says what was
+    decided and why. ``geometry_check=False`` skips the gate (no geometry is written).
     """
     import warnings
 
@@ -240,6 +255,29 @@ def calibrate_hexapod(
         result.notes["outliers"] = report.to_dict()
         if report.count:
             result.warnings.append(report.message())
+    if model == "seed60":
+        # The linear model's prediction of the pose errors at every fit pose (eq. 22).
+        result.linear_prediction = result.residuals_before - result.residuals_after
+        result.after_model = "linear model"
+        if not geometry_check:
+            result.notes["geometry"] = {"written": False, "reason": "not checked "
+                                        "(geometry_check=False): no geometry written"}
+            result.calibrated = None
+            return result
+        from pincal.mechanisms.hexapod.seed60_geometry import geometry_gate
+
+        def refit(sub: Measurements) -> np.ndarray:
+            return calibrate(em, sub, method=method, solver=solver, rot_weight=L,
+                             max_iter=max_iter, **options).delta
+
+        written, gate, r_geometry = geometry_gate(em, result.delta, nominal, fit_meas,
+                                                  measurements, held_out, result.weights, refit)
+        result.notes["geometry"] = gate
+        if not written:
+            result.calibrated = None
+            return result
+        result.residuals_after = r_geometry
+        result.after_model = "geometry"
     geometry = em.geometry(result.delta)
     I, T = em.frames(result.delta)
     if frames:
@@ -310,22 +348,34 @@ def calibration_record(result: CalibrationResult, nominal: HexapodGeometry,
     g = result.calibrated
     identified = tuple(options.get("unknown_frames", ()))
     outliers = result.notes.get("outliers")
+    if g is not None:
+        frames = Frames(g.instrument_T_base, g.output_T_target, identified,
+                        str(result.notes.get("gauge", "")))
+    else:  # no geometry written: the frames the (linear) model was fitted with
+        mf = result.notes.get("measurement_frames") or {}
+
+        def pose(key: str) -> np.ndarray | None:
+            v = mf.get(key, getattr(nominal, key, None))
+            return None if v is None else np.asarray(v, dtype=float)
+
+        frames = Frames(pose("instrument_T_base"), pose("output_T_target"), identified, "")
     return Calibration(
         mechanism="hexapod", nominal=nominal, calibrated=g, model=result.model,
         method=result.method, solver=result.solver, solver_status=result.solver_status,
         converged=result.converged, iterations=result.iterations,
         parameters=tuple(result.parameters), identifiability=result.identifiability,
-        frames=Frames(g.instrument_T_base, g.output_T_target, identified,
-                      str(result.notes.get("gauge", ""))),
+        frames=frames,
         measurements=measurements, fit_ids=tuple(result.row_ids),
         weights=np.asarray(result.weights, dtype=float),
         residuals_before=np.asarray(result.residuals_before, dtype=float),
         residuals_after=np.asarray(result.residuals_after, dtype=float),
         residual_space=str(result.notes.get("residual", "pose")),
         linear_fit_residuals=result.linear_fit_residuals,
+        linear_prediction=result.linear_prediction, after_model=result.after_model,
+        geometry_gate=result.notes.get("geometry"),
         history=tuple(result.history), timings=dict(result.timings), options=dict(options),
         outliers=None if outliers is None else dict(outliers),
         warnings=tuple(result.warnings),
-        notes={k: v for k, v in result.notes.items() if k not in ("outliers",)},
+        notes={k: v for k, v in result.notes.items() if k not in ("outliers", "geometry")},
         provenance=dict(provenance or {}),
     )

@@ -16,11 +16,17 @@ differ in their Jacobian and in what their parameters mean.
     The paper's model exactly as published: per leg ``δl_i`` (1), ``δu_i`` (3),
     ``δa_i`` (3), ``δb_i`` (3) = 60 parameters (eq. 19), the 18 vector-chain
     equations ``J_Ω δΩ = J_p δp`` (eqs. 14-21) solved in the least-squares
-    sense ``δΩ = (J_Ω^T J_Ω)^-1 J_Ω^T J_p δp`` (eq. 23). It treats the leg
-    direction deviation ``δu_i`` as a free parameter, although the passive
+    sense ``δΩ = (J_Ω^T J_Ω)^-1 J_Ω^T J_p δp`` (eq. 23). It is a *linear*
+    model, as the paper uses it: the pose at readings ``s`` is the nominal
+    robot's pose ``q0(s)`` plus ``J(q0) δp``, with ``J`` evaluated with the
+    nominal parameters (Section 5.1), so it predicts without any forward
+    kinematics of a perturbed robot and never fails to evaluate. It treats the
+    leg direction deviation ``δu_i`` as a free parameter, although the passive
     joints make it a function of the pose; see docs/seed60.md for what this
-    costs. ``δu_i`` has no geometric counterpart: a calibrated geometry keeps
-    ``δl_i``, ``δa_i``, ``δb_i`` and reports ``δu_i`` as left out.
+    costs. ``δu_i`` has no geometric counterpart: the geometry of a seed60
+    estimate (:meth:`Seed60Model.geometry`) keeps ``δl_i``, ``δa_i``, ``δb_i``
+    only, and a calibration writes it only where it assembles and improves the
+    robot (:mod:`pincal.mechanisms.hexapod.calibration`).
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from numpy.typing import NDArray
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics
-from pincal.rotations import rpy_to_matrix, skew
+from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, skew, so3_exp
 
 __all__ = ["HexapodErrorModel", "PhysicalModel", "Seed60Model", "physical_parameters"]
 
@@ -120,7 +126,13 @@ class PhysicalModel(HexapodErrorModel):
 
 
 class Seed60Model(HexapodErrorModel):
-    """The paper's 60-parameter model (eqs. 14-23), as published."""
+    """The paper's 60-parameter model (eqs. 14-23), as published: linear in ``δp``.
+
+    ``predict`` is ``q0(s) (+) J(q0) δp`` (position added, rotation ``exp(δω) R0``);
+    ``residuals`` are exactly the paper's ``δΩ_m - J δp`` with ``δΩ_m`` the measured
+    pose error of the nominal robot; ``jacobian`` is ``J`` at the nominal poses,
+    whatever ``delta``. Nothing here runs forward kinematics of a perturbed robot.
+    """
 
     name = "seed60"
 
@@ -137,6 +149,7 @@ class Seed60Model(HexapodErrorModel):
             params += [Parameter(f"a{i}_{c}", "m", "a", f"platform joint a_{i}, {c}") for c in _AXES]
             params += [Parameter(f"b{i}_{c}", "m", "b", f"base joint b_{i}, {c}") for c in _AXES]
         self._params = tuple(params)
+        self._q0_cache: tuple[bytes, Array] | None = None
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
@@ -147,13 +160,27 @@ class Seed60Model(HexapodErrorModel):
         return d[:, 0], d[:, 1:4], d[:, 4:7], d[:, 7:10]
 
     def geometry(self, delta: Array) -> HexapodGeometry:
+        """The geometric part of an estimate: ``δl_i`` into the leg offsets, ``δa_i``,
+        ``δb_i`` (``δu_i`` has no counterpart). Whether it assembles, or describes the
+        robot at all, is for the caller to check: the linear model never needs it."""
         dl, _du, da, db = self.split(delta)
         return self.nominal.perturbed(da, db, dl)
 
+    # ------------------------------------------------------------------ the linear model
+    def nominal_poses(self, readings: Array, *, initial: Array | None = None) -> Array:
+        """``q0(s)``: the nominal robot's poses at ``readings`` (N, 6) [m, rad] (cached)."""
+        s = np.ascontiguousarray(np.atleast_2d(np.asarray(readings, dtype=float)))
+        key = s.tobytes() + str(s.shape).encode()
+        if self._q0_cache is not None and self._q0_cache[0] == key:
+            return self._q0_cache[1]
+        q0 = forward_kinematics(self.nominal, s, initial_poses=initial).poses
+        self._q0_cache = (key, q0)
+        return q0
+
     def chain_matrices(self, delta: Array, poses: Array) -> tuple[Array, Array]:
-        """``J_Ω`` (N, 18, 6) and ``J_p`` (N, 18, 60) of eqs. 17-18, 20."""
-        g = self.geometry(delta)
-        R, aR, u, lengths = self._legs(g, np.atleast_2d(poses))
+        """``J_Ω`` (N, 18, 6) and ``J_p`` (N, 18, 60) of eqs. 17-18, 20, with the nominal
+        parameters at ``poses`` (``delta`` is not used: the model is linear)."""
+        R, aR, u, lengths = self._legs(self.nominal, np.atleast_2d(poses))
         n = R.shape[0]
         J_omega = np.zeros((n, N_LEGS, 3, 6))
         J_omega[..., :3] = np.eye(3)
@@ -167,17 +194,44 @@ class Seed60Model(HexapodErrorModel):
         J_p[:, legs, :, legs, 7:10] = np.eye(3)
         return J_omega.reshape(n, 18, 6), J_p.reshape(n, 18, 60)
 
-    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
-        J_omega, J_p = self.chain_matrices(delta, poses)
+    def error_jacobian(self, poses: Array) -> Array:
+        """The error Jacobian ``J`` (N, 6, 60) of eq. 23 at nominal ``poses``."""
+        J_omega, J_p = self.chain_matrices(self.zero(), poses)
         JtJ = np.swapaxes(J_omega, 1, 2) @ J_omega
         return np.linalg.solve(JtJ, np.swapaxes(J_omega, 1, 2) @ J_p)  # eq. 23
 
-    def update(self, delta: Array, step: Array) -> Array:
-        # δl, δa, δb accumulate into the geometry; δu has no geometric counterpart,
-        # so each linearisation re-estimates it in full.
-        new = (np.asarray(delta) + step).reshape(N_LEGS, 10)
-        new[:, 1:4] = np.asarray(step).reshape(N_LEGS, 10)[:, 1:4]
-        return new.reshape(-1)
+    def pose_errors(self, delta: Array, poses: Array) -> Array:
+        """Eq. 22: the pose errors ``δΩ = J δp`` (N, 6) [m, rad] the model predicts at
+        nominal ``poses`` (the poses the nominal controller commands) for ``delta``."""
+        return np.einsum("nkp,p->nk", self.error_jacobian(poses), np.asarray(delta, dtype=float))
+
+    def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
+        # Linear model: J at the nominal poses q0(s). ``poses`` are those when delta is
+        # zero (the first linearisation, pose design); otherwise recompute q0.
+        q = poses if not np.any(delta) else self.nominal_poses(readings, initial=poses)
+        return self.error_jacobian(q)
+
+    def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
+        q0 = self.nominal_poses(readings, initial=initial)
+        if not np.any(delta):
+            return q0
+        return self._corrected(q0, self.pose_errors(delta, q0))
+
+    @staticmethod
+    def _corrected(q0: Array, d: Array) -> Array:
+        R = so3_exp(d[:, 3:]) @ rpy_to_matrix(q0[:, 3:])
+        return np.concatenate([q0[:, :3] + d[:, :3], matrix_to_rpy(R)], axis=1)
+
+    def residuals(self, delta: Array, readings: Array, measured: Array, *,
+                  initial: Array | None = None) -> tuple[Array, Array]:
+        """The paper's residuals exactly: ``δΩ_m - J δp`` (eqs. 25-26), with ``δΩ_m`` the
+        measured pose's error against the nominal robot's pose at the same readings."""
+        q0 = self.nominal_poses(readings, initial=initial)
+        r = pose_error(measured, q0)
+        if not np.any(delta):
+            return r, q0
+        d = self.pose_errors(delta, q0)
+        return r - d, self._corrected(q0, d)
 
     def describe(self, delta: Array) -> dict[str, Any]:
         _, du, _, _ = self.split(delta)
@@ -187,7 +241,11 @@ class Seed60Model(HexapodErrorModel):
             },
             "left_out_reason": (
                 "δu_i (leg direction deviations, eq. 8) have no geometric counterpart: the "
-                "passive U and S joints set each leg's direction from the pose. The calibrated "
-                "geometry keeps δl_i (into leg_offsets), δa_i and δb_i only."
+                "passive U and S joints set each leg's direction from the pose. A geometry of "
+                "this estimate keeps δl_i (into leg_offsets), δa_i and δb_i only."
+            ),
+            "linear_model": (
+                "seed60 is linear, as published: pose = nominal pose + J δp (eq. 22), J with the "
+                "nominal parameters (eq. 23); residuals after are δΩ_m - J δp"
             ),
         }

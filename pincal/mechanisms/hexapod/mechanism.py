@@ -130,6 +130,10 @@ class HexapodMechanism(Mechanism):
         check_measurements(robot, measurements, source=measurements.source)
         result = calibrate_hexapod(robot, measurements, **options)
         recorded = dict(options)
+        held = recorded.pop("held_out", None)
+        if held is not None:
+            recorded["held_out"] = {"source": held.source, "poses": len(held),
+                                    "sha256": held.checksum}
         rot = options.get("rot_weight")
         recorded["rot_weight"] = robot.characteristic_length() if rot is None else float(rot)
         recorded["unknown_frames"] = list(options.get("unknown_frames", ()))
