@@ -10,6 +10,7 @@ __all__ = [
     "METHODS", "SOLVERS", "STRATEGIES", "MODELS", "FRAME_CHOICES", "RESIDUALS", "OUTLIER_MODES",
     "DESIGNS", "CRITERIA", "SIMULATED_INSTRUMENTS", "CERTIFIED_INSTRUMENTS",
     "NOISE_DISTRIBUTIONS", "EXPORTS", "DEFAULT_MAX_CONDITION", "PAPER_ERROR_TABLES",
+    "STUDY_EVALUATIONS", "STUDY_POSE_DESIGNS",
 ]
 
 #: Fit criteria: minimax (the paper's LP), least absolute deviations, least squares.
@@ -40,3 +41,11 @@ EXPORTS = ("urdf", "control", "ros2", "python", "c_header")
 DEFAULT_MAX_CONDITION = 50.0
 #: The paper's error tables (Table 2: model verification; 3-5: error sets I-III).
 PAPER_ERROR_TABLES = ("table2", "table3", "table4", "table5")
+#: How a study evaluates "after": on the true robot driven by the calibrated geometry
+#: (robot), with the linear error model and the identified parameters as the paper's
+#: Section 5.2 (paper), or on the true robot commanded with the linear model's pose
+#: correction (linear).
+STUDY_EVALUATIONS = ("robot", "paper", "linear")
+#: Whose pose sets a study uses: pincal's (D-optimal for the physical model) or the
+#: paper's rule (condition number of the paper's error Jacobian, eq. 23).
+STUDY_POSE_DESIGNS = ("pincal", "paper")

@@ -51,6 +51,7 @@ __all__ = [
     "factorial_design",
     "coordinate_exchange",
     "make_design",
+    "evenly_distributed",
 ]
 
 Array = NDArray[np.float64]
@@ -370,3 +371,27 @@ def make_design(space: DesignSpace, kind: str, n: int, rng: np.random.Generator,
         if kind == "factorial":
             return factorial_design(space, n, rng, criterion)
         return coordinate_exchange(space, n, rng, criterion)
+
+
+def evenly_distributed(space: DesignSpace, n: int, rng: np.random.Generator | None = None) -> Array:
+    """``n`` feasible poses (n, 6) [m, rad] spread evenly through the workspace box: the
+    feasible points of a scrambled Halton sequence, in order (a low-discrepancy set, for
+    verification poses "evenly distributed in the workspace" as the paper's Section 5.3)."""
+    from scipy.stats import qmc
+
+    if n < 1:
+        raise UsageError(f"number of poses must be positive, got {n}")
+    seq = qmc.Halton(d=space.bounds.shape[0], scramble=True,
+                     seed=rng if rng is not None else np.random.default_rng(0))
+    lo, hi = space.bounds[:, 0], space.bounds[:, 1]
+    out: list[Array] = []
+    have = 0
+    for _ in range(200):
+        cand = lo + seq.random(max(2 * n, 64)) * (hi - lo)
+        ok = cand[space.feasible(cand)]
+        out.append(ok)
+        have += len(ok)
+        if have >= n:
+            return np.vstack(out)[:n]
+    raise InputError(f"could not find {n} feasible poses in the workspace (found {have}); "
+                     "check the workspace, stroke and singularity limits")

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pincal.choices import NOISE_DISTRIBUTIONS
+from pincal.choices import NOISE_DISTRIBUTIONS, STUDY_EVALUATIONS, STUDY_POSE_DESIGNS
 from pincal.cli.common import geometry_arg
 from pincal.exceptions import UsageError
 
@@ -39,6 +39,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--instrument", choices=("points", "pose"), default="points",
                    help="points: CMM feature points fitted by SVD (the paper's, default); pose: a "
                         "6-D tracker whose every pose component carries its own noise")
+    p.add_argument("--evaluate", choices=STUDY_EVALUATIONS, default="robot",
+                   help="how 'after' is evaluated in summary.csv, the figures and Table 7: robot = "
+                        "the true robot commanded through the calibrated geometry (default); "
+                        "paper = the linear error model with the identified parameters, as the "
+                        "paper's Section 5.2 (before J dp_true, after J (dp_true - dp)); linear = "
+                        "the true robot commanded at the pose corrected by the linear model "
+                        "(study.csv always holds all three)")
+    p.add_argument("--poses", choices=STUDY_POSE_DESIGNS, default="pincal", dest="pose_design",
+                   help="pose sets 1-4 and Table 7's poses: pincal = D-optimal for the physical "
+                        "model (default); paper = the paper's rule (condition number of its "
+                        "60-parameter error Jacobian; Table 7: factorial + coordinate exchange, "
+                        "24 evenly distributed verification poses)")
+    p.add_argument("--explain", action="store_true",
+                   help="run the explanation experiment instead of the grid: win rates of "
+                        "L-infinity over least squares on the maximum error, per model "
+                        "(physical, seed60) x evaluation (robot, paper, linear) x instrument "
+                        "(points, pose) x noise distribution x noise (0.001, 0.1 mm), --trials "
+                        "random robots each (error set II's sigma, pose set 3)")
+    p.add_argument("--trials", type=int, default=30,
+                   help="random robots per cell of --explain (default 30)")
     p.add_argument("--quick", action="store_true", help="a small grid (smoke test)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--seed", type=int, default=0)
@@ -73,6 +93,8 @@ def config_from_args(args: argparse.Namespace) -> Any:
                           n_eval=50, seed=args.seed, random_errors=args.random_errors)
     cfg.noise_distribution = args.noise_distribution
     cfg.instrument = args.instrument
+    cfg.evaluate = args.evaluate
+    cfg.pose_design = args.pose_design
     noise = _floats(args.noise_mm, "--noise-mm")
     if noise:
         cfg.noise_mm = noise
@@ -82,6 +104,8 @@ def config_from_args(args: argparse.Namespace) -> Any:
             load_error_set(s)  # validates the name early
     if cfg.repeats < 1:
         raise UsageError("--repeats must be at least 1")
+    if args.trials < 1:
+        raise UsageError("--trials must be at least 1")
     return cfg
 
 
@@ -110,12 +134,17 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     nominal = geometry_arg(args.geometry)
     out = Path(args.output)
-    files = [out / n for n in ("study.csv", "summary.csv", "table7.md", "verification.csv", "study.json")]
+    names = (("explanation.csv", "win_rates.csv", "explanation.md", "explanation.json")
+             if args.explain else
+             ("study.csv", "summary.csv", "table7.md", "verification.csv", "study.json"))
+    files = [out / n for n in names]
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: exists and is not a folder")
     for f in files:
         check_writable(f, force=args.force)
     out.mkdir(parents=True, exist_ok=True)
+    if args.explain:
+        return _explain(args, nominal, out)
     t0 = time.perf_counter()
     rows = run_study(nominal, cfg, workers=args.workers, progress=not args.no_progress)
     t_study = time.perf_counter() - t0
@@ -138,15 +167,30 @@ def run(args: argparse.Namespace) -> int:
     for es in sorted({r["error_set"] for r in rows}):
         figs.append(plot_identification_by_pose_set(rows, es, out / f"fig6-8_identification_set_{es}.png"))
     ps = "3" if any(r["pose_set"] == "3" for r in rows) else rows[0]["pose_set"]
-    figs.append(plot_reduction_vs_noise(rows, "pos_reduction_pct", "max position error reduction [%]",
-                                        out / "fig9_position_vs_noise.png", pose_set=ps))
-    figs.append(plot_reduction_vs_noise(rows, "rot_reduction_pct", "max orientation error reduction [%]",
-                                        out / "fig10_orientation_vs_noise.png", pose_set=ps))
+    from pincal.study import EVALUATIONS
 
-    t7 = table7(nominal, load_error_set("table2"), seed=args.seed)
+    label = f"{cfg.evaluate} ({EVALUATIONS[cfg.evaluate]})"
+    for model in sorted({r["model"] for r in rows}, key=lambda m: m != "physical"):
+        suffix = "" if model == "physical" else f"_{model}"
+        figs.append(plot_reduction_vs_noise(rows, "pos_reduction_pct",
+                                            "max position error reduction [%]",
+                                            out / f"fig9_position_vs_noise{suffix}.png", pose_set=ps,
+                                            model=model, evaluation=label))
+        figs.append(plot_reduction_vs_noise(rows, "rot_reduction_pct",
+                                            "max orientation error reduction [%]",
+                                            out / f"fig10_orientation_vs_noise{suffix}.png",
+                                            pose_set=ps, model=model, evaluation=label))
+
+    design = ("the paper's rule (condition number of its error Jacobian), 24 evenly distributed "
+              "verification poses" if cfg.pose_design == "paper" else
+              "pincal's D-optimal designs, 24 random verification poses")
     md = ("# Table 7 (simulated): absolute pose errors at 24 verification poses\n\n"
-          "Robot with the paper's Table 2 errors, 32 fit poses (factorial + coordinate exchange), "
-          "CMM point noise 0.01 mm.\n\n" + markdown_table7(t7) + "\n")
+          "Robot with the paper's Table 2 errors, 32 fit poses (factorial + coordinate exchange: "
+          f"{design}), CMM point noise 0.01 mm. After: {label}.\n")
+    for model in cfg.models:
+        t7 = table7(nominal, load_error_set("table2"), seed=args.seed, model=model,
+                    evaluate=cfg.evaluate, pose_design=cfg.pose_design)
+        md += f"\n## {model} model\n\n" + markdown_table7(t7) + "\n"
     atomic_write(out / "table7.md", md)
     found = findings(summary)
     meta = {"config": cfg.to_dict(), "cases": cfg.n_cases(), "runs": len(rows),
@@ -154,10 +198,66 @@ def run(args: argparse.Namespace) -> int:
             "provenance": provenance({}, command="study", seed=args.seed),
             "figures": [str(f.name) for f in figs]}
     atomic_write(out / "study.json", json.dumps(meta, indent=2) + "\n")
-    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s")
+    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s "
+          f"(after evaluated: {label}; pose sets: {cfg.pose_design})")
     for line in found:
         print("  " + line)
     print(md)
     print(f"wrote {out}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
           f"{len(figs)} figures")
+    return 0
+
+
+def _explain(args: argparse.Namespace, nominal: Any, out: Path) -> int:
+    """``--explain``: the win-rate experiment (pincal.study.explanation_study)."""
+    from pincal.io.atomic import atomic_write
+    from pincal.io.tables import write_table
+    from pincal.provenance import provenance
+    from pincal.study import (
+        explanation_statements,
+        explanation_study,
+        markdown_table7_trials,
+        markdown_win_rates,
+        model_error_statements,
+        table7_trials,
+        win_rates,
+    )
+
+    kw: dict[str, Any] = {"trials": args.trials}
+    if args.quick:
+        kw = {"trials": min(args.trials, 4), "noise_mm": (0.001,), "instruments": ("points",),
+              "n_eval": 50}
+    t0 = time.perf_counter()
+    rows = explanation_study(nominal, seed=args.seed, workers=args.workers,
+                             progress=not args.no_progress, **kw)
+    elapsed = time.perf_counter() - t0
+    cols = list(rows[0].keys())
+    write_table(out / "explanation.csv", [(c, [r[c] for r in rows]) for c in cols], force=True)
+    cells = win_rates(rows) + win_rates(rows, metric="rot")
+    keys = sorted({k for c in cells for k in c}, key=lambda k: list(cells[0]).index(k)
+                  if k in cells[0] else 99)
+    write_table(out / "win_rates.csv", [(k, [c.get(k, float("nan")) for c in cells])
+                                        for k in keys], force=True)
+    pos = [c for c in cells if c["metric"] == "pos"]
+    rot = [c for c in cells if c["metric"] == "rot"]
+    statements = explanation_statements(pos) + model_error_statements(rows)
+    t7 = table7_trials(nominal, trials=kw["trials"], seed=args.seed)
+    md = ("# Why the paper finds that L-infinity gives fewer pose errors\n\n"
+          f"L-infinity wins (smaller maximum position error component at {kw.get('n_eval', 100)} "
+          "evaluation poses than least squares), out of the trials of each cell:\n\n"
+          + markdown_win_rates(pos) + "\n\nOrientation:\n\n" + markdown_win_rates(rot)
+          + "\n\n" + "\n".join(f"* {s}" for s in statements)
+          + f"\n\n## Table 7's experiment over {kw['trials']} noise draws\n\n"
+            "The paper's Table 2 robot, 32 fit poses (factorial + coordinate exchange), CMM "
+            "noise 0.01 mm, 24 verification poses; the paper reports max position reductions "
+            "of 86.48 % (L∞) and 84.22 % (LS), max orientation 87.85 % and 85.14 %.\n\n"
+          + markdown_table7_trials(t7) + "\n")
+    atomic_write(out / "explanation.md", md)
+    meta = {"trials": kw["trials"], "rows": len(rows), "wall_time_s": elapsed,
+            "statements": statements, "table7_trials": t7,
+            "provenance": provenance({}, command="study --explain", seed=args.seed)}
+    atomic_write(out / "explanation.json", json.dumps(meta, indent=2) + "\n")
+    print(f"pincal study --explain: {len(rows)} calibrations in {elapsed:.1f} s")
+    print(md)
+    print(f"wrote {out}/explanation.csv, win_rates.csv, explanation.md, explanation.json")
     return 0

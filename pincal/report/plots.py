@@ -104,8 +104,10 @@ def plot_identification_by_pose_set(rows: Sequence[dict], error_set: str, path: 
 
 
 def plot_reduction_vs_noise(rows: Sequence[dict], value: str, ylabel: str, path: str | Path,
-                            pose_set: str = "3", model: str = "physical") -> Path:
-    """Figures 9-10: pose error reduction [%] vs measurement noise, per error set and method."""
+                            pose_set: str = "3", model: str = "physical",
+                            evaluation: str = "") -> Path:
+    """Figures 9-10: pose error reduction [%] vs measurement noise, per error set and method
+    (``evaluation``: how "after" was evaluated, for the title)."""
     plt = _plt()
     sub = [r for r in rows if r["pose_set"] == pose_set and r["model"] == model]
     means = _mean_by(sub, ("error_set", "method", "noise_mm"), value)
@@ -119,7 +121,8 @@ def plot_reduction_vs_noise(rows: Sequence[dict], value: str, ylabel: str, path:
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    ax.set_title(f"pose set {pose_set}, {model} model (paper Figures 9-10)")
+    ax.set_title(f"pose set {pose_set}, {model} model (paper Figures 9-10)"
+                 + (f"\nafter: {evaluation}" if evaluation else ""), fontsize=10)
     return save_figure(fig, path)
 
 
