@@ -251,15 +251,18 @@ def _corrected_poses(poses: Array, d: Array) -> Array:
 
 def evaluate_after(model: str, nominal: HexapodGeometry, actual: HexapodGeometry,
                    delta: Array, true_delta: Array, poses: Array,
-                   J: Array | None = None) -> dict[str, tuple[Array, Array]]:
+                   J: Array | None = None, before: Array | None = None
+                   ) -> dict[str, tuple[Array, Array]]:
     """``{evaluation: (before, after)}`` pose errors (N, 6) [m, rad] at ``poses`` for a
     ``model`` estimate ``delta`` of a robot whose true parameters are ``true_delta``
-    (:data:`EVALUATIONS`; ``J``: the model's Jacobian at ``poses``, if already known)."""
+    (:data:`EVALUATIONS`; ``J``: the model's Jacobian at ``poses`` and ``before``: the
+    true robot's errors there, if already known)."""
     em = _linear_model(model, nominal)
     s = inverse_kinematics(nominal, poses)
     if J is None:
         J = em.jacobian(em.zero(), s, poses)
-    before = _robot_errors(actual, s, poses)
+    if before is None:
+        before = _robot_errors(actual, s, poses)
     predicted = np.einsum("nkp,p->nk", J, delta)
     g = em.geometry(delta)
     return {
@@ -297,6 +300,7 @@ def _run_case_inner(case: _Case) -> list[dict[str, Any]]:
     sim = simulate_measurements(nominal, actual, case.poses, instrument, rng)
     ev = case.eval_poses
     s_ev = inverse_kinematics(nominal, ev)
+    before_ev = _robot_errors(actual, s_ev, ev)
     rows = []
     for model in case.models:
         true = _true_delta(model, nominal, errors)
@@ -313,7 +317,7 @@ def _run_case_inner(case: _Case) -> list[dict[str, Any]]:
                                         outliers="off", geometry_check=False)
             elapsed = time.perf_counter() - t0
             err_rms = float(np.sqrt(np.mean((res.delta - true) ** 2)))
-            evals = evaluate_after(model, nominal, actual, res.delta, true, ev, J_ev)
+            evals = evaluate_after(model, nominal, actual, res.delta, true, ev, J_ev, before_ev)
             metrics: dict[str, float] = {}
             for name, (b, a) in evals.items():
                 pb, rb = _max_components(b)

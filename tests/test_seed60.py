@@ -290,6 +290,10 @@ def test_geometry_check_off_writes_no_geometry(seed_geometry, rng):
         res = calibrate_hexapod(seed_geometry, meas, model="seed60", geometry_check=False)
     assert res.calibrated is None and "not checked" in res.notes["geometry"]["reason"]
     assert res.linear_prediction.shape == (32, 6)
+    from pincal.mechanisms.hexapod.certification import certify_calibration
+
+    with pytest.raises(InputError, match="needs a calibrated geometry.*not checked"):
+        certify_calibration(res, meas)
 
 
 def test_measurements_object_round_trip_keeps_measurements(seed_geometry, rng):

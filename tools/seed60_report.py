@@ -83,18 +83,26 @@ def main() -> None:
     before = pose_error(forward_kinematics(actual, inverse_kinematics(g, fresh)).poses, fresh)
     print(f"  before: max position {np.abs(before[:, :3]).max() * 1e3:.4f} mm, orientation "
           f"{np.degrees(np.abs(before[:, 3:]).max()):.5f} deg")
+    from pincal.study import evaluate_after
+
     for model in ("seed60", "physical"):
+        m = s60 if model == "seed60" else phys
+        true = errors.seed60_delta(g) if model == "seed60" else errors.physical_delta(g)
         for method in ("linf", "ls"):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 res = calibrate_hexapod(g, meas, model=model, method=method)
-            e = pose_error(forward_kinematics(actual, inverse_kinematics(res.calibrated, fresh)).poses,
-                           fresh)
+            ev = evaluate_after(model, g, actual, res.delta, true, fresh)
+            e, lin = ev["robot"][1], ev["linear"][1]
             lf = res.linear_fit
+            gate = res.notes.get("geometry")
+            written = "written" if gate is None or gate["written"] else "NOT written"
             print(f"  {model:9s} {method:4s} rank {res.rank}: linear-model fit max "
                   f"{lf.position_max * 1e3:.4f} mm / {np.degrees(lf.orientation_max):.5f} deg; "
-                  f"calibrated geometry at fresh poses max {np.abs(e[:, :3]).max() * 1e3:.4f} mm / "
-                  f"{np.degrees(np.abs(e[:, 3:]).max()):.5f} deg")
+                  f"geometry of δl, δa, δb ({written} by pincal calibrate) at fresh poses max "
+                  f"{np.abs(e[:, :3]).max() * 1e3:.4f} mm / {np.degrees(np.abs(e[:, 3:]).max()):.5f} deg; "
+                  f"linear correction at fresh poses max {np.abs(lin[:, :3]).max() * 1e3:.4f} mm / "
+                  f"{np.degrees(np.abs(lin[:, 3:]).max()):.5f} deg")
 
 
 if __name__ == "__main__":

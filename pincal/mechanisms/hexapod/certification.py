@@ -258,6 +258,12 @@ def certify_hexapod(
 
 def certify_calibration(result: Any, measurements: Measurements, **kwargs: Any) -> Certificate:
     """:func:`certify_hexapod` for a :class:`~pincal.identify.calibrate.CalibrationResult`."""
+    if result.calibrated is None:
+        from pincal.exceptions import InputError
+
+        reason = (result.notes.get("geometry") or {}).get("reason", "no geometry was written")
+        raise InputError(f"a certificate needs a calibrated geometry, and this {result.model} "
+                         f"calibration has none: {reason}")
     w = np.asarray(result.weights, dtype=float)
     L = float(w[3]) if w[3] > 0 else None
     base = row_weights(L if L else 1.0)
