@@ -81,6 +81,7 @@ _LAZY: dict[str, str] = {
     "Compensation": "pincal.compensation",
     "CorrectionGrid": "pincal.compensation",
     "identifiability": "pincal.workflow",
+    "design_space": "pincal.workflow",
     # building blocks for notebooks and studies
     "analyse_identifiability": "pincal.identify.identifiability",
     "pose_error": "pincal.rotations",

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if not outputs:
         raise UsageError("nothing to export: give at least one of --urdf, --control, --ros2, "
                          "--python, --c-header")
-    cal, robot = calibration_or_geometry(args.calibrated)
+    cal, robot = calibration_or_geometry(args.calibrated, "pincal export")
     mech = mechanism_of(robot)
     controller = mech.load(args.controller) if args.controller else \
         None if cal is None else cal.nominal

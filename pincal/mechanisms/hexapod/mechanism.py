@@ -147,13 +147,17 @@ class HexapodMechanism(Mechanism):
         result = calibrate_hexapod(robot, measurements, **options)
         from pincal.mechanisms.hexapod.input_checks import home_outside_stroke
 
-        message = home_outside_stroke(result.calibrated)
+        message = "" if result.calibrated is None else home_outside_stroke(result.calibrated)
         if message:
             message = (f"the calibrated geometry: {message}; its home is a reference pose, "
                        "commands near it may need readings outside the stroke")
             warn(message)
             result.warnings.append(message)
         recorded = dict(options)
+        held = recorded.pop("held_out", None)
+        if held is not None:
+            recorded["held_out"] = {"source": held.source, "poses": len(held),
+                                    "sha256": held.checksum}
         rot = options.get("rot_weight")
         recorded["rot_weight"] = robot.characteristic_length() if rot is None else float(rot)
         recorded["unknown_frames"] = list(options.get("unknown_frames", ()))
