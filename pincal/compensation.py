@@ -90,7 +90,7 @@ def _models(calibration: Any, controller: Any) -> _Models:
 
     if isinstance(calibration, Calibration):
         mech = mechanism(calibration.mechanism)
-        calibrated = calibration.calibrated
+        calibrated = calibration.require_geometry("compensate")
         if controller is None:
             controller = calibration.nominal
         if calibration.problems:
