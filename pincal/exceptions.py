@@ -10,6 +10,10 @@ class                     exit  meaning
 ``UsageError``            2     the command was called wrongly (bad option)
 ``InputError``            3     a file or value given by the user is invalid
 ``NumericalError``        4     a computation failed (no convergence, solver)
+``FileSystemError``       5     a file could not be read or written (permission,
+                                read-only file system, no space, file too
+                                large, not a regular file)
+``ResourceError``         6     the machine ran out of memory
 ========================  ====  ==============================================
 
 Messages say what was wrong, where (file, row, column, leg, parameter) and
@@ -26,6 +30,8 @@ __all__ = [
     "ConvergenceError",
     "SingularityError",
     "SolverError",
+    "FileSystemError",
+    "ResourceError",
     "PincalWarning",
     "warn",
 ]
@@ -117,6 +123,64 @@ class SolverError(NumericalError):
         self.solver = solver
         self.status = status
         super().__init__(message)
+
+
+class FileSystemError(PincalError):
+    """A file or folder could not be read or written.
+
+    The message names the path and the cause (``permission denied (EACCES)``,
+    ``no space left on device (ENOSPC)``, ...). ``path`` is that path, ``errno``
+    the operating system's error number (``None`` when pincal itself refused,
+    e.g. to replace a device node).
+    """
+
+    exit_code = 5
+
+    def __init__(self, message: str, *, path: str | None = None,
+                 errno: int | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.errno = errno
+
+    @classmethod
+    def from_os_error(cls, err: OSError, path: object = None, action: str = "write"
+                      ) -> FileSystemError:
+        """``PATH: cannot ACTION: CAUSE (ENAME)`` for an :class:`OSError`."""
+        return cls(f"{path if path is not None else err.filename}: cannot {action}: "
+                   f"{describe_os_error(err)}",
+                   path=None if path is None and err.filename is None
+                   else str(path if path is not None else err.filename), errno=err.errno)
+
+
+def describe_os_error(err: OSError) -> str:
+    """The cause of an :class:`OSError` in words with its symbolic name, plus what to do for
+    the common ones (``no space left on device (ENOSPC): free space or write elsewhere``)."""
+    import errno as errno_mod
+    import os
+
+    code = err.errno
+    name = errno_mod.errorcode.get(code, "") if code is not None else ""
+    text = (os.strerror(code) if code is not None else str(err)) or type(err).__name__
+    text = text[:1].lower() + text[1:]
+    hint = {
+        "EACCES": "check the permissions or write elsewhere",
+        "EPERM": "check the permissions or write elsewhere",
+        "EROFS": "write to a writable folder",
+        "ENOSPC": "free some space or write elsewhere",
+        "EDQUOT": "free some space or write elsewhere",
+        "EFBIG": "the file size limit (ulimit -f) is too small for this output",
+        "EISDIR": "give a file name, not a folder",
+        "ENOTDIR": "a part of the path is a file, not a folder",
+        "ENOENT": "check the path",
+    }.get(name, "")
+    out = f"{text} ({name})" if name else text
+    return f"{out}; {hint}" if hint else out
+
+
+class ResourceError(PincalError, MemoryError):
+    """The machine ran out of memory (the message says for how many rows and what to do)."""
+
+    exit_code = 6
 
 
 class PincalWarning(UserWarning):

@@ -17,10 +17,15 @@ __all__ = ["sha256_file", "provenance"]
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:
+    from pincal.exceptions import FileSystemError
+
     h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, path, "read") from None
     return h.hexdigest()
 
 

@@ -3,7 +3,9 @@ library and print. Each subcommand lives in its own module with a
 ``register(subparsers)`` function; :data:`COMMANDS` lists them in help order.
 
 Exit codes: 0 success, 2 usage error, 3 invalid input data, 4 numerical
-failure (no convergence, solver failure), 1 internal error, 130 interrupted.
+failure (no convergence, solver failure), 5 file system (a file could not be
+read or written: permission, read-only, no space, too large, not a regular
+file), 6 out of memory, 1 internal error (a bug), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -42,6 +44,13 @@ COMMANDS: dict[str, str] = {
 }
 
 
+#: The exit codes, as ``pincal --help`` prints them (the README lists the same).
+EXIT_CODES = ("Exit codes: 0 ok, 2 usage error, 3 invalid input, 4 numerical failure, "
+              "5 a file could not be read or written (permission, read-only, no space, too "
+              "large, not a regular file), 6 out of memory, 1 internal error (a bug), "
+              "130 interrupted.")
+
+
 def build_parser(command: str | None = None, *, full: bool = False) -> argparse.ArgumentParser:
     """The argument parser. Only ``command``'s module is imported and given its options
     (all of them with ``full``), so ``pincal --help`` and ``pincal COMMAND --help`` import
@@ -52,7 +61,7 @@ def build_parser(command: str | None = None, *, full: bool = False) -> argparse.
             "Kinematic calibration of parallel robots (6-UPS hexapods) on Pinocchio, "
             "with L-infinity (minimax) and least-squares identification."
         ),
-        epilog="Exit codes: 0 ok, 2 usage error, 3 invalid input, 4 numerical failure, 130 interrupted.",
+        epilog=EXIT_CODES,
     )
     parser.add_argument("--version", action="version", version=f"pincal {__version__}")
     parser.add_argument(
@@ -94,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning
     warnings.filterwarnings("default", category=PincalWarning)
     debug = args.debug or os.environ.get("PINCAL_DEBUG") == "1"
+    from pincal.cli.common import WORKLOAD
+
+    WORKLOAD.clear()
     try:
         code = args.func(args)
         return int(code or 0)
@@ -105,8 +117,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"pincal {args.command}: interrupted; no partial output was written", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        return 0
+    except OSError as err:  # an OSError no lower layer named: still the user's file system
+        from pincal.exceptions import FileSystemError
+
+        if isinstance(err, BrokenPipeError):
+            return 0
+        fs = FileSystemError.from_os_error(err, action="read or write")
+        print(f"pincal {args.command}: error: {fs}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return fs.exit_code
+    except MemoryError:
+        from pincal.cli.common import out_of_memory_message
+        from pincal.exceptions import ResourceError
+
+        print(f"pincal {args.command}: error: {out_of_memory_message()}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return ResourceError.exit_code
     except Exception as err:  # a bug: say so, show the traceback on request
         print(
             f"pincal {args.command}: internal error: {type(err).__name__}: {err}\n"

@@ -35,6 +35,24 @@ CALIBRATION_HELP = ("a calibration: the folder `pincal calibrate -o DIR` wrote, 
                     "calibrated.yaml or calibration.json")
 
 
+#: What the running command is working on, for the out-of-memory message.
+WORKLOAD: dict[str, Any] = {}
+
+
+def note_rows(n: int, source: str) -> None:
+    """Record that the command works on ``n`` rows of ``source`` (named if memory runs out)."""
+    WORKLOAD.update(rows=int(n), source=str(source))
+
+
+def out_of_memory_message() -> str:
+    """One line for a MemoryError: how many rows, and what to do."""
+    rows, source = WORKLOAD.get("rows"), WORKLOAD.get("source")
+    what = f" while working on {rows:,} rows of {source}" if rows is not None else ""
+    return (f"out of memory{what}; nothing was written. Split the input into smaller files "
+            "(each command works row by row, so the parts give the same results), or run "
+            "where more memory is free")
+
+
 def add_geometry(p: argparse.ArgumentParser, name: str = "geometry") -> None:
     p.add_argument(
         name,
@@ -122,7 +140,9 @@ def calibration_or_geometry(spec: str) -> tuple[Calibration | None, Any]:
 def read_poses(path: str) -> Table:
     from pincal.io.tables import ORIENTATION, POSITION, read_table
 
-    return read_table(path, required=[POSITION, ORIENTATION])
+    t = read_table(path, required=[POSITION, ORIENTATION])
+    note_rows(t.n_rows, path)
+    return t
 
 
 def read_readings(path: str, geometry: Any = None) -> Table:
@@ -130,7 +150,9 @@ def read_readings(path: str, geometry: Any = None) -> Table:
     from pincal.io.tables import read_table, readings_group
 
     unit = "m" if geometry is None else geometry.reading_unit_si
-    return read_table(path, required=[readings_group(unit)])
+    t = read_table(path, required=[readings_group(unit)])
+    note_rows(t.n_rows, path)
+    return t
 
 
 def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[tuple[str, np.ndarray]]:

@@ -4,30 +4,90 @@ A reader (or a crash, or Ctrl-C) sees either the previous file or the complete
 new one, never a partial file: ``os.replace`` is atomic on POSIX and Windows
 when source and target are on the same file system, which a sibling temporary
 file guarantees.
+
+Every :class:`OSError` while reading or writing (permission, read-only file
+system, no space, file size limit, a folder where a file is expected) becomes a
+:class:`~pincal.exceptions.FileSystemError` naming the path and the cause; the
+temporary file is removed, so a failed write leaves the old file as it was.
+Outputs are only ever regular files: a path that is a folder, a device, a FIFO
+or a socket (or a symbolic link to one) is refused, with or without ``force``;
+a symbolic link, even a dangling one, counts as an existing output.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-from pincal.exceptions import InputError, UsageError
+from pincal.exceptions import FileSystemError, UsageError
 
-__all__ = ["atomic_write", "atomic_open", "check_writable"]
+__all__ = ["atomic_write", "atomic_open", "check_writable", "read_bytes", "file_kind"]
+
+
+def file_kind(mode: int) -> str:
+    """What an ``st_mode`` is, in words (``"a folder"``, ``"a character device"``, ...)."""
+    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a folder"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _not_regular(p: Path, what: str) -> FileSystemError:
+    return FileSystemError(
+        f"{p}: is {what}, not a regular file; pincal writes its outputs as regular files and "
+        "never replaces a folder, device, FIFO or socket, even with --force: choose another "
+        "path", path=str(p))
 
 
 def check_writable(path: str | os.PathLike[str], *, force: bool) -> Path:
-    """Refuse to overwrite an existing file unless ``force``; return the path."""
+    """Refuse an output path that exists (without ``force``) or is not a regular file.
+
+    A symbolic link counts as existing even if it dangles; with ``force`` the link itself
+    is replaced (never what it points to), and only if it points to a regular file or
+    nowhere.
+    """
     p = Path(path)
-    if p.exists() and not force:
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return p
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, p, "write") from None
+    if stat.S_ISLNK(st.st_mode):
+        try:
+            target_mode: int | None = os.stat(p).st_mode
+        except FileNotFoundError:
+            target_mode = None
+        except OSError as err:
+            raise FileSystemError.from_os_error(err, p, "write") from None
+        if target_mode is not None and not stat.S_ISREG(target_mode):
+            raise _not_regular(p, f"a symbolic link to {file_kind(target_mode)}")
+        if not force:
+            what = "a dangling symbolic link" if target_mode is None else "a symbolic link"
+            raise UsageError(f"{p}: exists ({what}); pass --force to replace it")
+        return p
+    if not stat.S_ISREG(st.st_mode):
+        raise _not_regular(p, file_kind(st.st_mode))
+    if not force:
         raise UsageError(f"{p}: exists; pass --force to overwrite it")
-    if p.exists() and p.is_dir():
-        raise UsageError(f"{p}: is a directory, expected a file path")
     return p
+
+
+def read_bytes(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of ``path``; an :class:`OSError` becomes a :class:`FileSystemError`."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read()
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, path, "read") from None
 
 
 def _block_sigint() -> object | None:
@@ -47,12 +107,23 @@ def _restore(mask: object | None) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a deferred SIGINT is raised here
 
 
+def _check_replaceable(target: Path) -> None:
+    """Just before the rename: the target must still be absent, a regular file or a link."""
+    try:
+        st = os.lstat(target)
+    except FileNotFoundError:
+        return
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+        raise _not_regular(target, file_kind(st.st_mode))
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iterator[IO]:
     """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success.
 
     On any exception (including ``KeyboardInterrupt``) the temporary file is
-    removed and ``path`` is left as it was. SIGINT is deferred for the instant
+    removed and ``path`` is left as it was; an :class:`OSError` is raised as a
+    :class:`FileSystemError` naming ``path``. SIGINT is deferred for the instant
     the temporary file is being created, so an interrupt can never leave a
     temporary file behind whose name is unknown.
     """
@@ -61,7 +132,9 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iter
     target = Path(path)
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
-        raise InputError(f"{target}: folder {folder} does not exist")
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise FileSystemError(f"{target}: cannot write: folder {folder} {what}",
+                              path=str(target))
     tmp: Path | None = None
     fd: int | None = None
     mask = _block_sigint()
@@ -80,15 +153,18 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iter
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
+        _check_replaceable(target)
         os.replace(tmp, target)
         tmp = None
-    except BaseException:
+    except BaseException as exc:
         if fd is not None:
             with contextlib.suppress(OSError):
                 os.close(fd)
         if tmp is not None:
-            with contextlib.suppress(FileNotFoundError):
+            with contextlib.suppress(OSError):
                 tmp.unlink()
+        if isinstance(exc, OSError):
+            raise FileSystemError.from_os_error(exc, target, "write") from exc
         raise
     finally:
         _restore(mask)

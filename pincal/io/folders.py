@@ -5,7 +5,10 @@ when the block ends without an exception the temporary folder is renamed into
 place, otherwise it is removed and the target is left as it was. An existing
 target is replaced only with ``force``, and only if it is empty or holds one of
 the ``markers`` (the record file of a pincal result): a folder of the user's
-own files is never replaced.
+own files is never replaced. An :class:`OSError` on the way (permission,
+read-only file system, no space) is raised as a
+:class:`~pincal.exceptions.FileSystemError` naming the target folder, and
+nothing is left behind.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from pincal.exceptions import InputError, UsageError
+from pincal.exceptions import FileSystemError, UsageError
 
 __all__ = ["folder_being_written", "check_folder_target"]
 
@@ -27,6 +30,12 @@ def check_folder_target(folder: str | os.PathLike[str], *, force: bool,
     """Refuse a target that exists (without ``force``), is not a folder, or is a folder
     that is neither empty nor a pincal result (no file of ``markers``); return it."""
     target = Path(folder)
+    try:
+        os.lstat(target)
+    except FileNotFoundError:
+        pass
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, target, "write") from None
     if target.is_symlink() and not target.exists():
         raise UsageError(f"{target}: is a dangling symbolic link; remove it or choose another "
                          "folder")
@@ -41,8 +50,17 @@ def check_folder_target(folder: str | os.PathLike[str], *, force: bool,
                              "even with --force: choose a new or empty folder")
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
-        raise InputError(f"{target}: folder {parent} does not exist")
+        what = "is not a folder" if parent.exists() else "does not exist"
+        raise FileSystemError(f"{target}: cannot write: folder {parent} {what}", path=str(target))
     return target
+
+
+def _as_fs_error(err: OSError, tmp: Path, target: Path) -> FileSystemError:
+    """The error of a file inside the temporary folder, named by its place in the target."""
+    name = str(err.filename) if err.filename is not None else str(target)
+    if name.startswith(str(tmp)):
+        name = str(target) + name[len(str(tmp)):]
+    return FileSystemError.from_os_error(err, name, "write")
 
 
 @contextlib.contextmanager
@@ -51,7 +69,10 @@ def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
     """A temporary sibling of ``folder`` to fill; renamed to ``folder`` when the block ends."""
     target = check_folder_target(folder, force=force, markers=markers)
     parent = target.parent if str(target.parent) else Path(".")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, target, "write") from None
     try:
         yield tmp
         umask = os.umask(0)
@@ -70,6 +91,12 @@ def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, FileSystemError) and exc.path and exc.path.startswith(str(tmp)):
+            raise FileSystemError(str(exc).replace(str(tmp), str(target)),
+                                  path=str(target) + exc.path[len(str(tmp)):],
+                                  errno=exc.errno) from exc
+        if isinstance(exc, OSError):
+            raise _as_fs_error(exc, tmp, target) from exc
         raise

@@ -55,7 +55,9 @@ def read_record(path: str | os.PathLike[str], schema: str) -> dict[str, Any]:
         raise InputError(f"file is {size / 1e6:.0f} MB, above the {MAX_RECORD_BYTES / 1e6:.0f} MB "
                          "limit of a record", source=str(p))
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        from pincal.io.atomic import read_bytes
+
+        data = json.loads(read_bytes(p).decode("utf-8"))
     except UnicodeDecodeError as err:
         raise InputError(f"not UTF-8 text (byte {err.start})", source=str(p)) from None
     except json.JSONDecodeError as err:

@@ -18,14 +18,16 @@ import io
 import math
 import os
 import re
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pincal.exceptions import InputError
+from pincal.exceptions import FileSystemError, InputError
 from pincal.io.atomic import atomic_open, check_writable
 from pincal.units import ANGLE_UNITS, LENGTH_UNITS, to_si
 
@@ -192,36 +194,12 @@ def _sniff_delimiter_problem(header_line: str) -> str | None:
     return None
 
 
-def read_table(
-    path: str | os.PathLike[str],
-    *,
-    required: Sequence[ColumnGroup],
-    optional: Sequence[ColumnGroup] = (),
-    alternatives: Sequence[Sequence[ColumnGroup]] = (),
-    max_bytes: int | None = None,
-    text: str | None = None,
-) -> Table:
-    """Read a unit-suffixed CSV file.
-
-    Parameters
-    ----------
-    path:
-        The file to read (used in messages when ``text`` is given instead).
-    required:
-        Groups that must be present, complete.
-    optional:
-        Groups that may be present; if one column of a group is present, all are.
-    alternatives:
-        Sets of groups of which exactly one must be present (orientation as
-        RPY angles or as a quaternion, say).
-    max_bytes:
-        Refuse larger files (default :data:`MAX_TABLE_BYTES`).
-    text:
-        Parse this string instead of reading ``path``.
-    """
-    source = str(path)
-    limit = _table_limit() if max_bytes is None else max_bytes
+def _load_text(path: str | os.PathLike[str], source: str, limit: int,
+               text: str | None) -> tuple[bytes | None, str]:
+    """The table's bytes (``None`` for a table given as text) and its decoded text."""
     if text is None:
+        from pincal.io.atomic import read_bytes
+
         p = Path(path)
         if not p.exists():
             raise InputError("file not found", source=source)
@@ -234,48 +212,37 @@ def read_table(
                 "split it or raise the limit (max_bytes / PINCAL_MAX_TABLE_MB)",
                 source=source,
             )
-        raw = p.read_bytes()
+        raw: bytes | None = read_bytes(p)
+        data = raw
     else:
-        raw = text.encode("utf-8")
+        raw = None
+        data = text.encode("utf-8")
     try:
-        content = raw.decode("utf-8-sig")
+        content = data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise InputError(
             f"not UTF-8 text (byte {err.start}); save the CSV as UTF-8", source=source
         ) from None
     if "\x00" in content:
         raise InputError("contains NUL bytes; not a text CSV file", source=source)
+    return raw, content
 
-    lines = content.splitlines()
-    # Comments and leading blank lines before the header.
-    body: list[tuple[int, str]] = [
-        (i + 1, ln) for i, ln in enumerate(lines) if not ln.lstrip().startswith("#")
-    ]
-    while body and body[0][1].strip() == "":
-        body.pop(0)
-    # Trailing blank lines are tolerated; blank lines inside the data are not.
-    while body and body[-1][1].strip() == "":
-        body.pop()
-    if not body:
-        raise InputError("file is empty; expected a header line and data rows", source=source)
 
-    header_line = body[0][1]
-    problem = _sniff_delimiter_problem(header_line)
-    if problem is not None:
-        raise InputError(
-            f"header is separated by {problem}; pincal tables are comma-separated "
-            f"(header {header_line[:60]!r})",
-            source=source,
-        )
+@dataclass
+class _Layout:
+    """What the header says: the groups present and where their columns are."""
+
+    header: list[str]
+    present: list[ColumnGroup]
+    group_cols: dict[str, tuple[ColumnGroup, dict[str, tuple[int, str]]]]
+    claimed: set[int]
+
+
+def _classify_header(header: list[str], source: str, required: Sequence[ColumnGroup],
+                     optional: Sequence[ColumnGroup],
+                     alternatives: Sequence[Sequence[ColumnGroup]]) -> _Layout:
+    """Check the header's names and units against the groups; raise the first problem."""
     groups_all = list(required) + list(optional) + [g for alt in alternatives for g in alt]
-
-    reader = csv.reader(io.StringIO("\n".join(ln for _, ln in body)), skipinitialspace=True)
-    rows = list(reader)
-    header = [h.strip() for h in rows[0]]
-    data_rows = rows[1:]
-    line_numbers = [ln for ln, _ in body[1:]]
-
-    # Classify columns.
     seen: dict[str, int] = {}
     for j, h in enumerate(header):
         if h == "":
@@ -309,9 +276,6 @@ def read_table(
         if found:
             group_cols[g.name] = (g, found)
             claimed.update(j for j, _ in found.values())
-
-    values: dict[str, NDArray[np.float64]] = {}
-    units: dict[str, str] = {}
 
     def check_group(g: ColumnGroup, must: bool) -> bool:
         if g.name not in group_cols:
@@ -389,12 +353,228 @@ def read_table(
                 f"{valid} (quantity names are lower case, the unit follows an underscore)",
                 source=source,
             )
+    return _Layout(header, present, group_cols, claimed)
+
+
+def _to_si(layout: _Layout, columns: dict[int, NDArray[np.float64]], n: int
+           ) -> tuple[dict[str, NDArray[np.float64]], dict[str, str]]:
+    """The groups' values in SI units from the parsed numeric columns (by column index)."""
+    values: dict[str, NDArray[np.float64]] = {}
+    units: dict[str, str] = {}
+    for g in layout.present:
+        _, found = layout.group_cols[g.name]
+        arr = np.empty((n, len(g.columns)))
+        unit = next(iter(found.values()))[1]
+        for k, c in enumerate(g.columns):
+            arr[:, k] = columns[found[c][0]]
+        if g.unitless:
+            values[g.name] = arr
+        else:
+            values[g.name] = to_si(arr, unit) if g.units is None else arr * g.unit_map()[unit]
+        units[g.name] = unit
+    return values, units
+
+
+def _numeric_columns(layout: _Layout) -> list[int]:
+    return sorted(layout.group_cols[g.name][1][c][0] for g in layout.present for c in g.columns)
+
+
+#: Line breaks other than "\n" that ``str.splitlines`` honours (the careful path splits there).
+_ODD_BREAKS = "\r\v\f\x1c\x1d\x1e"
+_ODD_BREAKS_UNICODE = "\x85\u2028\u2029"
+#: A comment line or a blank line inside the data (searched from the newline before it).
+_COMMENT_OR_BLANK = re.compile(r"\n[^\S\n]*(?:#|\n)")
+
+#: Set to False to parse every table the careful (pure Python) way (tests compare the two).
+FAST_PARSE = True
+
+
+def _file_state(path: str | os.PathLike[str]) -> tuple[int, int, int]:
+    st = os.stat(path)
+    return st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def _read_fast(content: str, path: str | os.PathLike[str] | None, source: str,
+               required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
+               alternatives: Sequence[Sequence[ColumnGroup]]
+               ) -> tuple[_Layout, int, dict[str, NDArray[np.float64]], dict[str, str],
+                          dict[str, list[str]]] | None:
+    """Parse a well-formed table with numpy's C reader, or return ``None`` so that the
+    careful path parses it (and names the row and column of the first problem).
+
+    The fast path takes only files the careful path reads the same way: "\\n" or "\\r\\n"
+    line ends, no comment or blank line after the header, no quote character, the same
+    number of fields on every row and finite numbers in every quantity column.
+    Header problems raise here exactly as in the careful path.
+    """
+    if "\r" in content:
+        content = content.replace("\r\n", "\n")
+    if any(c in content for c in _ODD_BREAKS) or (
+            not content.isascii() and any(c in content for c in _ODD_BREAKS_UNICODE)):
+        return None
+    # The header: the first line that is neither blank nor a comment.
+    pos, skipped = 0, 0
+    while True:
+        nl = content.find("\n", pos)
+        line = content[pos:] if nl < 0 else content[pos:nl]
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+        if nl < 0:
+            return None  # empty: the careful path says so
+        pos, skipped = nl + 1, skipped + 1
+    if nl < 0 or '"' in content:
+        return None
+    header_line = line
+    if _sniff_delimiter_problem(header_line) is not None:
+        return None
+    header = [h.strip() for h in next(csv.reader([header_line], skipinitialspace=True))]
+    layout = _classify_header(header, source, required, optional, alternatives)
+    # The data: up to the last line that is not blank (trailing blank lines are tolerated).
+    start = nl + 1
+    end = len(content)
+    while end > start:
+        k = content.rfind("\n", start, end)
+        if content[k + 1:end].strip():
+            break
+        end = max(k, start)
+    if end <= start or _COMMENT_OR_BLANK.search(content, start - 1, end):
+        return None
+    n = content.count("\n", start, end) + 1
+    n_cols = len(header)
+    numeric = _numeric_columns(layout)
+    others = [j for j in range(n_cols) if j not in layout.claimed]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            # numpy reads a file by name in large blocks (fastest); text line by line.
+            src = path if path is not None else content.split("\n")
+            arr = np.loadtxt(src, delimiter=",", comments=None, skiprows=skipped + 1,
+                             max_rows=n, usecols=numeric if others else None, dtype=float,
+                             ndmin=2, encoding="utf-8-sig")
+    except (ValueError, IndexError):
+        return None
+    except OSError as err:
+        raise FileSystemError.from_os_error(err, source, "read") from None
+    if arr.shape != (n, len(numeric) if others else n_cols) or not np.isfinite(arr).all():
+        return None
+    passthrough: dict[str, list[str]] = {}
+    if others:
+        # Pass-through fields as the csv module reads them (spaces after a comma dropped),
+        # from lines that have exactly the header's number of fields.
+        parts = []
+        for j in range(n_cols):
+            parts.append(r" *([^,\n]*)" if j in others else r"[^,\n]*")
+        pattern = re.compile("\n" + ",".join(parts) + r"(?![^\n])")
+        found = pattern.findall(content, start - 1, end)
+        if len(found) != n:
+            return None
+        if len(others) == 1:
+            passthrough[header[others[0]]] = found
+        else:
+            for j, col in zip(others, zip(*found)):
+                passthrough[header[j]] = list(col)
+        cols = {j: arr[:, k] for k, j in enumerate(numeric)}
+    else:
+        cols = {j: arr[:, j] for j in numeric}
+    values, units = _to_si(layout, cols, n)
+    return layout, n, values, units, passthrough
+
+
+def read_table(
+    path: str | os.PathLike[str],
+    *,
+    required: Sequence[ColumnGroup],
+    optional: Sequence[ColumnGroup] = (),
+    alternatives: Sequence[Sequence[ColumnGroup]] = (),
+    max_bytes: int | None = None,
+    text: str | None = None,
+) -> Table:
+    """Read a unit-suffixed CSV file.
+
+    Parameters
+    ----------
+    path:
+        The file to read (used in messages when ``text`` is given instead).
+    required:
+        Groups that must be present, complete.
+    optional:
+        Groups that may be present; if one column of a group is present, all are.
+    alternatives:
+        Sets of groups of which exactly one must be present (orientation as
+        RPY angles or as a quaternion, say).
+    max_bytes:
+        Refuse larger files (default :data:`MAX_TABLE_BYTES`).
+    text:
+        Parse this string instead of reading ``path``.
+
+    Well-formed files are parsed by numpy's C reader; a file it does not take is read
+    again the careful way, which names the row and column of the first problem.
+    """
+    import hashlib
+
+    source = str(path)
+    limit = _table_limit() if max_bytes is None else max_bytes
+    state = _file_state(path) if text is None and os.path.isfile(path) else None
+    raw, content = _load_text(path, source, limit, text)
+    checksum = hashlib.sha256(raw).hexdigest() if raw is not None else None
+    fast = None
+    if FAST_PARSE:
+        fast = _read_fast(content, path if raw is not None else None, source, required,
+                          optional, alternatives)
+        if fast is not None and raw is not None and _file_state(path) != state:
+            raise InputError("the file changed while it was being read; read it again once "
+                             "it is complete", source=source)
+    if fast is not None:
+        layout, n, values, units, passthrough = fast
+        return Table(source=source, n_rows=n, values=values, units=units,
+                     passthrough=passthrough, header=layout.header, checksum=checksum)
+    return _read_careful(content, source, checksum, required, optional, alternatives)
+
+
+def _read_careful(content: str, source: str, checksum: str | None,
+                  required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
+                  alternatives: Sequence[Sequence[ColumnGroup]]) -> Table:
+    """The pure-Python parser: every cell checked, the first problem named by row and column."""
+    lines = content.splitlines()
+    # Comments and leading blank lines before the header.
+    body: list[tuple[int, str]] = [
+        (i + 1, ln) for i, ln in enumerate(lines) if not ln.lstrip().startswith("#")
+    ]
+    while body and body[0][1].strip() == "":
+        body.pop(0)
+    # Trailing blank lines are tolerated; blank lines inside the data are not.
+    while body and body[-1][1].strip() == "":
+        body.pop()
+    if not body:
+        raise InputError("file is empty; expected a header line and data rows", source=source)
+
+    header_line = body[0][1]
+    problem = _sniff_delimiter_problem(header_line)
+    if problem is not None:
+        raise InputError(
+            f"header is separated by {problem}; pincal tables are comma-separated "
+            f"(header {header_line[:60]!r})",
+            source=source,
+        )
+    reader = csv.reader(io.StringIO("\n".join(ln for _, ln in body)), skipinitialspace=True)
+    rows: list[list[str]] = []
+    try:
+        for r in reader:
+            rows.append(r)
+    except csv.Error as err:
+        where = "the header" if not rows else f"row {len(rows)}"
+        raise InputError(f"cannot read {where} as CSV ({err}); a field longer than "
+                         f"{csv.field_size_limit()} characters is not a number pincal can use",
+                         source=source, row=len(rows) or None) from None
+    header = [h.strip() for h in rows[0]]
+    data_rows = rows[1:]
+    line_numbers = [ln for ln, _ in body[1:]]
+    layout = _classify_header(header, source, required, optional, alternatives)
 
     n_cols = len(header)
     n = len(data_rows)
     if n == 0:
         raise InputError("has a header but no data rows", source=source)
-    passthrough: dict[str, list[str]] = {}
     for i, r in enumerate(data_rows):
         if len(r) == 0 or all(x.strip() == "" for x in r):
             raise InputError(
@@ -408,31 +588,22 @@ def read_table(
                 source=source,
                 row=i + 1,
             )
-    for g in present:
-        _, found = group_cols[g.name]
-        arr = np.empty((n, len(g.columns)))
-        unit = next(iter(found.values()))[1]
-        for k, c in enumerate(g.columns):
-            j, _ = found[c]
+    cols: dict[int, NDArray[np.float64]] = {}
+    for g in layout.present:
+        _, found = layout.group_cols[g.name]
+        for c in g.columns:
+            j = found[c][0]
             col_name = header[j]
-            for i, r in enumerate(data_rows):
-                arr[i, k] = _parse_float(r[j], source=source, row=i + 1, column=col_name)
-        if g.unitless:
-            values[g.name] = arr
-        else:
-            values[g.name] = to_si(arr, unit) if g.units is None else arr * g.unit_map()[unit]
-        units[g.name] = unit
-
+            cols[j] = np.array([_parse_float(r[j], source=source, row=i + 1, column=col_name)
+                                for i, r in enumerate(data_rows)], dtype=float)
+    values, units = _to_si(layout, cols, n)
+    passthrough: dict[str, list[str]] = {}
     for j, h in enumerate(header):
-        if j in claimed:
+        if j in layout.claimed:
             continue
         passthrough[h] = [r[j] for r in data_rows]
-    import hashlib
-
-    table = Table(source=source, n_rows=n, values=values, units=units,
-                  passthrough=passthrough, header=header,
-                  checksum=hashlib.sha256(raw).hexdigest() if text is None else None)
-    return table
+    return Table(source=source, n_rows=n, values=values, units=units,
+                 passthrough=passthrough, header=header, checksum=checksum)
 
 
 def format_number(v: float) -> str:
@@ -440,6 +611,63 @@ def format_number(v: float) -> str:
     if v == 0.0:
         return "0"
     return repr(float(v))
+
+
+#: Rows formatted and written at a time (bounds the memory of a large write).
+WRITE_CHUNK_ROWS = 32768
+
+#: Characters that make the csv module quote a field.
+_NEEDS_QUOTES = re.compile(r'[,"\r\n]')
+
+
+def _format_block(block: NDArray[np.float64]) -> list[str]:
+    """Rows of ``block`` (n, k) as comma-separated :func:`format_number` texts.
+
+    ``repr`` of a nested list formats every float in C, with the same shortest
+    round-trip digits as ``repr(float)``; zeros are written ``0`` as
+    :func:`format_number` does.
+    """
+    rows = block.tolist()
+    zi, zj = np.nonzero(block == 0.0)
+    for i, j in zip(zi.tolist(), zj.tolist()):
+        rows[i][j] = 0
+    if not rows:
+        return []
+    text = repr(rows)[2:-2].replace(", ", ",")
+    return text.split("],[")
+
+
+def _columns_kind(values: Any) -> str:
+    """``"float"`` for a numeric column written by :func:`format_number`, else ``"text"``."""
+    if isinstance(values, np.ndarray):
+        return "float" if values.dtype.kind == "f" else "text"
+    if len(values) and isinstance(values[0], (float, np.floating)):
+        return "float"
+    return "text"
+
+
+def _write_fast(fh: IO[str], names: list[str], columns: Sequence[Any], kinds: list[str],
+                n: int) -> None:
+    """The rows, formatted a chunk at a time: runs of numeric columns by :func:`_format_block`,
+    text columns as they are (only called when none of them needs quoting)."""
+    blocks: list[tuple[str, Any]] = []  # ("float", (n, k) array) or ("text", list of str)
+    for v, kind in zip(columns, kinds):
+        if kind == "float":
+            col = np.asarray(v, dtype=float)
+            if blocks and blocks[-1][0] == "float":
+                blocks[-1][1].append(col)
+            else:
+                blocks.append(("float", [col]))
+        else:
+            blocks.append(("text", v))
+    arrays = [(kind, np.column_stack(b) if kind == "float" else b) for kind, b in blocks]
+    for lo in range(0, n, WRITE_CHUNK_ROWS):
+        hi = min(n, lo + WRITE_CHUNK_ROWS)
+        parts = [_format_block(a[lo:hi]) if kind == "float" else [str(x) for x in a[lo:hi]]
+                 for kind, a in arrays]
+        lines = parts[0] if len(parts) == 1 else map(",".join, zip(*parts))
+        fh.write("\n".join(lines))
+        fh.write("\n")
 
 
 def write_table(
@@ -465,19 +693,26 @@ def write_table(
     if len(lengths) > 1:
         raise ValueError(f"columns have different lengths {sorted(lengths)}")
     n = lengths.pop() if lengths else 0
-    cols = []
-    for _, v in columns:
-        if isinstance(v, np.ndarray) and v.dtype.kind == "f":
-            cols.append([formatter(x) for x in v.tolist()])
-        elif len(v) and isinstance(v[0], (float, np.floating)):
-            cols.append([formatter(float(x)) for x in v])
-        else:
-            cols.append([str(x) for x in v])
+    values = [v for _, v in columns]
+    kinds = [_columns_kind(v) for v in values]
+    texts = [v if k == "float" else [str(x) for x in v] for v, k in zip(values, kinds)]
+    fast = (FAST_WRITE and formatter is format_number and len(columns) > 1
+            and not any(k == "text" and _NEEDS_QUOTES.search("\x00".join(t))
+                        for t, k in zip(texts, kinds)))
     with atomic_open(target, "w", encoding="utf-8", newline="") as fh:
         for c in comments:
             fh.write(f"# {c}\n")
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(names)
-        for i in range(n):
-            w.writerow([col[i] for col in cols])
+        if fast:
+            _write_fast(fh, names, texts, kinds, n)
+        else:
+            cols = [[formatter(float(x)) for x in (t.tolist() if isinstance(t, np.ndarray) else t)]
+                    if k == "float" else t for t, k in zip(texts, kinds)]
+            for i in range(n):
+                w.writerow([col[i] for col in cols])
     return target
+
+
+#: Set to False to write every table through the csv module (tests compare the two).
+FAST_WRITE = True

@@ -60,7 +60,9 @@ def read_xml_text(path: str | os.PathLike[str], *, max_bytes: int = MAX_XML_BYTE
     size = p.stat().st_size
     if size > max_bytes:
         raise InputError(f"file is {size} bytes, above the {max_bytes} byte limit", source=str(p))
-    raw = p.read_bytes()
+    from pincal.io.atomic import read_bytes
+
+    raw = read_bytes(p)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:

@@ -103,7 +103,9 @@ def load_yaml_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BY
     size = p.stat().st_size
     if size > max_bytes:
         raise InputError(f"file is {size} bytes, above the {max_bytes} byte limit", source=str(p))
-    raw = p.read_bytes()
+    from pincal.io.atomic import read_bytes
+
+    raw = read_bytes(p)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
