@@ -31,13 +31,7 @@ Conventions used throughout the package
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("pincal")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
 
 from pincal.exceptions import (  # noqa: E402 - light, and needed to catch errors
     ConvergenceError,
@@ -98,7 +92,20 @@ __all__ = [
 ]
 
 
+def _version() -> str:
+    # importlib.metadata costs ~50 ms: looked up on first use, not by every command.
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pincal")
+    except PackageNotFoundError:  # running from a source tree without installation
+        return "0.0.0+unknown"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        globals()[name] = value = _version()
+        return value
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'pincal' has no attribute {name!r}")

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._chunks import map_rows
 from pincal.measurements import Measurements
 from pincal.metrics import Indicators, indicators, pose_error_norms
 from pincal.rotations import pose_error
@@ -137,7 +138,8 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
     comps = np.asarray(measurements.components)
     errs = []
     for robot in (nominal, calibrated):
-        e = pose_error(measurements.poses, observe(robot, measurements.readings, frames))
+        predicted = observe(robot, measurements.readings, frames)
+        e = map_rows(pose_error, np.asarray(measurements.poses, dtype=float), predicted)
         if not np.all(comps):
             # Position-only data: the measured point is the target's origin.
             e[:, ~comps] = 0.0

@@ -18,7 +18,6 @@ import traceback
 import warnings
 from collections.abc import Sequence
 
-from pincal import __version__
 from pincal.exceptions import PincalError, PincalWarning
 
 __all__ = ["main", "build_parser", "COMMANDS"]
@@ -51,6 +50,16 @@ EXIT_CODES = ("Exit codes: 0 ok, 2 usage error, 3 invalid input, 4 numerical fai
               "130 interrupted.")
 
 
+class _Version(argparse.Action):
+    """``--version``, looking the version up only when asked (it costs an import)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001
+        import pincal
+
+        print(f"pincal {pincal.__version__}")
+        parser.exit()
+
+
 def build_parser(command: str | None = None, *, full: bool = False) -> argparse.ArgumentParser:
     """The argument parser. Only ``command``'s module is imported and given its options
     (all of them with ``full``), so ``pincal --help`` and ``pincal COMMAND --help`` import
@@ -63,7 +72,7 @@ def build_parser(command: str | None = None, *, full: bool = False) -> argparse.
         ),
         epilog=EXIT_CODES,
     )
-    parser.add_argument("--version", action="version", version=f"pincal {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     parser.add_argument(
         "--debug", action="store_true", help="show Python tracebacks for unexpected errors"
     )

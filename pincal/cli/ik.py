@@ -49,8 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from pincal.mechanisms.hexapod.kinematics import (
         SINGULAR_CONDITION,
         inverse_kinematics,
-        jacobian_condition,
-        leg_jacobian,
+        singular_rows,
     )
 
     length_unit, _ = parse_units(args.units)
@@ -60,16 +59,17 @@ def run(args: argparse.Namespace) -> int:
         [table.values["position"], table.values["orientation"]], axis=1
     )
     if args.frame == "instrument":
+        from pincal._chunks import map_rows
         from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
 
-        poses = base_poses_from_measured(poses, *frames_or_error(geometry))
+        I, T = frames_or_error(geometry)
+        poses = map_rows(lambda m: base_poses_from_measured(m, I, T), poses)
     check_poses_in_workspace(geometry, poses, source=args.poses)
-    cond = jacobian_condition(geometry, leg_jacobian(geometry, poses))
-    bad = (cond > SINGULAR_CONDITION).nonzero()[0]
+    bad, cond = singular_rows(geometry, poses, SINGULAR_CONDITION)
     if bad.size:
         raise SingularityError(
             f"{args.poses}: poses in rows {(bad + 1).tolist()[:10]} are singular (condition "
-            f"numbers {[f'{c:.3g}' for c in cond[bad][:10]]} above {SINGULAR_CONDITION:.0e})",
+            f"numbers {[f'{c:.3g}' for c in cond[:10]]} above {SINGULAR_CONDITION:.0e})",
             rows=(bad + 1).tolist(),
         )
     branch = same_branch_as_home(geometry, poses)

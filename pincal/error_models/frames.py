@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._chunks import map_rows
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.rotations import matrix_to_rpy, rpy_to_matrix, skew, so3_exp
 
@@ -58,11 +59,17 @@ def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
     """What an instrument sees: ``instrument_T_base . base_T_output . output_T_target``
     for poses (N, 6) of the output in the base frame; a ``None`` frame is the identity."""
     P = np.asarray(base_poses, dtype=float)
-    if instrument_T_base is not None:
-        P = compose_poses(np.broadcast_to(instrument_T_base, P.shape), P)
-    if output_T_target is not None:
-        P = compose_poses(P, np.broadcast_to(output_T_target, P.shape))
-    return P
+    if instrument_T_base is None and output_T_target is None:
+        return P
+
+    def block(Pb: Array) -> Array:
+        if instrument_T_base is not None:
+            Pb = compose_poses(np.broadcast_to(instrument_T_base, Pb.shape), Pb)
+        if output_T_target is not None:
+            Pb = compose_poses(Pb, np.broadcast_to(output_T_target, Pb.shape))
+        return Pb
+
+    return map_rows(block, P) if P.ndim == 2 else block(P)
 
 
 def _perturb_left(pose: Array, d: Array) -> Array:

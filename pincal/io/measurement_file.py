@@ -81,6 +81,22 @@ def _orientation_from_matrices(m: np.ndarray, source: str) -> np.ndarray:
     return matrix_to_rpy(R)
 
 
+def _in_blocks(convert: Any, values: np.ndarray, source: str) -> np.ndarray:
+    """``convert`` over row blocks (bounded memory); an error names the row in the file."""
+    from pincal._chunks import row_blocks
+
+    out = np.empty((len(values), 3))
+    for s in row_blocks(len(values)):
+        try:
+            out[s] = convert(values[s], source)
+        except InputError as err:
+            if err.row is None:
+                raise
+            raise InputError(err.detail, source=err.source, row=err.row + s.start,
+                             column=err.column) from None
+    return out
+
+
 def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
                       geometry: Any = None) -> Measurements:
     """Read a measurement CSV (see module docstring).
@@ -103,9 +119,9 @@ def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
     if present == ["orientation"]:
         poses[:, 3:] = t.values["orientation"]
     elif present == ["quaternion"]:
-        poses[:, 3:] = _orientation_from_quaternions(t.values["quaternion"], src)
+        poses[:, 3:] = _in_blocks(_orientation_from_quaternions, t.values["quaternion"], src)
     elif present == ["rotation_matrix"]:
-        poses[:, 3:] = _orientation_from_matrices(t.values["rotation_matrix"], src)
+        poses[:, 3:] = _in_blocks(_orientation_from_matrices, t.values["rotation_matrix"], src)
     units = dict(t.units)
     units["orientation_format"] = present[0] if present else "none"
     ids = t.passthrough.get("id")

@@ -11,10 +11,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pincal import _chunks
+from pincal._chunks import map_rows
 from pincal.exceptions import InputError, warn
 from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import (
     SINGULAR_CONDITION,
+    condition_at_most,
     jacobian_condition,
     leg_jacobian,
 )
@@ -172,12 +175,16 @@ def same_branch_as_home(geometry: HexapodGeometry, poses: ArrayLike, *, samples:
     """
     q = np.atleast_2d(np.asarray(poses, dtype=float))
     t = np.linspace(0.0, 1.0, samples + 1)[1:]
-    path = geometry.home_pose + t[None, :, None] * (q - geometry.home_pose)[:, None, :]
-    J = leg_jacobian(geometry, path.reshape(-1, 6))
-    det = np.linalg.det(J).reshape(len(q), samples)
-    det0 = np.linalg.det(leg_jacobian(geometry, geometry.home_pose))[0]
-    cond = jacobian_condition(geometry, J).reshape(len(q), samples)
-    return np.all(np.sign(det) == np.sign(det0), axis=1) & np.all(cond <= max_condition, axis=1)
+
+    def block(qb: NDArray[np.float64]) -> NDArray[np.bool_]:
+        path = geometry.home_pose + t[None, :, None] * (qb - geometry.home_pose)[:, None, :]
+        J = leg_jacobian(geometry, path.reshape(-1, 6))
+        # Exact answers; the SVD and determinant only where a certified bound cannot tell.
+        ok, same_sign = condition_at_most(geometry, J, max_condition)
+        return np.all((ok & same_sign).reshape(len(qb), samples), axis=1)
+
+    # ``samples`` Jacobians per pose: in blocks, so that memory does not grow with N.
+    return map_rows(block, q, size=max(_chunks.CHUNK_ROWS // samples, 1))
 
 
 def check_measurements(geometry: HexapodGeometry, measurements: Any, *, source: str | None = None,

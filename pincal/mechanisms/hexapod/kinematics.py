@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pincal._chunks import map_rows
 from pincal.exceptions import ConvergenceError, InputError, SingularityError
 from pincal.mechanisms.hexapod.batched_fk import FastSetup, fast_setup, forward_fast
 from pincal.mechanisms.hexapod.geometry import HexapodGeometry
@@ -35,6 +36,9 @@ __all__ = [
     "inverse_kinematics",
     "leg_jacobian",
     "jacobian_condition",
+    "pose_condition",
+    "condition_at_most",
+    "singular_rows",
     "forward_kinematics",
     "DEFAULT_FK_TOL",
     "SINGULAR_CONDITION",
@@ -66,8 +70,9 @@ def leg_vectors(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
 
 
 def leg_lengths(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
-    """(N, 6) leg lengths ``l_i`` [m] at poses (N, 6) [m, rad] (eq. 4)."""
-    return np.linalg.norm(leg_vectors(geometry, poses), axis=-1)
+    """(N, 6) leg lengths ``l_i`` [m] at poses (N, 6) [m, rad] (eq. 4), in row blocks."""
+    return map_rows(lambda q: np.linalg.norm(leg_vectors(geometry, q), axis=-1),
+                    _as_poses(poses))
 
 
 def inverse_kinematics(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
@@ -93,6 +98,60 @@ def leg_jacobian(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
     q = _as_poses(poses)
     J, _ = _jacobian_from(rpy_to_matrix(q[:, 3:]), q[:, :3], geometry)
     return J
+
+
+def singular_rows(geometry: HexapodGeometry, poses: ArrayLike,
+                  limit: float = SINGULAR_CONDITION) -> tuple[NDArray[np.int64], Array]:
+    """Rows of ``poses`` whose scaled leg-Jacobian condition number exceeds ``limit``, and
+    those condition numbers (exact), in row blocks (see :func:`condition_at_most`)."""
+    q = _as_poses(poses)
+    ok = map_rows(lambda b: condition_at_most(geometry, leg_jacobian(geometry, b), limit)[0], q)
+    bad = np.nonzero(~ok)[0]
+    return bad, pose_condition(geometry, q[bad])
+
+
+def pose_condition(geometry: HexapodGeometry, poses: ArrayLike) -> Array:
+    """(N,) :func:`jacobian_condition` of the leg Jacobians at ``poses``, in row blocks
+    (never the (N, 6, 6) Jacobians at once)."""
+    return map_rows(lambda q: jacobian_condition(geometry, leg_jacobian(geometry, q)),
+                    _as_poses(poses))
+
+
+def condition_at_most(geometry: HexapodGeometry, J: Array, limit: float
+                      ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Whether ``jacobian_condition(J) <= limit`` and whether ``det J`` has the home pose's
+    sign, for a stack of leg Jacobians (N, 6, 6), mostly without an SVD.
+
+    With ``M = J J0^-1 = I + E`` (``J0`` at home) and ``e = |E|_F < 1``,
+    ``cond(J) <= cond(J0) (1 + e) / (1 - e)`` and ``det M > 0``: where that bound is
+    below ``limit`` both answers are certain. The other rows get the exact SVD and
+    determinant, so the answers are those of the exact computation.
+    """
+    n = J.shape[0]
+    ok = np.zeros(n, dtype=bool)
+    same_sign = np.zeros(n, dtype=bool)
+    J0 = leg_jacobian(geometry, geometry.home_pose)[0]
+    sign0 = np.sign(np.linalg.det(J0))
+    try:
+        J0inv = np.linalg.inv(J0)
+        k0 = float(jacobian_condition(geometry, J0[None])[0])
+    except np.linalg.LinAlgError:
+        rest = np.ones(n, dtype=bool)
+    else:
+        E = J @ J0inv
+        E[:, range(6), range(6)] -= 1.0
+        e = np.sqrt(np.einsum("nij,nij->n", E, E))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = np.where(e < 1.0, k0 * (1.0 + e) / (1.0 - e), np.inf)
+        sure = bound <= limit * (1.0 - 1e-9)  # a margin for the bound's own rounding
+        ok[sure] = True
+        same_sign[sure] = True
+        rest = ~sure
+    if np.any(rest):
+        Jr = J[rest]
+        ok[rest] = jacobian_condition(geometry, Jr) <= limit
+        same_sign[rest] = np.sign(np.linalg.det(Jr)) == sign0
+    return ok, same_sign
 
 
 def jacobian_condition(geometry: HexapodGeometry, J: Array) -> Array:
@@ -311,8 +370,9 @@ def forward_kinematics(
         check = np.arange(n)
     cond_checked = np.empty(0)
     if check.size:
-        Jc, _ = _jacobian_from(np.ascontiguousarray(R[check]), np.ascontiguousarray(t[check]), geometry)
-        cond_checked = jacobian_condition(geometry, Jc)
+        cond_checked = map_rows(
+            lambda k: jacobian_condition(geometry, _jacobian_from(
+                np.ascontiguousarray(R[k]), np.ascontiguousarray(t[k]), geometry)[0]), check)
     if check.size == n:
         full = np.empty(n)
         full[check] = cond_checked

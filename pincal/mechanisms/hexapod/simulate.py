@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._chunks import row_blocks
 from pincal.error_models.frames import observed_poses
 from pincal.instruments import Instrument, InstrumentReading
 from pincal.measurements import Measurements
@@ -58,8 +59,14 @@ def simulate_measurements(
     # has them (a geometry calibrated with --unknown-frames, or one written by hand) -- and
     # so does its starting guess (the distance solver's commanded pose).
     frames = (actual.instrument_T_base, actual.output_T_target)
-    reading = instrument.measure(observed_poses(true, *frames), rng,
-                                 commanded=observed_poses(poses, *frames))
+    seen, commanded = observed_poses(true, *frames), observed_poses(poses, *frames)
+    # In row blocks (bounded memory). Each instrument draws its noise row after row, so
+    # the blocks draw the same numbers as one call would.
+    parts = [instrument.measure(seen[s], rng, commanded=commanded[s])
+             for s in row_blocks(len(seen))]
+    reading = parts[0] if len(parts) == 1 else InstrumentReading(
+        np.concatenate([p.poses for p in parts]), parts[0].components,
+        None if parts[0].covariance is None else np.concatenate([p.covariance for p in parts]))
     meas = Measurements(readings, reading.poses, components=reading.components, ids=ids,
                         source=source)
     return Simulation(poses, readings, true, reading, meas)
