@@ -31,11 +31,12 @@ written-out geometry).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -60,6 +61,7 @@ __all__ = [
     "StudyConfig",
     "PoseSetSpec",
     "run_study",
+    "dask_executor",
     "design_pose_sets",
     "model_verification",
     "table7",
@@ -239,6 +241,29 @@ class _Progress:
         if self.done == self.total:
             self.stream.write("\n")
         self.stream.flush()
+
+
+@contextlib.contextmanager
+def dask_executor(address: str, *, timeout: float = 30.0) -> Iterator[Executor]:
+    """A :class:`concurrent.futures.Executor` on the Dask cluster whose scheduler is at
+    ``address`` (``tcp://host:8786``), for :func:`run_study` (``pip install
+    'pincal[cluster]'``; every worker needs the same pincal installed)."""
+    from pincal.exceptions import UsageError
+
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask.distributed: pip install 'pincal[cluster]'"
+                         ) from None
+    try:
+        client = Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise UsageError(f"--scheduler {address}: cannot reach a Dask scheduler there "
+                         f"({type(err).__name__}: {err})") from None
+    try:
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
 
 
 def run_study(

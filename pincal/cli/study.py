@@ -41,9 +41,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "6-D tracker whose every pose component carries its own noise")
     p.add_argument("--quick", action="store_true", help="a small grid (smoke test)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the cases on an existing Dask cluster (dask.distributed), e.g. "
+                        "tcp://10.0.0.5:8786 (pip install 'pincal[cluster]'; every worker needs "
+                        "the same pincal); results equal the local pool's for the same seed")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--force", action="store_true", help="overwrite DIR's files")
+    p.add_argument("--force", action="store_true",
+                   help="replace DIR if it holds a previous study (DIR is written whole: a "
+                        "temporary folder beside it, renamed when every file is in it)")
     p.set_defaults(func=run)
 
 
@@ -86,9 +92,47 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.io.folders import check_folder_target, folder_being_written
+    from pincal.study import run_study, summarise
+
+    cfg = config_from_args(args)
+    nominal = geometry_arg(args.geometry)
+    target = Path(args.output)
+    check_folder_target(target, force=args.force, markers=(STUDY_MARKER,))  # before the work
+    t0 = time.perf_counter()
+    rows = _run(nominal, cfg, args, run_study)
+    t_study = time.perf_counter() - t0
+    with folder_being_written(target, force=args.force, markers=(STUDY_MARKER,)) as out:
+        figs, md, found = _write(out, nominal, cfg, rows, summarise, t_study, args)
+    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s")
+    for line in found:
+        print("  " + line)
+    print(md)
+    print(f"wrote {target}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
+          f"{len(figs)} figures")
+    return 0
+
+
+#: The record file that marks a folder as a pincal study (``--force`` replaces only such).
+STUDY_MARKER = "study.json"
+
+
+def _run(nominal: Any, cfg: Any, args: argparse.Namespace, run_study: Any) -> Any:
+    """The study's rows: on the local process pool, or on the Dask cluster at --scheduler."""
+    progress = not args.no_progress
+    if not args.scheduler:
+        return run_study(nominal, cfg, workers=args.workers, progress=progress)
+    from pincal.study import dask_executor
+
+    with dask_executor(args.scheduler) as executor:
+        return run_study(nominal, cfg, executor=executor, progress=progress)
+
+
+def _write(out: Path, nominal: Any, cfg: Any, rows: Any, summarise: Any, t_study: float,
+           args: argparse.Namespace) -> tuple[list, str, list[str]]:
     import numpy as np
 
-    from pincal.io.atomic import atomic_write, check_writable
+    from pincal.io.atomic import atomic_write
     from pincal.io.tables import write_table
     from pincal.mechanisms.hexapod.error_tables import load_error_set
     from pincal.provenance import provenance
@@ -101,24 +145,10 @@ def run(args: argparse.Namespace) -> int:
         findings,
         markdown_table7,
         model_verification,
-        run_study,
-        summarise,
         table7,
         verification_path,
     )
 
-    cfg = config_from_args(args)
-    nominal = geometry_arg(args.geometry)
-    out = Path(args.output)
-    files = [out / n for n in ("study.csv", "summary.csv", "table7.md", "verification.csv", "study.json")]
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
-    for f in files:
-        check_writable(f, force=args.force)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    rows = run_study(nominal, cfg, workers=args.workers, progress=not args.no_progress)
-    t_study = time.perf_counter() - t0
     cols = list(rows[0].keys())
     write_table(out / "study.csv", [(c, [r[c] for r in rows]) for c in cols], force=True)
     summary = summarise(rows)
@@ -151,13 +181,8 @@ def run(args: argparse.Namespace) -> int:
     found = findings(summary)
     meta = {"config": cfg.to_dict(), "cases": cfg.n_cases(), "runs": len(rows),
             "wall_time_s": t_study, "findings": found,
+            "scheduler": args.scheduler or "local process pool",
             "provenance": provenance({}, command="study", seed=args.seed),
             "figures": [str(f.name) for f in figs]}
-    atomic_write(out / "study.json", json.dumps(meta, indent=2) + "\n")
-    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s")
-    for line in found:
-        print("  " + line)
-    print(md)
-    print(f"wrote {out}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
-          f"{len(figs)} figures")
-    return 0
+    atomic_write(out / STUDY_MARKER, json.dumps(meta, indent=2) + "\n")
+    return figs, md, found
