@@ -147,12 +147,12 @@ class FileSystemError(PincalError):
                       ) -> FileSystemError:
         """``PATH: cannot ACTION: CAUSE (ENAME)`` for an :class:`OSError`."""
         return cls(f"{path if path is not None else err.filename}: cannot {action}: "
-                   f"{describe_os_error(err)}",
+                   f"{describe_os_error(err, action)}",
                    path=None if path is None and err.filename is None
                    else str(path if path is not None else err.filename), errno=err.errno)
 
 
-def describe_os_error(err: OSError) -> str:
+def describe_os_error(err: OSError, action: str = "write") -> str:
     """The cause of an :class:`OSError` in words with its symbolic name, plus what to do for
     the common ones (``no space left on device (ENOSPC): free space or write elsewhere``)."""
     import errno as errno_mod
@@ -162,9 +162,10 @@ def describe_os_error(err: OSError) -> str:
     name = errno_mod.errorcode.get(code, "") if code is not None else ""
     text = (os.strerror(code) if code is not None else str(err)) or type(err).__name__
     text = text[:1].lower() + text[1:]
+    where = "" if action == "read" else " or write elsewhere"
     hint = {
-        "EACCES": "check the permissions or write elsewhere",
-        "EPERM": "check the permissions or write elsewhere",
+        "EACCES": f"check the permissions{where}",
+        "EPERM": f"check the permissions{where}",
         "EROFS": "write to a writable folder",
         "ENOSPC": "free some space or write elsewhere",
         "EDQUOT": "free some space or write elsewhere",

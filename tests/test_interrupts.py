@@ -25,37 +25,73 @@ def big_poses(tmp_path_factory, seed_geometry):
     return path
 
 
-def _run_and_kill(big_poses, out, sig):
-    """Start `pincal ik`, send `sig` as soon as its temporary output file appears."""
-    proc = subprocess.Popen([sys.executable, "-m", "pincal", "ik", "seed-hexapod", str(big_poses),
-                             "-o", str(out), "--force"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def _run_and_kill(cmd, out, sig):
+    """Start ``cmd``; send ``sig`` as soon as it starts writing ``out``: its temporary file
+    appears, or ``out`` itself changes (a writer that is not atomic)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
-    seen_tmp = False
+    seen_write = False
     while proc.poll() is None and time.time() < deadline:
-        if any(p.name.startswith(f".{out.name}.") and p.name.endswith(".tmp") for p in out.parent.iterdir()):
-            seen_tmp = True
+        tmp = any(p.name.startswith(f".{out.name}.") and p.name.endswith(".tmp")
+                  for p in out.parent.iterdir())
+        if tmp or out.stat().st_size != len(OLD):
+            seen_write = True
             proc.send_signal(sig)
             break
-        time.sleep(0.001)
+        time.sleep(0.0005)
     _, err = proc.communicate(timeout=120)
-    return proc.returncode, err.decode(), seen_tmp
+    return proc.returncode, err.decode(), seen_write
+
+
+OLD = "old content\n"
+
+
+def _outcome(out) -> str:
+    """"old", "complete" (the header and every row) or "partial"."""
+    text = out.read_text()
+    if text == OLD:
+        return "old"
+    lines = text.splitlines()
+    complete = (text.endswith("\n") and len(lines) == ROWS + 1 and lines[0].startswith("s1_m")
+                and all(ln.count(",") == 5 for ln in lines[1:]))
+    return "complete" if complete else "partial"
+
+
+def _ik(big_poses, out):
+    return [sys.executable, "-m", "pincal", "ik", "seed-hexapod", str(big_poses), "-o", str(out),
+            "--force"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_killed_mid_write_leaves_old_or_complete_output(big_poses, tmp_path, sig):
     out = tmp_path / "readings.csv"
-    out.write_text("old content\n")
-    code, err, seen_tmp = _run_and_kill(big_poses, out, sig)
-    assert seen_tmp, "the run finished before its output was being written"
-    text = out.read_text()
-    if text != "old content\n":
-        # Only possible if the rename happened before the signal: then the file is complete.
-        lines = text.strip().splitlines()
-        assert lines[0].startswith("s1_m") and len(lines) == ROWS + 1
+    out.write_text(OLD)
+    code, err, seen_write = _run_and_kill(_ik(big_poses, out), out, sig)
+    assert seen_write, "the run finished before its output was being written"
+    outcome = _outcome(out)
+    assert outcome in ("old", "complete"), outcome
     if sig == signal.SIGINT:
-        assert code == 130 and "interrupted" in err
+        if outcome == "old":
+            assert code == 130 and "interrupted" in err
+        else:
+            # The rename happened before the signal landed: the new file is whole, and the
+            # run either finished (0) or was interrupted on its way out (130).
+            assert code in (0, 130), (code, err)
         leftovers = [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
         assert not leftovers  # an interrupt also removes the temporary file
+
+
+def test_the_kill_harness_catches_a_writer_that_is_not_atomic(tmp_path):
+    """The test above is not vacuous: the same harness, on a writer that writes its output in
+    place, finds a partial file."""
+    out = tmp_path / "readings.csv"
+    out.write_text(OLD)
+    writer = (f"import time\nwith open({str(out)!r}, 'w') as fh:\n"
+              "    fh.write('s1_m,s2_m,s3_m,s4_m,s5_m,s6_m\\n')\n"
+              f"    for k in range({ROWS}):\n"
+              "        fh.write('1,2,3,4,5,6\\n'); fh.flush()\n")
+    _, _, seen_write = _run_and_kill([sys.executable, "-c", writer], out, signal.SIGKILL)
+    assert seen_write and _outcome(out) == "partial"
 
 
 def test_a_complete_run_replaces_the_file(big_poses, tmp_path):
