@@ -393,3 +393,15 @@ def test_certify_writes_each_file_atomically_and_the_record_last(certified, run_
     else:
         assert all(n.endswith(".png") for n in seen[:-1]) and len(seen) == len(maps) + 1
     assert not _leftovers(cal)
+
+
+def test_exit_codes_are_documented_in_help_and_readme(run_cli):
+    from pincal.cli import EXIT_CODES
+
+    code, out, _ = run_cli("--help")
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    text = " ".join(out.split())
+    assert code == 0 and " ".join(EXIT_CODES.split()) in text
+    for n, cls in ((5, FileSystemError), (6, ResourceError)):
+        assert cls.exit_code == n and f" {n} " in EXIT_CODES
+        assert f" {n} a file could not" in readme or f" {n} out" in readme.replace("\n", " ")
