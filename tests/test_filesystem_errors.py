@@ -405,3 +405,14 @@ def test_exit_codes_are_documented_in_help_and_readme(run_cli):
     for n, cls in ((5, FileSystemError), (6, ResourceError)):
         assert cls.exit_code == n and f" {n} " in EXIT_CODES
         assert f" {n} a file could not" in readme or f" {n} out" in readme.replace("\n", " ")
+
+
+def test_a_200000_digit_field_is_an_input_error(tmp_path, run_cli):
+    """It was an "internal error" (the csv module's field size limit)."""
+    p = tmp_path / "huge.csv"
+    p.write_text("x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n1,2,3091,0,0,0\n"
+                 "1," + "7" * 200_000 + ",3091,0,0,0\n")
+    for cmd in (["ik", "seed-hexapod", p, "-o", tmp_path / "r.csv"], ["check", p]):
+        rc, _, err = run_cli(*cmd)
+        assert rc == 3 and f"{p}, row 2" in _one_line_error(err), err
+    assert not (tmp_path / "r.csv").exists()

@@ -434,6 +434,129 @@ def case_study(run: bool) -> list[Row]:
                 target="≤60 s wall", met="yes" if dt <= 60 else "NO")]
 
 
+# --------------------------------------------------------------------------- files
+
+_REFERENCE = """
+import sys, numpy as np
+from pincal.mechanisms.hexapod.geometry_file import load_geometry
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+g = load_geometry("seed-hexapod")
+kind, src, dst = sys.argv[1:4]
+x = np.loadtxt(src, delimiter=",", skiprows=1, usecols=range(1, 7), ndmin=2)
+if kind == "fk":
+    q = forward_kinematics(g, x * 1e-3).poses
+    out = np.hstack([q[:, :3] * 1e3, np.degrees(q[:, 3:])])
+    head = "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg"
+else:
+    out = inverse_kinematics(g, np.hstack([x[:, :3] * 1e-3, np.radians(x[:, 3:])])) * 1e3
+    head = "s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm"
+np.savetxt(dst, out, delimiter=",", header=head, comments="")
+"""
+
+
+#: Runs a command and reports its wall time and peak RSS. A small process of its own: a
+#: child's peak RSS starts from its parent's at the fork, and this benchmark's process is
+#: large (Pinocchio, the test data).
+_MEASURE = """
+import resource, subprocess, sys, time
+t0 = time.perf_counter()
+r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+wall = time.perf_counter() - t0
+if r.returncode:
+    sys.stderr.write(r.stderr.decode()[-400:])
+    sys.exit(r.returncode)
+print(wall, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0)
+"""
+
+
+def run_measured(cmd: list[str]) -> tuple[float, float]:
+    """Wall time [s] and peak resident memory [MB] of a child process."""
+    r = subprocess.run([sys.executable, "-c", _MEASURE, *cmd], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr[-400:]}")
+    wall, rss = r.stdout.split()
+    return float(wall), float(rss)
+
+
+def io_files(folder: Path, n: int) -> tuple[Path, Path]:
+    """READINGS.csv (id, s1_mm..s6_mm) and POSES.csv (id, x_mm..yaw_deg) of ``n`` random
+    workspace poses, written by pincal (shortest round-trip digits, as pincal writes)."""
+    from pincal.io.tables import write_table
+
+    rng = np.random.default_rng(n)
+    q = GEOMETRY.home_pose + 0.5 * (random_poses(n, rng) - GEOMETRY.home_pose)
+    s = inverse_kinematics(GEOMETRY, q)
+    ids = [f"P{k}" for k in range(n)]
+    rd, ps = folder / f"readings-{n}.csv", folder / f"poses-{n}.csv"
+    write_table(rd, [("id", ids)] + [(f"s{k + 1}_mm", s[:, k] * 1e3) for k in range(6)])
+    write_table(ps, [("id", ids)] + [(f"{c}_mm", q[:, k] * 1e3) for k, c in enumerate("xyz")]
+                + [(f"{c}_deg", np.degrees(q[:, 3 + k])) for k, c in enumerate(("roll", "pitch", "yaw"))])
+    return rd, ps
+
+
+def case_io(sizes: list[int], repeats: int) -> list[Row]:
+    """``pincal fk`` / ``pincal ik`` CSV -> CSV as a user runs them (a new process: start,
+    imports, read, checks, kinematics, write), against a Python process doing
+    ``numpy.loadtxt`` + the same batched kinematics + ``numpy.savetxt`` (no checks, no
+    pass-through column). Interleaved; wall and peak RSS of each child."""
+    import tempfile
+
+    rows: list[Row] = []
+    py = sys.executable
+    with tempfile.TemporaryDirectory(prefix="pincal-bench-") as tmp:
+        folder = Path(tmp)
+        for n in sizes:
+            rd, ps = io_files(folder, n)
+            reps = repeats if n <= 100_000 else max(1, min(repeats, 2))
+            for kind, src in (("fk", rd), ("ik", ps)):
+                out_p, out_r = folder / f"{kind}-pincal.csv", folder / f"{kind}-ref.csv"
+                tp, tr = [], []
+                for _ in range(reps):
+                    tp.append(run_measured([py, "-m", "pincal", kind, "seed-hexapod", str(src),
+                                            "-o", str(out_p), "--force"]))
+                    tr.append(run_measured([py, "-c", _REFERENCE, kind, str(src), str(out_r)]))
+                a = np.loadtxt(out_p, delimiter=",", skiprows=1, usecols=range(1, 7), ndmin=2)
+                b = np.loadtxt(out_r, delimiter=",", skiprows=1, ndmin=2)
+                diff = float(np.max(np.abs(a - b)))
+                wall_p = [w for w, _ in tp]
+                wall_r = [w for w, _ in tr]
+                rss_p, rss_r = max(m for _, m in tp), max(m for _, m in tr)
+                target, met = "", ""
+                if kind == "fk" and n == 100_000:
+                    target = "≤1.0 s idle, ≤1.5x ref"
+                    ok = statistics.median(wall_p) <= 1.0 and \
+                        statistics.median(wall_p) <= 1.5 * statistics.median(wall_r)
+                    met = "yes" if ok else "NO"
+                elif kind == "fk" and n == 1_000_000:
+                    target = "≤15 s, ≤1 GB RSS"
+                    met = "yes" if statistics.median(wall_p) <= 15 and rss_p <= 1024 else "NO"
+                elif kind == "ik" and n == 1_000_000:
+                    target = "(report memory)"
+                rows.append(Row(f"pincal {kind} CSV->CSV", f"{n} rows", statistics.median(wall_p),
+                                "loadtxt+batch+savetxt", statistics.median(wall_r),
+                                f"peak RSS {rss_p:.0f} MB (ref {rss_r:.0f} MB); max |diff| "
+                                f"{diff:.1e}", False, min(wall_p), min(wall_r),
+                                target=target, met=met))
+                for f in (out_p, out_r):
+                    f.unlink(missing_ok=True)
+            rd.unlink()
+            ps.unlink()
+    return rows
+
+
+def case_help(repeats: int) -> list[Row]:
+    """``pincal --help`` (imports only the command list) against ``python -c "import numpy"``."""
+    py = sys.executable
+    tp, tr = [], []
+    for _ in range(max(repeats, 5)):
+        tp.append(run_measured([py, "-m", "pincal", "--help"])[0])
+        tr.append(run_measured([py, "-c", "import numpy"])[0])
+    med_p, med_r = statistics.median(tp), statistics.median(tr)
+    return [Row("pincal --help", "-", med_p, "python -c 'import numpy'", med_r,
+                f"{med_p / med_r:.2f}x the numpy import", False, min(tp), min(tr),
+                target="≤3x import numpy", met="yes" if med_p <= 3 * med_r else "NO")]
+
+
 # --------------------------------------------------------------------------- machine
 
 
@@ -474,7 +597,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="BLAS threads (sets OPENBLAS/OMP/MKL_NUM_THREADS before numpy loads; "
                          "default: the library's own choice)")
     ap.add_argument("--only", default=None,
-                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,study")
+                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,"
+                         "io,help,study")
     args = ap.parse_args(argv)
     quick = args.quick
     rep = args.repeats or (3 if quick else 5)
@@ -509,6 +633,11 @@ def main(argv: list[str] | None = None) -> int:
                                                                   10 if quick else 25)))
     if want("calibration"):
         steps.append(("calibration", lambda: case_calibration([32, 64, 128], rep)))
+    if want("help"):
+        steps.append(("help", lambda: case_help(rep)))
+    if want("io"):
+        io_sizes = [10_000, 100_000] if quick else [10_000, 100_000, 1_000_000]
+        steps.append(("io", lambda: case_io(io_sizes, rep)))
     for name, fn in steps:
         t0 = time.perf_counter()
         rows += fn()

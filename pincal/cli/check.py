@@ -77,10 +77,11 @@ def run(args: argparse.Namespace) -> int:
 
             unit = geometry_arg(args.geometry).reading_unit_si
         header = ""
-        for line in path.read_text(encoding="utf-8-sig", errors="replace").splitlines():
-            if line.strip() and not line.lstrip().startswith("#"):
-                header = line
-                break
+        with open(path, encoding="utf-8-sig", errors="replace") as fh:  # the header only
+            for line in fh:
+                if line.strip() and not line.lstrip().startswith("#"):
+                    header = line
+                    break
         names = [h.strip() for h in header.split(",")]
         has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
         if has("s1") and has("x"):
