@@ -18,6 +18,11 @@ interleaved, ``--repeats`` times (median reported, min in brackets). Baselines:
   (``h = 1e-7``), per pose.
 * Calibration: the same iterated L∞ calibration with full-LP steps by proxsuite
   (the previous default).
+* Files (``--only io``): ``pincal fk`` and ``pincal ik`` CSV -> CSV on 10k / 100k / 1M
+  rows as a user runs them (a new process each), against a Python process doing
+  ``numpy.loadtxt`` + the same batched kinematics + ``numpy.savetxt``; wall time and
+  peak RSS of each. ``pincal --help`` (``--only help``) against
+  ``python -c "import numpy"``.
 
 Accuracy columns: FK, the largest leg-length residual at the returned poses [m];
 L∞, the relative difference of the objective from HiGHS's; Jacobians, the
@@ -651,19 +656,25 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     print(f"\ntotal {time.perf_counter() - t_start:.1f} s")
     if args.markdown:
-        write_markdown(args.markdown, info, table, quick, time.perf_counter() - t_start)
+        write_markdown(args.markdown, info, table, quick, time.perf_counter() - t_start,
+                       only=sorted(only) if only else None)
     return 0
 
 
-def write_markdown(path: Path, info: dict[str, str], table: str, quick: bool, total: float) -> None:
+def write_markdown(path: Path, info: dict[str, str], table: str, quick: bool, total: float,
+                   only: list[str] | None = None) -> None:
     """Replace the text between this configuration's bench markers in ``path`` (``bench:``
-    plus ``default`` or ``blas-threads-N``, plus ``-quick``) by this run's results."""
+    plus ``default`` or ``blas-threads-N``, plus ``-quick``, plus ``-CASE...`` for
+    ``--only``) by this run's results."""
     name = "default" if not os.environ.get("OPENBLAS_NUM_THREADS") else \
         f"blas-threads-{os.environ['OPENBLAS_NUM_THREADS']}"
     name += "-quick" if quick else ""
+    name += "".join(f"-{c}" for c in only or ())
     START, END = f"<!-- bench:{name}:start -->", f"<!-- bench:{name}:end -->"
     lines = ["| machine | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in info.items()]
     cmd = "python tools/bench.py" + (" --quick" if quick else "")
+    if only:
+        cmd += f" --only {','.join(only)}"
     if os.environ.get("OPENBLAS_NUM_THREADS"):
         cmd += f" --blas-threads {os.environ['OPENBLAS_NUM_THREADS']}"
     block = (f"{START}\n\n`{cmd}`, {time.strftime('%Y-%m-%d')}, {total:.0f} s in all.\n\n"

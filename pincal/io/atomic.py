@@ -20,7 +20,6 @@ import contextlib
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
@@ -117,57 +116,96 @@ def _check_replaceable(target: Path) -> None:
         raise _not_regular(target, file_kind(st.st_mode))
 
 
-@contextlib.contextmanager
-def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> Iterator[IO]:
+class _AtomicFile:
+    """The context manager :func:`atomic_open` returns (a class, not a generator, so that
+    no moment exists at which the temporary file exists but nothing will remove it: an
+    interrupt inside ``__enter__`` cleans up there, one after it reaches ``__exit__``)."""
+
+    def __init__(self, target: Path, mode: str, kwargs: dict) -> None:
+        self.target, self.mode, self.kwargs = target, mode, kwargs
+        self.tmp: Path | None = None
+        self.fh: IO | None = None
+
+    def __enter__(self) -> IO:
+        target = self.target
+        folder = target.parent if str(target.parent) else Path(".")
+        if not folder.is_dir():
+            what = "is not a folder" if folder.exists() else "does not exist"
+            raise FileSystemError(f"{target}: cannot write: folder {folder} {what}",
+                                  path=str(target))
+        fd: int | None = None
+        mask = _block_sigint()
+        try:
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+            self.tmp = Path(tmp_name)
+            self.fh = os.fdopen(fd, self.mode, **self.kwargs)
+            fd = None  # owned by fh now
+            _restore(mask)  # a SIGINT deferred meanwhile is raised here, inside the try
+            mask = None
+            return self.fh
+        except BaseException as exc:
+            _restore(mask)
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            self._discard()
+            if isinstance(exc, OSError):
+                raise FileSystemError.from_os_error(exc, target, "write") from exc
+            raise
+
+    def _discard(self) -> None:
+        if self.fh is not None:
+            with contextlib.suppress(OSError):
+                self.fh.close()
+        if self.tmp is not None:
+            with contextlib.suppress(OSError):
+                self.tmp.unlink()
+            self.tmp = None
+
+    def __del__(self) -> None:
+        # A last resort: an interrupt at the very edge of __enter__ or __exit__.
+        if getattr(self, "tmp", None) is not None:
+            self._discard()
+
+    def __exit__(self, exc_type, exc, tb) -> bool:  # noqa: ANN001
+        try:
+            fh, tmp = self.fh, self.tmp
+            assert fh is not None and tmp is not None
+            if exc_type is not None:
+                self._discard()
+                if issubclass(exc_type, OSError):
+                    raise FileSystemError.from_os_error(exc, self.target, "write") from exc
+                return False
+            fh.flush()
+            os.fsync(fh.fileno())
+            fh.close()
+            # Keep the permissions a plain open() would have given.
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
+            _check_replaceable(self.target)
+            os.replace(tmp, self.target)
+            self.tmp = None
+        except BaseException as err:
+            self._discard()
+            if isinstance(err, OSError):
+                raise FileSystemError.from_os_error(err, self.target, "write") from err
+            raise
+        return False
+
+
+def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> _AtomicFile:
     """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success.
 
-    On any exception (including ``KeyboardInterrupt``) the temporary file is
-    removed and ``path`` is left as it was; an :class:`OSError` is raised as a
-    :class:`FileSystemError` naming ``path``. SIGINT is deferred for the instant
-    the temporary file is being created, so an interrupt can never leave a
-    temporary file behind whose name is unknown.
+    Use as ``with atomic_open(path) as fh: ...``. On any exception (including
+    ``KeyboardInterrupt``) the temporary file is removed and ``path`` is left as it
+    was; an :class:`OSError` is raised as a :class:`FileSystemError` naming ``path``.
+    SIGINT is deferred while the temporary file is being created, so an interrupt can
+    never leave a temporary file behind whose name is unknown.
     """
     if "w" not in mode:
         raise ValueError("atomic_open is for writing; mode must contain 'w'")
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        what = "is not a folder" if folder.exists() else "does not exist"
-        raise FileSystemError(f"{target}: cannot write: folder {folder} {what}",
-                              path=str(target))
-    tmp: Path | None = None
-    fd: int | None = None
-    mask = _block_sigint()
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-        tmp = Path(tmp_name)
-        _restore(mask)
-        mask = None
-        fh = os.fdopen(fd, mode, **kwargs)
-        fd = None  # owned by fh now
-        with fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        # Keep the permissions a plain open() would have given.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        _check_replaceable(target)
-        os.replace(tmp, target)
-        tmp = None
-    except BaseException as exc:
-        if fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-        if isinstance(exc, OSError):
-            raise FileSystemError.from_os_error(exc, target, "write") from exc
-        raise
-    finally:
-        _restore(mask)
+    return _AtomicFile(Path(path), mode, kwargs)
 
 
 def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:
