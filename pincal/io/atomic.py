@@ -17,9 +17,9 @@ a symbolic link, even a dangling one, counts as an existing output.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import stat
-import tempfile
 from pathlib import Path
 from typing import IO
 
@@ -89,21 +89,19 @@ def read_bytes(path: str | os.PathLike[str]) -> bytes:
         raise FileSystemError.from_os_error(err, path, "read") from None
 
 
-def _block_sigint() -> object | None:
-    """Defer SIGINT while a temporary file is created (so its name is never lost)."""
-    import signal
-    import threading
+def temporary_name(target: Path, suffix: str = ".tmp") -> Path:
+    """A fresh hidden sibling name for ``target`` (``.NAME.RANDOM.tmp``).
 
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    The caller records the name *before* creating the file or folder, so that an
+    interrupt at any instant leaves nothing whose name is unknown. (Blocking SIGINT
+    around ``tempfile.mkstemp`` is not enough: the mask is per thread, the kernel may
+    hand the signal to a BLAS thread, and Python then raises KeyboardInterrupt in the
+    main thread at its next check -- possibly inside mkstemp, after the file exists.)
+    """
+    import secrets
 
-
-def _restore(mask: object | None) -> None:
-    if mask is not None:
-        import signal
-
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a deferred SIGINT is raised here
+    folder = target.parent if str(target.parent) else Path(".")
+    return folder / f".{target.name}.{secrets.token_hex(6)}{suffix}"
 
 
 def _check_replaceable(target: Path) -> None:
@@ -134,17 +132,22 @@ class _AtomicFile:
             raise FileSystemError(f"{target}: cannot write: folder {folder} {what}",
                                   path=str(target))
         fd: int | None = None
-        mask = _block_sigint()
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | \
+            getattr(os, "O_BINARY", 0)
         try:
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-            self.tmp = Path(tmp_name)
+            for _ in range(100):
+                self.tmp = temporary_name(target)  # known before the file exists
+                try:
+                    fd = os.open(self.tmp, flags, 0o600)
+                    break
+                except FileExistsError:
+                    self.tmp = None
+            else:
+                raise FileExistsError(errno.EEXIST, "no free temporary name", str(target))
             self.fh = os.fdopen(fd, self.mode, **self.kwargs)
             fd = None  # owned by fh now
-            _restore(mask)  # a SIGINT deferred meanwhile is raised here, inside the try
-            mask = None
             return self.fh
         except BaseException as exc:
-            _restore(mask)
             if fd is not None:
                 with contextlib.suppress(OSError):
                     os.close(fd)
@@ -200,7 +203,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs) -> _Ato
     Use as ``with atomic_open(path) as fh: ...``. On any exception (including
     ``KeyboardInterrupt``) the temporary file is removed and ``path`` is left as it
     was; an :class:`OSError` is raised as a :class:`FileSystemError` naming ``path``.
-    SIGINT is deferred while the temporary file is being created, so an interrupt can
+    The temporary file's name is recorded before it is created, so an interrupt can
     never leave a temporary file behind whose name is unknown.
     """
     if "w" not in mode:

@@ -16,11 +16,11 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from pincal.exceptions import FileSystemError, UsageError
+from pincal.io.atomic import temporary_name
 
 __all__ = ["folder_being_written", "check_folder_target"]
 
@@ -68,11 +68,16 @@ def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
                          markers: Sequence[str] = ()) -> Iterator[Path]:
     """A temporary sibling of ``folder`` to fill; renamed to ``folder`` when the block ends."""
     target = check_folder_target(folder, force=force, markers=markers)
-    parent = target.parent if str(target.parent) else Path(".")
+    tmp = temporary_name(target)  # known before it exists: an interrupt leaves nothing unnamed
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
-    except OSError as err:
-        raise FileSystemError.from_os_error(err, target, "write") from None
+        os.mkdir(tmp, 0o700)
+    except BaseException as err:
+        if not isinstance(err, FileExistsError):
+            with contextlib.suppress(OSError):
+                os.rmdir(tmp)
+        if isinstance(err, OSError):
+            raise FileSystemError.from_os_error(err, target, "write") from None
+        raise
     try:
         yield tmp
         umask = os.umask(0)
@@ -80,8 +85,7 @@ def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
         os.chmod(tmp, 0o777 & ~umask)
         if target.exists():
             # Replace: move the old folder aside, the new one in, then drop the old one.
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=parent))
-            os.rmdir(old)
+            old = temporary_name(target, ".old")
             os.replace(target, old)
             try:
                 os.replace(tmp, target)
