@@ -193,3 +193,19 @@ def test_written_numbers_read_back_bit_for_bit(tmp_path):
     assert text.splitlines()[6].split(",")[2] == "0" and text.splitlines()[7].split(",")[3] == "0"
     t = read_table(tmp_path / "r.csv", required=[READINGS])
     np.testing.assert_array_equal(t.values["readings"], v)
+
+
+def test_a_pipe_is_read_once(tmp_path):
+    """``pincal fk g <(make readings)``: the fast path must not open the pipe a second time."""
+    import os
+    import threading
+
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    text = "id,x_mm,y_mm,z_mm\n" + "".join(f"P{k},{k},{2 * k},3\n" for k in range(1000))
+    writer = threading.Thread(target=lambda: fifo.write_text(text), daemon=True)
+    writer.start()
+    t = read_table(fifo, **GROUPS)
+    writer.join(timeout=10)
+    assert t.n_rows == 1000 and t.passthrough["id"][999] == "P999"
+    np.testing.assert_array_equal(t.values["position"][:, 1], to_si(2.0 * np.arange(1000), "mm"))

@@ -519,9 +519,10 @@ def read_table(
     checksum = hashlib.sha256(raw).hexdigest() if raw is not None else None
     fast = None
     if FAST_PARSE:
-        fast = _read_fast(content, path if raw is not None else None, source, required,
+        # numpy re-reads a regular file by name (fastest); a pipe can be read only once.
+        fast = _read_fast(content, path if state is not None else None, source, required,
                           optional, alternatives)
-        if fast is not None and raw is not None and _file_state(path) != state:
+        if fast is not None and state is not None and _file_state(path) != state:
             raise InputError("the file changed while it was being read; read it again once "
                              "it is complete", source=source)
     if fast is not None:
