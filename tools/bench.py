@@ -470,16 +470,20 @@ wall = time.perf_counter() - t0
 if r.returncode:
     sys.stderr.write(r.stderr.decode()[-400:])
     sys.exit(r.returncode)
-print(wall, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0)
+u = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(wall, u.ru_maxrss / 1024.0, u.ru_utime + u.ru_stime)
 """
 
 
-def run_measured(cmd: list[str]) -> tuple[float, float]:
-    """Wall time [s] and peak resident memory [MB] of a child process."""
+def run_measured(cmd: list[str], cpu: list[float] | None = None) -> tuple[float, float]:
+    """Wall time [s] and peak resident memory [MB] of a child process (its CPU time, user +
+    system, appended to ``cpu``: on a loaded machine the wall time an idle one would see)."""
     r = subprocess.run([sys.executable, "-c", _MEASURE, *cmd], capture_output=True, text=True)
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr[-400:]}")
-    wall, rss = r.stdout.split()
+    wall, rss, cpu_s = r.stdout.split()
+    if cpu is not None:
+        cpu.append(float(cpu_s))
     return float(wall), float(rss)
 
 
@@ -515,11 +519,11 @@ def case_io(sizes: list[int], repeats: int) -> list[Row]:
             reps = repeats if n <= 100_000 else max(1, min(repeats, 2))
             for kind, src in (("fk", rd), ("ik", ps)):
                 out_p, out_r = folder / f"{kind}-pincal.csv", folder / f"{kind}-ref.csv"
-                tp, tr = [], []
+                tp, tr, cp, cr = [], [], [], []
                 for _ in range(reps):
                     tp.append(run_measured([py, "-m", "pincal", kind, "seed-hexapod", str(src),
-                                            "-o", str(out_p), "--force"]))
-                    tr.append(run_measured([py, "-c", _REFERENCE, kind, str(src), str(out_r)]))
+                                            "-o", str(out_p), "--force"], cp))
+                    tr.append(run_measured([py, "-c", _REFERENCE, kind, str(src), str(out_r)], cr))
                 a = np.loadtxt(out_p, delimiter=",", skiprows=1, usecols=range(1, 7), ndmin=2)
                 b = np.loadtxt(out_r, delimiter=",", skiprows=1, ndmin=2)
                 diff = float(np.max(np.abs(a - b)))
@@ -539,6 +543,7 @@ def case_io(sizes: list[int], repeats: int) -> list[Row]:
                     target = "(report memory)"
                 rows.append(Row(f"pincal {kind} CSV->CSV", f"{n} rows", statistics.median(wall_p),
                                 "loadtxt+batch+savetxt", statistics.median(wall_r),
+                                f"CPU {statistics.median(cp):.3g} s (ref {statistics.median(cr):.3g} s); "
                                 f"peak RSS {rss_p:.0f} MB (ref {rss_r:.0f} MB); max |diff| "
                                 f"{diff:.1e}", False, min(wall_p), min(wall_r),
                                 target=target, met=met))
@@ -552,13 +557,14 @@ def case_io(sizes: list[int], repeats: int) -> list[Row]:
 def case_help(repeats: int) -> list[Row]:
     """``pincal --help`` (imports only the command list) against ``python -c "import numpy"``."""
     py = sys.executable
-    tp, tr = [], []
+    tp, tr, cp, cr = [], [], [], []
     for _ in range(max(repeats, 5)):
-        tp.append(run_measured([py, "-m", "pincal", "--help"])[0])
-        tr.append(run_measured([py, "-c", "import numpy"])[0])
+        tp.append(run_measured([py, "-m", "pincal", "--help"], cp)[0])
+        tr.append(run_measured([py, "-c", "import numpy"], cr)[0])
     med_p, med_r = statistics.median(tp), statistics.median(tr)
     return [Row("pincal --help", "-", med_p, "python -c 'import numpy'", med_r,
-                f"{med_p / med_r:.2f}x the numpy import", False, min(tp), min(tr),
+                f"{med_p / med_r:.2f}x the numpy import; CPU {statistics.median(cp) * 1e3:.0f} "
+                f"ms (ref {statistics.median(cr) * 1e3:.0f} ms)", False, min(tp), min(tr),
                 target="≤3x import numpy", met="yes" if med_p <= 3 * med_r else "NO")]
 
 
