@@ -416,3 +416,16 @@ def test_a_200000_digit_field_is_an_input_error(tmp_path, run_cli):
         rc, _, err = run_cli(*cmd)
         assert rc == 3 and f"{p}, row 2" in _one_line_error(err), err
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_out_of_memory_while_reading_names_the_file_and_its_size(tmp_path, poses, run_cli,
+                                                                monkeypatch):
+    import numpy as np
+
+    def no_memory(*a, **k):
+        raise MemoryError
+
+    monkeypatch.setattr(np, "loadtxt", no_memory)
+    rc, _, err = run_cli("ik", "seed-hexapod", poses, "-o", tmp_path / "r.csv")
+    line = _one_line_error(err)
+    assert rc == 6 and f"out of memory while reading {poses} (0 MB); nothing was written" in line

@@ -44,10 +44,27 @@ def note_rows(n: int, source: str) -> None:
     WORKLOAD.update(rows=int(n), source=str(source))
 
 
+def note_input(path: str) -> None:
+    """Record the file being read (named, with its size, if memory runs out reading it)."""
+    import os
+
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        size = None
+    WORKLOAD.clear()
+    WORKLOAD.update(source=str(path), bytes=size)
+
+
 def out_of_memory_message() -> str:
     """One line for a MemoryError: how many rows, and what to do."""
-    rows, source = WORKLOAD.get("rows"), WORKLOAD.get("source")
-    what = f" while working on {rows:,} rows of {source}" if rows is not None else ""
+    rows, source, size = WORKLOAD.get("rows"), WORKLOAD.get("source"), WORKLOAD.get("bytes")
+    if rows is not None:
+        what = f" while working on {rows:,} rows of {source}"
+    elif source is not None:
+        what = f" while reading {source}" + (f" ({size / 1e6:.0f} MB)" if size else "")
+    else:
+        what = ""
     return (f"out of memory{what}; nothing was written. Split the input into smaller files "
             "(each command works row by row, so the parts give the same results), or run "
             "where more memory is free")
@@ -140,6 +157,7 @@ def calibration_or_geometry(spec: str) -> tuple[Calibration | None, Any]:
 def read_poses(path: str) -> Table:
     from pincal.io.tables import ORIENTATION, POSITION, read_table
 
+    note_input(path)
     t = read_table(path, required=[POSITION, ORIENTATION])
     note_rows(t.n_rows, path)
     return t
@@ -150,6 +168,7 @@ def read_readings(path: str, geometry: Any = None) -> Table:
     from pincal.io.tables import read_table, readings_group
 
     unit = "m" if geometry is None else geometry.reading_unit_si
+    note_input(path)
     t = read_table(path, required=[readings_group(unit)])
     note_rows(t.n_rows, path)
     return t

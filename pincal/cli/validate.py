@@ -65,7 +65,7 @@ def per_pose_text(res: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.cli.common import calibration_or_geometry, geometry_arg
+    from pincal.cli.common import calibration_or_geometry, geometry_arg, note_input, note_rows
     from pincal.exceptions import InputError
     from pincal.io.atomic import check_writable
     from pincal.validation import validate_robot
@@ -74,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         check_writable(args.output, force=args.force)
     cal, calibrated = calibration_or_geometry(args.calibrated)
+    note_input(args.measurements)
     meas = read_measurements(args.measurements, calibrated)
+    note_rows(len(meas), args.measurements)
     if cal is not None and args.nominal is None:
         res = validate(cal, meas)
         nominal_name = cal.nominal.name
