@@ -102,3 +102,12 @@ def test_peak_memory_of_the_ik_checks_grows_only_with_inputs_and_outputs(seed_ge
     per_pose = grow / (len(large) - len(small))
     # Inputs are 48 B a pose, the readings 48 B, the masks a few bytes: allow 200 B.
     assert per_pose < 200, f"{per_pose:.0f} bytes per extra pose"
+
+
+def test_the_component_jacobian_equals_the_leg_jacobian(seed_geometry, rng):
+    from pincal.mechanisms.hexapod.kinematics import leg_jacobian_fast
+
+    q = random_poses(seed_geometry, 2000, rng)
+    q[:5] = seed_geometry.home_pose + 5.0 * (q[:5] - seed_geometry.home_pose)
+    np.testing.assert_allclose(leg_jacobian_fast(seed_geometry, q), leg_jacobian(seed_geometry, q),
+                               rtol=0, atol=1e-14)

@@ -20,6 +20,7 @@ from pincal.mechanisms.hexapod.kinematics import (
     condition_at_most,
     jacobian_condition,
     leg_jacobian,
+    leg_jacobian_fast,
 )
 
 __all__ = [
@@ -178,7 +179,7 @@ def same_branch_as_home(geometry: HexapodGeometry, poses: ArrayLike, *, samples:
 
     def block(qb: NDArray[np.float64]) -> NDArray[np.bool_]:
         path = geometry.home_pose + t[None, :, None] * (qb - geometry.home_pose)[:, None, :]
-        J = leg_jacobian(geometry, path.reshape(-1, 6))
+        J = leg_jacobian_fast(geometry, path.reshape(-1, 6))
         # Exact answers; the SVD and determinant only where a certified bound cannot tell.
         ok, same_sign = condition_at_most(geometry, J, max_condition)
         return np.all((ok & same_sign).reshape(len(qb), samples), axis=1)
