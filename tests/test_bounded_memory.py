@@ -111,3 +111,17 @@ def test_the_component_jacobian_equals_the_leg_jacobian(seed_geometry, rng):
     q[:5] = seed_geometry.home_pose + 5.0 * (q[:5] - seed_geometry.home_pose)
     np.testing.assert_allclose(leg_jacobian_fast(seed_geometry, q), leg_jacobian(seed_geometry, q),
                                rtol=0, atol=1e-14)
+
+
+def test_an_error_in_a_later_block_names_its_row_in_the_file(tmp_path, monkeypatch):
+    from pincal.exceptions import InputError
+    from pincal.io.measurement_file import read_measurements
+
+    rows = ["s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm,x_mm,y_mm,z_mm,qw,qx,qy,qz"]
+    for k in range(40):
+        q = "1,0,0,0" if k != 33 else "0.9,0,0,0"  # row 34: not a unit quaternion
+        rows.append(f"0,0,0,0,0,0,1,2,{3000 + k},{q}")
+    (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
+    monkeypatch.setattr(_chunks, "CHUNK_ROWS", 8)
+    with pytest.raises(InputError, match=r"m.csv, row 34: quaternion"):
+        read_measurements(tmp_path / "m.csv")
