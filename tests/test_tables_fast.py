@@ -209,3 +209,16 @@ def test_a_pipe_is_read_once(tmp_path):
     writer.join(timeout=10)
     assert t.n_rows == 1000 and t.passthrough["id"][999] == "P999"
     np.testing.assert_array_equal(t.values["position"][:, 1], to_si(2.0 * np.arange(1000), "mm"))
+
+
+def test_pass_through_columns_survive_ik_and_fk(tmp_path, run_cli):
+    """An id and a quoted note with a comma go through ik and back through fk unchanged."""
+    (tmp_path / "p.csv").write_text(
+        'id,note,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n'
+        'A,"left, high",1,2,3091.2,0.5,0,0\nB,plain,-3,4,3100,0,1,-2\n')
+    assert run_cli("ik", "seed-hexapod", tmp_path / "p.csv", "-o", tmp_path / "s.csv")[0] == 0
+    assert run_cli("fk", "seed-hexapod", tmp_path / "s.csv", "-o", tmp_path / "q.csv")[0] == 0
+    t = read_table(tmp_path / "q.csv", required=[POSITION, ORIENTATION])
+    assert t.passthrough == {"id": ["A", "B"], "note": ["left, high", "plain"]}
+    assert (tmp_path / "q.csv").read_text().splitlines()[1].startswith('A,"left, high",')
+    np.testing.assert_allclose(t.values["position"][:, 2], [3.0912, 3.1], rtol=0, atol=1e-12)
