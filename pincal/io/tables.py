@@ -563,7 +563,7 @@ def _read_careful(content: str, source: str, checksum: str | None,
         for r in reader:
             rows.append(r)
     except csv.Error as err:
-        where = "the header" if not rows else f"row {len(rows)}"
+        where = "the header" if not rows else "the row"
         raise InputError(f"cannot read {where} as CSV ({err}); a field longer than "
                          f"{csv.field_size_limit()} characters is not a number pincal can use",
                          source=source, row=len(rows) or None) from None
