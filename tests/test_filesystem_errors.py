@@ -237,38 +237,60 @@ def test_any_other_os_error_is_still_a_file_system_error(tmp_path, poses, run_cl
     assert rc == 5 and "/mnt/nfs/geometry.yaml: cannot read or write: input/output error (EIO)" in line
 
 
-def _nobody_can_run_python() -> bool:
-    if os.geteuid() != 0:
-        return False
-    try:
-        r = subprocess.run([sys.executable, "-c", "import pincal"], user=65534, group=65534,
-                           capture_output=True, timeout=60, cwd="/")
-    except (OSError, subprocess.SubprocessError):
-        return False
-    return r.returncode == 0
+_AS_NOBODY = """
+import os, sys, json
+import numpy as np
+from pincal.cli import main
+from pincal.exceptions import FileSystemError
+from pincal.io.tables import ORIENTATION, POSITION, read_table, write_table
+folder = sys.argv[1]
+os.chdir(folder)
+# Every lazy import once while still root (Python itself may be in a root-only folder).
+write_table("warm.csv", [(c, np.full(3, 3000.0 if c == "z_mm" else 0.0))
+                         for c in ("x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg")])
+read_table("warm.csv", required=[POSITION, ORIENTATION])
+main(["check", "warm.csv"])
+os.setegid(65534)
+os.seteuid(65534)  # the kernel now checks permissions as user nobody
+out = {}
+try:
+    write_table("ro/out.csv", [("x_mm", np.zeros(3)), ("y_mm", np.ones(3))])
+except FileSystemError as err:
+    out["write"] = [str(err), err.exit_code]
+try:
+    read_table("secret.csv", required=[POSITION])
+except FileSystemError as err:
+    out["read"] = [str(err), err.exit_code]
+out["check"] = main(["check", "secret.csv"])
+out["ro_empty"] = os.listdir("ro") == []
+print(json.dumps(out))
+"""
 
 
-@pytest.mark.skipif(not _nobody_can_run_python(), reason="no unprivileged user can run this "
-                    "Python (a virtual environment in a folder only root can read)")
-def test_permissions_as_an_unprivileged_user():
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() != 0, reason="needs root to drop the uid")
+def test_permissions_as_an_unprivileged_user(capfd):
+    """Real EACCES from the kernel: the process drops its effective uid to nobody (after its
+    imports, so that a virtual environment only root can read does not matter)."""
+    import json
+    import shutil
+
     d = Path(tempfile.mkdtemp(prefix="pincal-perm-"))
     try:
         os.chmod(d, 0o755)
-        (d / "poses.csv").write_text(POSES)
-        (d / "secret.csv").write_text(POSES)
+        (d / "secret.csv").write_text("x_mm,y_mm,z_mm\n1,2,3\n")
         os.chmod(d / "secret.csv", 0o600)
         (d / "ro").mkdir(mode=0o555)
-        run = lambda *a: subprocess.run([sys.executable, "-m", "pincal", *a], user=65534,  # noqa: E731
-                                        group=65534, capture_output=True, text=True, cwd=d,
-                                        timeout=120)
-        r = run("ik", "seed-hexapod", "poses.csv", "-o", "ro/r.csv")
-        assert r.returncode == 5 and "ro/r.csv: cannot write: permission denied (EACCES)" in r.stderr
-        r = run("ik", "seed-hexapod", "secret.csv", "-o", "/tmp/never.csv")
-        assert r.returncode == 5 and "secret.csv: cannot read: permission denied" in r.stderr
-        assert not any((d / "ro").iterdir())
+        r = subprocess.run([sys.executable, "-c", _AS_NOBODY, str(d)], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout.strip().splitlines()[-1])
+        assert out["write"] == ["ro/out.csv: cannot write: permission denied (EACCES); check the "
+                                "permissions or write elsewhere", 5]
+        assert out["read"] == ["secret.csv: cannot read: permission denied (EACCES); check the "
+                               "permissions", 5]
+        assert out["check"] == 5 and "secret.csv: cannot read: permission denied" in r.stderr
+        assert out["ro_empty"]  # no temporary file left in the read-only folder
     finally:
-        import shutil
-
         shutil.rmtree(d, ignore_errors=True)
 
 

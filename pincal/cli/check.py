@@ -76,12 +76,17 @@ def run(args: argparse.Namespace) -> int:
             from pincal.cli.common import geometry_arg
 
             unit = geometry_arg(args.geometry).reading_unit_si
+        from pincal.exceptions import FileSystemError
+
         header = ""
-        with open(path, encoding="utf-8-sig", errors="replace") as fh:  # the header only
-            for line in fh:
-                if line.strip() and not line.lstrip().startswith("#"):
-                    header = line
-                    break
+        try:
+            with open(path, encoding="utf-8-sig", errors="replace") as fh:  # the header only
+                for line in fh:
+                    if line.strip() and not line.lstrip().startswith("#"):
+                        header = line
+                        break
+        except OSError as err:
+            raise FileSystemError.from_os_error(err, path, "read") from None
         names = [h.strip() for h in header.split(",")]
         has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
         if has("s1") and has("x"):

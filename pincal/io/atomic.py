@@ -98,10 +98,8 @@ def temporary_name(target: Path, suffix: str = ".tmp") -> Path:
     hand the signal to a BLAS thread, and Python then raises KeyboardInterrupt in the
     main thread at its next check -- possibly inside mkstemp, after the file exists.)
     """
-    import secrets
-
     folder = target.parent if str(target.parent) else Path(".")
-    return folder / f".{target.name}.{secrets.token_hex(6)}{suffix}"
+    return folder / f".{target.name}.{os.urandom(6).hex()}{suffix}"
 
 
 def _check_replaceable(target: Path) -> None:
