@@ -146,10 +146,12 @@ class FileSystemError(PincalError):
     def from_os_error(cls, err: OSError, path: object = None, action: str = "write"
                       ) -> FileSystemError:
         """``PATH: cannot ACTION: CAUSE (ENAME)`` for an :class:`OSError`."""
-        return cls(f"{path if path is not None else err.filename}: cannot {action}: "
-                   f"{describe_os_error(err, action)}",
-                   path=None if path is None and err.filename is None
-                   else str(path if path is not None else err.filename), errno=err.errno)
+        where = path if path is not None else err.filename
+        text = f"cannot {action}: {describe_os_error(err, action)}"
+        if where is None:
+            return cls(text.replace(f"cannot {action}:", f"cannot {action} a file:", 1),
+                       errno=err.errno)
+        return cls(f"{where}: {text}", path=str(where), errno=err.errno)
 
 
 def describe_os_error(err: OSError, action: str = "write") -> str:
