@@ -145,6 +145,12 @@ class Instrument:
 
     def measure(self, true_poses: Array, rng: np.random.Generator,
                 commanded: Array | None = None) -> InstrumentReading:
+        """Measured poses of ``true_poses`` (N, 6).
+
+        Simulations call this on blocks of rows (bounded memory) and expect the same
+        numbers as one call: draw the noise row after row (one array whose rows are the
+        poses, or one draw per row), never once per call.
+        """
         raise NotImplementedError
 
     def describe(self) -> dict:
