@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._chunks import map_rows
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.measurements import Measurements
 from pincal.metrics import Indicators, indicators, pose_error_norms
@@ -226,8 +227,8 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
     I_rows = _instrument_rows(frames[0], measurements, by_session or {})
     errs = []
     for robot in (nominal, calibrated):
-        e = to_base_frame(pose_error(measurements.poses,
-                                     observe(robot, measurements.readings, (I_rows, frames[1]))),
+        e = to_base_frame(map_rows(pose_error, np.asarray(measurements.poses, dtype=float),
+                                   observe(robot, measurements.readings, (I_rows, frames[1]))),
                           I_rows)
         e[:, ~comps] = 0.0  # position-only data: the measured point is the target's origin
         errs.append(e)

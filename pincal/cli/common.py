@@ -35,6 +35,41 @@ CALIBRATION_HELP = ("a calibration: the folder `pincal calibrate -o DIR` wrote, 
                     "calibrated.yaml or calibration.json")
 
 
+#: What the running command is working on, for the out-of-memory message.
+WORKLOAD: dict[str, Any] = {}
+
+
+def note_rows(n: int, source: str) -> None:
+    """Record that the command works on ``n`` rows of ``source`` (named if memory runs out)."""
+    WORKLOAD.update(rows=int(n), source=str(source))
+
+
+def note_input(path: str) -> None:
+    """Record the file being read (named, with its size, if memory runs out reading it)."""
+    import os
+
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        size = None
+    WORKLOAD.clear()
+    WORKLOAD.update(source=str(path), bytes=size)
+
+
+def out_of_memory_message() -> str:
+    """One line for a MemoryError: how many rows, and what to do."""
+    rows, source, size = WORKLOAD.get("rows"), WORKLOAD.get("source"), WORKLOAD.get("bytes")
+    if rows is not None:
+        what = f" while working on {rows:,} rows of {source}"
+    elif source is not None:
+        what = f" while reading {source}" + (f" ({size / 1e6:.0f} MB)" if size else "")
+    else:
+        what = ""
+    return (f"out of memory{what}; nothing was written. Split the input into smaller files "
+            "(each command works row by row, so the parts give the same results), or run "
+            "where more memory is free")
+
+
 def add_geometry(p: argparse.ArgumentParser, name: str = "geometry") -> None:
     p.add_argument(
         name,
@@ -133,7 +168,10 @@ def calibration_or_geometry(spec: str, action: str = "this command") -> tuple[Ca
 def read_poses(path: str) -> Table:
     from pincal.io.tables import ORIENTATION, POSITION, read_table
 
-    return read_table(path, required=[POSITION, ORIENTATION])
+    note_input(path)
+    t = read_table(path, required=[POSITION, ORIENTATION])
+    note_rows(t.n_rows, path)
+    return t
 
 
 def read_readings(path: str, geometry: Any = None) -> Table:
@@ -142,8 +180,11 @@ def read_readings(path: str, geometry: Any = None) -> Table:
     from pincal.io.tables import POSITION, read_table, readings_group
 
     unit = "m" if geometry is None else geometry.reading_unit_si
+    note_input(path)
     try:
-        return read_table(path, required=[readings_group(unit)])
+        t = read_table(path, required=[readings_group(unit)])
+        note_rows(t.n_rows, path)
+        return t
     except InputError as err:
         # A measurement file (readings and measured poses) given where readings go.
         try:

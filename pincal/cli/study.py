@@ -61,9 +61,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="random robots per cell of --explain (default 30)")
     p.add_argument("--quick", action="store_true", help="a small grid (smoke test)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the cases on an existing Dask cluster (dask.distributed), e.g. "
+                        "tcp://10.0.0.5:8786 (pip install 'pincal[cluster]'; every worker needs "
+                        "the same pincal); results equal the local pool's for the same seed")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--force", action="store_true", help="overwrite DIR's files")
+    p.add_argument("--force", action="store_true",
+                   help="replace DIR if it holds a previous study (DIR is written whole: a "
+                        "temporary folder beside it, renamed when every file is in it)")
     p.set_defaults(func=run)
 
 
@@ -110,9 +116,50 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.io.folders import check_folder_target, folder_being_written
+    from pincal.study import run_study, summarise
+
+    cfg = config_from_args(args)
+    nominal = geometry_arg(args.geometry)
+    target = Path(args.output)
+    if args.explain:
+        return _explain(args, nominal, target)
+    check_folder_target(target, force=args.force, markers=(STUDY_MARKER,))  # before the work
+    t0 = time.perf_counter()
+    rows = _run(nominal, cfg, args, run_study)
+    t_study = time.perf_counter() - t0
+    with folder_being_written(target, force=args.force, markers=(STUDY_MARKER,)) as out:
+        figs, md, found, label = _write(out, nominal, cfg, rows, summarise, t_study, args)
+    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s "
+          f"(after evaluated: {label}; pose sets: {cfg.pose_design})")
+    for line in found:
+        print("  " + line)
+    print(md)
+    print(f"wrote {target}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
+          f"{len(figs)} figures")
+    return 0
+
+
+#: The record file that marks a folder as a pincal study (``--force`` replaces only such).
+STUDY_MARKER = "study.json"
+
+
+def _run(nominal: Any, cfg: Any, args: argparse.Namespace, run_study: Any) -> Any:
+    """The study's rows: on the local process pool, or on the Dask cluster at --scheduler."""
+    progress = not args.no_progress
+    if not args.scheduler:
+        return run_study(nominal, cfg, workers=args.workers, progress=progress)
+    from pincal.study import dask_executor
+
+    with dask_executor(args.scheduler) as executor:
+        return run_study(nominal, cfg, executor=executor, progress=progress)
+
+
+def _write(out: Path, nominal: Any, cfg: Any, rows: Any, summarise: Any, t_study: float,
+           args: argparse.Namespace) -> tuple[list, str, list[str], str]:
     import numpy as np
 
-    from pincal.io.atomic import atomic_write, check_writable
+    from pincal.io.atomic import atomic_write
     from pincal.io.tables import write_table
     from pincal.mechanisms.hexapod.error_tables import load_error_set
     from pincal.provenance import provenance
@@ -125,29 +172,10 @@ def run(args: argparse.Namespace) -> int:
         findings,
         markdown_table7,
         model_verification,
-        run_study,
-        summarise,
         table7,
         verification_path,
     )
 
-    cfg = config_from_args(args)
-    nominal = geometry_arg(args.geometry)
-    out = Path(args.output)
-    names = (("explanation.csv", "win_rates.csv", "explanation.md", "explanation.json")
-             if args.explain else
-             ("study.csv", "summary.csv", "table7.md", "verification.csv", "study.json"))
-    files = [out / n for n in names]
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
-    for f in files:
-        check_writable(f, force=args.force)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.explain:
-        return _explain(args, nominal, out)
-    t0 = time.perf_counter()
-    rows = run_study(nominal, cfg, workers=args.workers, progress=not args.no_progress)
-    t_study = time.perf_counter() - t0
     cols = list(rows[0].keys())
     write_table(out / "study.csv", [(c, [r[c] for r in rows]) for c in cols], force=True)
     summary = summarise(rows)
@@ -195,34 +223,20 @@ def run(args: argparse.Namespace) -> int:
     found = findings(summary)
     meta = {"config": cfg.to_dict(), "cases": cfg.n_cases(), "runs": len(rows),
             "wall_time_s": t_study, "findings": found,
+            "scheduler": args.scheduler or "local process pool",
             "provenance": provenance({}, command="study", seed=args.seed),
             "figures": [str(f.name) for f in figs]}
-    atomic_write(out / "study.json", json.dumps(meta, indent=2) + "\n")
-    print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s "
-          f"(after evaluated: {label}; pose sets: {cfg.pose_design})")
-    for line in found:
-        print("  " + line)
-    print(md)
-    print(f"wrote {out}/study.csv, summary.csv, table7.md, verification.csv, study.json and "
-          f"{len(figs)} figures")
-    return 0
+    atomic_write(out / STUDY_MARKER, json.dumps(meta, indent=2) + "\n")
+    return figs, md, found, label
 
 
-def _explain(args: argparse.Namespace, nominal: Any, out: Path) -> int:
-    """``--explain``: the win-rate experiment (pincal.study.explanation_study)."""
-    from pincal.io.atomic import atomic_write
-    from pincal.io.tables import write_table
-    from pincal.provenance import provenance
-    from pincal.study import (
-        explanation_statements,
-        explanation_study,
-        markdown_table7_trials,
-        markdown_win_rates,
-        model_error_statements,
-        table7_trials,
-        win_rates,
-    )
+def _explain(args: argparse.Namespace, nominal: Any, target: Path) -> int:
+    """``--explain``: the win-rate experiment (pincal.study.explanation_study), written
+    whole to ``target`` like the study (its record: ``explanation.json``)."""
+    from pincal.io.folders import check_folder_target, folder_being_written
+    from pincal.study import explanation_study, table7_trials
 
+    check_folder_target(target, force=args.force, markers=(EXPLAIN_MARKER,))  # before the work
     kw: dict[str, Any] = {"trials": args.trials}
     if args.quick:
         kw = {"trials": min(args.trials, 4), "noise_mm": (0.001,), "instruments": ("points",),
@@ -231,6 +245,33 @@ def _explain(args: argparse.Namespace, nominal: Any, out: Path) -> int:
     rows = explanation_study(nominal, seed=args.seed, workers=args.workers,
                              progress=not args.no_progress, **kw)
     elapsed = time.perf_counter() - t0
+    t7 = table7_trials(nominal, trials=kw["trials"], seed=args.seed)
+    with folder_being_written(target, force=args.force, markers=(EXPLAIN_MARKER,)) as out:
+        md = _write_explanation(out, rows, t7, kw, elapsed, args)
+    print(f"pincal study --explain: {len(rows)} calibrations in {elapsed:.1f} s")
+    print(md)
+    print(f"wrote {target}/explanation.csv, win_rates.csv, explanation.md, explanation.json")
+    return 0
+
+
+#: The record file of ``pincal study --explain``'s folder.
+EXPLAIN_MARKER = "explanation.json"
+
+
+def _write_explanation(out: Path, rows: Any, t7: Any, kw: dict[str, Any], elapsed: float,
+                       args: argparse.Namespace) -> str:
+    """Write the explanation experiment's files into ``out``; returns explanation.md."""
+    from pincal.io.atomic import atomic_write
+    from pincal.io.tables import write_table
+    from pincal.provenance import provenance
+    from pincal.study import (
+        explanation_statements,
+        markdown_table7_trials,
+        markdown_win_rates,
+        model_error_statements,
+        win_rates,
+    )
+
     cols = list(rows[0].keys())
     write_table(out / "explanation.csv", [(c, [r[c] for r in rows]) for c in cols], force=True)
     cells = win_rates(rows) + win_rates(rows, metric="rot")
@@ -241,7 +282,6 @@ def _explain(args: argparse.Namespace, nominal: Any, out: Path) -> int:
     pos = [c for c in cells if c["metric"] == "pos"]
     rot = [c for c in cells if c["metric"] == "rot"]
     statements = explanation_statements(pos) + model_error_statements(rows)
-    t7 = table7_trials(nominal, trials=kw["trials"], seed=args.seed)
     md = ("# Why the paper finds that L-infinity gives fewer pose errors\n\n"
           f"L-infinity wins (smaller maximum position error component at {kw.get('n_eval', 100)} "
           "evaluation poses than least squares), out of the trials of each cell:\n\n"
@@ -256,8 +296,5 @@ def _explain(args: argparse.Namespace, nominal: Any, out: Path) -> int:
     meta = {"trials": kw["trials"], "rows": len(rows), "wall_time_s": elapsed,
             "statements": statements, "table7_trials": t7,
             "provenance": provenance({}, command="study --explain", seed=args.seed)}
-    atomic_write(out / "explanation.json", json.dumps(meta, indent=2) + "\n")
-    print(f"pincal study --explain: {len(rows)} calibrations in {elapsed:.1f} s")
-    print(md)
-    print(f"wrote {out}/explanation.csv, win_rates.csv, explanation.md, explanation.json")
-    return 0
+    atomic_write(out / EXPLAIN_MARKER, json.dumps(meta, indent=2) + "\n")
+    return md

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pincal._chunks import map_rows
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.rotations import matrix_to_rpy, pose_error, rpy_to_matrix, skew, so3_exp
 
@@ -74,11 +75,17 @@ def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
     for poses (N, 6) of the output in the base frame; a ``None`` frame is the identity.
     ``instrument_T_base`` may be one pose (6,) or one per row (N, 6)."""
     P = np.asarray(base_poses, dtype=float)
-    if instrument_T_base is not None:
-        P = compose_poses(np.broadcast_to(instrument_T_base, P.shape), P)
-    if output_T_target is not None:
-        P = compose_poses(P, np.broadcast_to(output_T_target, P.shape))
-    return P
+    if instrument_T_base is None and output_T_target is None:
+        return P
+
+    def block(Pb: Array) -> Array:
+        if instrument_T_base is not None:
+            Pb = compose_poses(np.broadcast_to(instrument_T_base, Pb.shape), Pb)
+        if output_T_target is not None:
+            Pb = compose_poses(Pb, np.broadcast_to(output_T_target, Pb.shape))
+        return Pb
+
+    return map_rows(block, P) if P.ndim == 2 else block(P)
 
 
 def to_base_frame(errors: Array, instrument_T_base: Array | None) -> Array:
