@@ -190,3 +190,27 @@ def test_poses_re_expressed_in_another_instrument_frame_give_the_same_answers(pr
     assert b.calibrated.equals(a.calibrated, atol=1e-7)  # the gauge-fixed geometry is the same
     va, vb = pincal.validate(a, val), pincal.validate(b, moved(val))
     np.testing.assert_allclose(vb.errors_after, va.errors_after, rtol=0, atol=tol * scale)
+
+
+def test_the_certificate_sees_each_session_through_its_own_frame(robots):
+    """The certificate's rows are the fit's: every session through its own instrument
+    frame (not the first session's for all), and as many identifiable directions."""
+    from pincal.identify.identifiability import analyse_identifiability
+    from pincal.mechanisms import mechanism_of
+
+    nominal, truth = robots
+    meas = two_days(nominal, truth.replace(gains=nominal.gain_values))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        cal = pincal.calibrate(nominal, meas, method="linf",
+                               unknown_frames=("instrument", "target"))
+    problem = mechanism_of(cal.calibrated).certification_problem(cal, cal.fit_measurements)
+    # Noise-free data fitted exactly: the linearised rows' right-hand side is the fit's
+    # residual, in both sessions (1.6 m on the second when it used the first's frame).
+    per_session = [np.max(np.abs(problem.b[np.isin(problem.row_pose,
+                                                   np.nonzero(meas.session_index == k)[0])]))
+                   for k in range(2)]
+    assert max(per_session) < 1e-7
+    rank = analyse_identifiability(problem.A, list(problem.parameter_names)).rank
+    assert len(problem.parameter_names) == len(cal.parameters)
+    assert rank == cal.rank

@@ -19,7 +19,7 @@ below ``max_condition`` (as for pose design).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -128,6 +128,7 @@ def certification_problem(
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
     identified_frames: Sequence[str] = (),
+    instrument_by_session: Mapping[str, Array] | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> CertificationProblem:
     """The linearised rows of ``measurements`` at ``calibrated`` and its workspace.
@@ -139,6 +140,11 @@ def certification_problem(
     calibration); those named in ``identified_frames`` (``"instrument"``,
     ``"target"``) were calibration parameters, and their deviations join ``z``
     as nuisance parameters (they move the measured poses, not the robot).
+    ``instrument_by_session`` holds each measurement session's instrument frame (a
+    calibration's ``frames.by_session``): the rows of a session are seen through its
+    own frame, and with the instrument identified each session's frame is its own
+    nuisance parameter, as in the fit. A session it does not name uses the geometry's
+    ``instrument_T_base``.
     """
     if calibrated.workspace is None:
         raise InputError(f"geometry {calibrated.name!r} has no workspace: a certificate over the "
@@ -148,12 +154,17 @@ def certification_problem(
     inner = PhysicalModel(calibrated)
     em: ErrorModel = inner
     I, T = calibrated.instrument_T_base, calibrated.output_T_target
-    if I is not None or T is not None or identified_frames:
+    by_session = dict(instrument_by_session or {})
+    names = tuple(measurements.session_names)
+    if I is not None or T is not None or identified_frames or by_session:
+        I0 = np.zeros(6) if I is None else np.asarray(I, float)
         em = WithMeasurementFrames(
             inner, instrument="instrument" in identified_frames,
             target="target" in identified_frames,
-            instrument_T_base=None if I is None else np.asarray(I, float),
-            output_T_target=None if T is None else np.asarray(T, float))
+            instrument_T_base=np.array([np.asarray(by_session.get(n, I0), float)
+                                        for n in names]),
+            output_T_target=None if T is None else np.asarray(T, float),
+            session_names=names, session_index=np.asarray(measurements.session_index))
     P, P_in = em.n_params, inner.n_params
     zero = em.zero()
     s_meas = measurements.readings
@@ -230,6 +241,7 @@ def certify_hexapod(
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
     identified_frames: Sequence[str] = (),
+    instrument_by_session: Mapping[str, Array] | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
     options: SearchOptions | None = None,
 ) -> Certificate:
@@ -251,6 +263,7 @@ def certify_hexapod(
     problem = certification_problem(calibrated, measurements, rot_weight=L,
                                     axis_weights=axis_weights,
                                     identified_frames=identified_frames,
+                                    instrument_by_session=instrument_by_session,
                                     max_condition=max_condition)
     return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
                    options=options)

@@ -194,12 +194,8 @@ class HexapodMechanism(Mechanism):
                 samples: int = 600, map_resolution: int = 11,
                 max_condition: float | None = None, seed: int = 0) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
-        from pincal.mechanisms.hexapod.certification import certification_problem, instrument_model
-        from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
+        from pincal.mechanisms.hexapod.certification import instrument_model
 
-        L = calibration.rot_weight
-        aw = calibration.options.get("axis_weights")
-        axis = None if aw is None else np.asarray(aw, dtype=float)
         kappa = None
         if angle_bound is not None:
             if bound is None:
@@ -207,13 +203,27 @@ class HexapodMechanism(Mechanism):
             kappa = float(angle_bound) / float(bound)
         model = instrument_model(instrument, calibration.calibrated, targets_platform=targets,
                                  angle_per_length=kappa)
-        problem = certification_problem(
-            calibration.calibrated, measurements, rot_weight=L, axis_weights=axis,
-            identified_frames=calibration.frames.identified,
-            max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
+        problem = self.certification_problem(calibration, measurements,
+                                             max_condition=max_condition)
         options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
         return certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
+
+    def certification_problem(self, calibration: Calibration, measurements: Measurements, *,
+                              max_condition: float | None = None) -> Any:
+        """The certificate's linearised problem for ``calibration`` on ``measurements``: its
+        rows weighted as in the fit, each session seen through its own instrument frame,
+        the identified frames as nuisance parameters."""
+        from pincal.mechanisms.hexapod.certification import certification_problem
+        from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
+
+        aw = calibration.options.get("axis_weights")
+        return certification_problem(
+            calibration.calibrated, measurements, rot_weight=calibration.rot_weight,
+            axis_weights=None if aw is None else np.asarray(aw, dtype=float),
+            identified_frames=calibration.frames.identified,
+            instrument_by_session=calibration.frames.by_session,
+            max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
 
     def design_space(self, robot: HexapodGeometry, *, model: str = "physical",
                      components: Sequence[bool] = (True,) * 6,
