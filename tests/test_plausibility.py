@@ -141,3 +141,73 @@ def test_check_runs_the_same_plausibility_check(campaign, tmp_path, run_cli):
     code, out, err = run_cli("check", bad, "--geometry", "seed-hexapod", "--unknown-frames",
                              "instrument")
     assert code == 3 and "factor 1000" in err and "internal error" not in err
+
+
+@pytest.fixture(scope="module")
+def bracket():
+    """A probe on a bracket 0.3-0.4 m off the platform's origin, measured by a tracker
+    somewhere else, on a design that turns more than it moves (±20 mm, ±8°)."""
+    robot = pincal.load_geometry("seed-hexapod")
+    actual = pincal.perturb(robot, errors="table4")
+    rng = np.random.default_rng(0)
+    poses = robot.home_pose + np.c_[rng.uniform(-0.02, 0.02, (40, 3)),
+                                    rng.uniform(-0.14, 0.14, (40, 3))]
+    T = np.array([0.0, 0.3, 0.3, 0.0, 0.0, 0.0])
+    I = np.array([1.5, -0.5, 0.3, 0.1, -0.05, 2.0])
+    meas = pincal.simulate(robot, actual.replace(output_T_target=T, instrument_T_base=I), poses,
+                           instrument="pose", noise=1e-5, seed=2)
+    return robot, T, meas
+
+
+def position_only(meas):
+    from dataclasses import replace
+
+    poses = meas.poses.copy()
+    poses[:, 3:] = 0.0
+    return replace(meas, poses=poses, components=(True,) * 3 + (False,) * 3)
+
+
+@pytest.mark.parametrize("points", [False, True], ids=["poses", "points"])
+@pytest.mark.parametrize("target_known", [True, False])
+def test_a_target_far_off_the_platform_origin_is_plausible(bracket, target_known, points):
+    from pincal.mechanisms.hexapod.input_checks import check_plausibility
+
+    robot, T, meas = bracket
+    meas = position_only(meas) if points else meas
+    if target_known:
+        check_plausibility(robot.replace(output_T_target=T), meas, unknown_frames=("instrument",))
+    else:
+        check_plausibility(robot, meas, unknown_frames=("instrument", "target"))
+
+
+@pytest.mark.parametrize("points", [False, True], ids=["poses", "points"])
+@pytest.mark.parametrize("scale, words", [(1e3, "factor 1000"), (1e-3, "factor 1000"),
+                                          (25.4, "factor 25.4")])
+def test_wrong_position_units_are_refused_with_the_target_unknown(bracket, scale, words, points):
+    from dataclasses import replace
+
+    from pincal.mechanisms.hexapod.input_checks import check_plausibility
+
+    robot, _, meas = bracket
+    meas = position_only(meas) if points else meas
+    poses = meas.poses.copy()
+    poses[:, :3] *= scale
+    with pytest.raises(pincal.InputError, match=words):
+        check_plausibility(robot, replace(meas, poses=poses),
+                           unknown_frames=("instrument", "target"))
+
+
+def test_poses_in_the_instrument_frame_are_refused_when_only_the_target_is_unknown(bracket):
+    from pincal.mechanisms.hexapod.input_checks import check_plausibility
+
+    robot, _, meas = bracket  # measured by a tracker 1.6 m away, declared at the base
+    with pytest.raises(pincal.InputError, match="instrument's own frame"):
+        check_plausibility(robot, meas, unknown_frames=("target",))
+
+
+def test_a_probe_off_the_platform_not_declared_is_named(bracket):
+    from pincal.mechanisms.hexapod.input_checks import check_plausibility
+
+    robot, _, meas = bracket  # the target 0.42 m off the platform's origin, not declared
+    with pytest.raises(pincal.InputError, match="--unknown-frames target"):
+        check_plausibility(robot, meas, unknown_frames=("instrument",))

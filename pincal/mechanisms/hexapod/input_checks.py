@@ -185,15 +185,92 @@ def _spread(points: NDArray[np.float64]) -> float:
     return float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
 
 
+def _umeyama(p: NDArray[np.float64], m: NDArray[np.float64]
+             ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """Similarity fit ``m ≈ s R p + t`` of points (N, 3) (Umeyama): ``(s, R, t)``."""
+    mp, mm = p.mean(axis=0), m.mean(axis=0)
+    P0, M0 = p - mp, m - mm
+    U, D, Vt = np.linalg.svd(M0.T @ P0 / len(p))
+    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U) * np.linalg.det(Vt))])
+    R = U @ S @ Vt
+    s = float(np.trace(np.diag(D) @ S) / np.mean(np.sum(P0**2, axis=1)))
+    return s, R, mm - s * R @ mp
+
+
+def _length_scale(geometry: HexapodGeometry, M: NDArray[np.float64], P: NDArray[np.float64],
+                  target_free: bool
+                  ) -> tuple[float | None, NDArray[np.float64] | None, float | None]:
+    """The measured lengths per predicted length, and the measured point's offset.
+
+    A similarity fit ``t_M ≈ s R p + t`` of the measured positions onto the measured
+    point's predicted ones, ``p = R_P t_T + t_P`` (base frame), with the target offset
+    ``t_T`` the geometry's or, with ``target_free``, fitted too (nonlinear least squares
+    from the similarity fit at ``t_T = 0`` and, for full poses, from the closed-form
+    frames of the measured rotations; the better fit wins). The instrument's placement
+    ``R, t`` is free and the measured orientations enter no residual, so ``s``, the
+    scale of the motions, is 1 when the position and reading units are right, whatever
+    the instrument's placement (where the poses are is :func:`check_plausibility`'s
+    offset check). Returns ``(s, output_T_target, rms)``, ``rms`` the fit's residual
+    [m]; ``None`` for each when the data do not determine them. At most 2000 rows are
+    used.
+    """
+    from scipy.optimize import least_squares
+
+    from pincal.error_models.frames import initial_frames
+    from pincal.rotations import pose_to_transform, so3_exp, so3_log
+
+    T = np.zeros(6) if geometry.output_T_target is None else np.asarray(geometry.output_T_target,
+                                                                          float)
+    if len(P) > 2000:
+        keep = np.linspace(0, len(P) - 1, 2000).astype(int)
+        M, P = M[keep], P[keep]
+    Rp, tp = pose_to_transform(P)
+    tm = M[:, :3]
+    try:
+        with np.errstate(all="ignore"):
+            p = np.einsum("nij,j->ni", Rp, T[:3]) + tp
+            s, R, t = _umeyama(p, tm)
+            if not target_free:
+                rms = float(np.sqrt(np.mean(np.sum((s * p @ R.T + t - tm) ** 2, axis=1))))
+                ok = np.isfinite(s) and s > 0
+                return (float(s), T, rms) if ok else (None, None, None)
+
+            def residual(x: NDArray[np.float64]) -> NDArray[np.float64]:
+                p = np.einsum("nij,j->ni", Rp, x[7:10]) + tp
+                return (np.exp(x[0]) * p @ so3_exp(x[1:4]).T + x[4:7] - tm).reshape(-1)
+
+            starts = []
+            s0, R0, t0 = _umeyama(tp, tm)
+            if np.isfinite(s0) and s0 > 0:
+                starts.append(np.r_[np.log(s0), so3_log(R0), t0, np.zeros(3)])
+            if M.shape[1] == 6 and np.all(np.isfinite(M[:, 3:])):
+                I1, T1 = initial_frames(M, P, instrument=True, target=True)
+                R1, t1 = pose_to_transform(I1)
+                starts.append(np.r_[0.0, so3_log(R1), t1, T1[:3]])
+            best = None
+            for x0 in starts:
+                fit = least_squares(residual, x0, method="lm", max_nfev=400)
+                if best is None or fit.cost < best.cost:
+                    best = fit
+    except (ValueError, np.linalg.LinAlgError):
+        return None, None, None
+    if best is None or not np.all(np.isfinite(best.x)):
+        return None, None, None
+    rms = float(np.sqrt(2 * best.cost / len(P)))
+    return float(np.exp(best.x[0])), np.concatenate([best.x[7:10], T[3:]]), rms
+
+
 def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                        unknown_frames: Sequence[str] = (), source: str | None = None,
                        tolerance: float = 1.5) -> None:
     """Refuse measurements that cannot be what their readings give on ``geometry``.
 
     Before any fit, the measured poses are compared with the forward kinematics of the
-    readings on the (nominal) geometry through quantities no frame and no millimetre-size
-    geometric error can change by much: the spread of the measured positions (the median
-    distance from their median) against that of the predicted ones, and each pose's
+    readings on the (nominal) geometry through quantities no instrument frame and no
+    millimetre-size geometric error can change by much: the spread of the measured
+    positions (the median distance from their median) against that of the predicted
+    positions of the measured point (through the geometry's target frame, or, when the
+    target is unknown, a closed-form estimate of it from the data), and each pose's
     rotation angle relative to a reference pose against the predicted one (invariant to
     the instrument and target frames). A ratio beyond ``tolerance`` (either way) is an
     error naming the file, the columns and the likely cause -- a factor 1000 (m vs mm),
@@ -222,12 +299,28 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
     ok = fk.converged
     P = fk.poses[ok]
     M = measurements.poses[ok]
-    motion = _spread(P[:, :3])
+    target_free = "target" in unknown_frames
+    scale, T, rms = _length_scale(geometry, M, P, target_free)
+    if scale is not None and not target_free and (
+            not 1.0 / tolerance <= scale <= tolerance or rms > 0.005):
+        # A measured point off the platform where the geometry does not say so?
+        s2, T2, rms2 = _length_scale(geometry, M, P, True)
+        if s2 is not None and 1.0 / tolerance <= s2 <= tolerance and rms2 < 0.1 * rms:
+            raise InputError(
+                "the measured point is not where the geometry's target frame puts it: the "
+                f"measured positions move {scale:.4g} times as far as the readings predict for "
+                f"it ({rms * 1e3:.3g} mm RMS off a rigid fit), {s2:.4g} times for a point "
+                f"{np.linalg.norm(T2[:3]) * 1e3:.4g} mm from the platform's origin "
+                f"({rms2 * 1e3:.3g} mm RMS); identify it with --unknown-frames target (or give "
+                "the geometry its output_T_target)", source=src, column=pos_cols.split(",")[0])
+    # The measured point's predicted positions (base frame): the spread of a target held
+    # off the platform's origin includes the platform's rotations over that lever.
+    motion = _spread(P[:, :3] if T is None else observed_poses(P, None, T)[:, :3])
     seen = _spread(M[:, :3])
     workspace = None if geometry.workspace is None else \
         float(np.linalg.norm(geometry.workspace[:3, 1] - geometry.workspace[:3, 0]))
     if motion > 1e-3 or seen > 1e-3:
-        ratio = seen / max(motion, 1e-12)
+        ratio = seen / max(motion, 1e-12) if scale is None else scale
         if not 1.0 / tolerance <= ratio <= tolerance:
             # Which side is implausible: compare both with the workspace's size.
             if workspace is not None and seen > 3 * workspace:
@@ -244,11 +337,13 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
             else:
                 cause = _unit_causes(ratio, "readings" if what == "the readings" else "positions",
                                      geometry)
+            how = ("spread" if scale is None else
+                   "are, fitted with the unknown frames free,")
             raise InputError(
-                f"implausible measurements: the measured positions spread {ratio:.4g} times as "
+                f"implausible measurements: the measured positions {how} {ratio:.4g} times as "
                 f"far as the forward kinematics of the readings on the nominal geometry "
-                f"predicts ({seen * 1e3:.4g} mm vs {motion * 1e3:.4g} mm, median distance from "
-                f"the median pose); check {what} (columns {cols}): {cause}",
+                f"predicts (spread {seen * 1e3:.4g} mm vs {motion * 1e3:.4g} mm, median distance "
+                f"from the median pose); check {what} (columns {cols}): {cause}",
                 source=src, column=cols.split(",")[0].split(";")[0].strip())
     if not measurements.position_only:
         R_m, R_p = rpy_to_matrix(M[:, 3:]), rpy_to_matrix(P[:, 3:])
@@ -272,8 +367,8 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                     f"readings predicts; check the orientation columns ({cols}): "
                     + _unit_causes(ratio, "angles", geometry), source=src,
                     column=cols.split(",")[0].strip())
-    if "instrument" not in unknown_frames:
-        pred = observed_poses(P, geometry.instrument_T_base, geometry.output_T_target)
+    if "instrument" not in unknown_frames and (T is not None or "target" not in unknown_frames):
+        pred = observed_poses(P, geometry.instrument_T_base, T)
         off = float(np.median(np.linalg.norm(M[:, :3] - pred[:, :3], axis=1)))
         limit = max(0.05, 0.2 * (workspace or 0.0))
         if off > limit:
