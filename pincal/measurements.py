@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from pincal.exceptions import InputError
 
-__all__ = ["Measurements", "FULL_POSE", "POSITION_ONLY", "combine_sessions"]
+__all__ = ["Measurements", "FULL_POSE", "POSITION_ONLY", "combine_sessions", "session_names_for"]
 
 Array = NDArray[np.float64]
 FULL_POSE = (True,) * 6
@@ -87,6 +87,8 @@ class Measurements:
             raise InputError(f"session names {bad[:3]}: use letters, digits, '_', '-' and '.' "
                              "(at most 40 characters)", source=self.source)
         object.__setattr__(self, "sessions", sessions)
+        if len(set(ids)) < len(ids):
+            object.__setattr__(self, "ids", _unique_ids(ids, sessions, self.source))
 
     def __len__(self) -> int:
         return self.readings.shape[0]
@@ -126,6 +128,33 @@ class Measurements:
         )
 
 
+def session_names_for(labels: Iterable[str]) -> list[str]:
+    """Valid, distinct session names made from free text (file names): characters other
+    than letters, digits, ``_ - .`` become ``_``, at most 40 characters; repeated ones
+    are numbered (``1-day``, ``2-day``)."""
+    names = [re.sub(r"[^A-Za-z0-9_.\-]+", "_", str(x)).strip("_")[:40] or "session"
+             for x in labels]
+    if len(set(names)) < len(names):
+        names = [f"{k + 1}-{n}"[:40] for k, n in enumerate(names)]
+    return names
+
+
+def _unique_ids(ids: tuple[str, ...], sessions: tuple[str, ...], source: str) -> tuple[str, ...]:
+    """Ids repeated across sessions get the session in front (``mon/P001``); an id
+    repeated within a session is an error (rows are found by their id: the fit set, the
+    outliers, a certificate's poses)."""
+    first: dict[tuple[str, str], int] = {}
+    for k, key in enumerate(zip(sessions, ids)):
+        if key in first:
+            where = f" in session {key[0]!r}" if key[0] else ""
+            raise InputError(
+                f"id {key[1]!r} is repeated{where} (rows {first[key] + 1} and {k + 1}): every "
+                "measurement needs its own id -- give a repeated measurement of a pose its "
+                "own (P001a, P001b), or leave the id column out", source=source)
+        first[key] = k
+    return tuple(f"{s}/{i}" for s, i in zip(sessions, ids))
+
+
 def combine_sessions(parts: Sequence[Measurements], names: Sequence[str]) -> Measurements:
     """Measurements of several files as one set, each file a session (named ``names``)
     unless its rows carry their own ``session`` labels. Ids repeated across files get
@@ -153,7 +182,7 @@ def combine_sessions(parts: Sequence[Measurements], names: Sequence[str]) -> Mea
         ids=tuple(all_ids),
         source=" + ".join(m.source for m in parts),
         passthrough={k: [v for m in parts for v in m.passthrough.get(k, [""] * len(m))]
-                     for k in keys},
+                     for k in keys if k not in ("id", "session")},  # now ids and sessions
         units=dict(parts[0].units),
         checksum=parts[0].checksum if len(parts) == 1 else None,
         sessions=tuple(sessions),

@@ -214,3 +214,78 @@ def test_the_certificate_sees_each_session_through_its_own_frame(robots):
     rank = analyse_identifiability(problem.A, list(problem.parameter_names)).rank
     assert len(problem.parameter_names) == len(cal.parameters)
     assert rank == cal.rank
+
+
+# ---------------------------------------------------------------------- ids and sessions
+def _labelled(meas, session_name, ids):
+    return Measurements(meas.readings, meas.poses, ids=ids, sessions=(session_name,) * len(meas))
+
+
+def test_ids_restarting_in_each_session_are_prefixed_and_repeats_within_one_refused(robots):
+    nominal, truth = robots
+    a = session(nominal, truth, TRACKERS["day1"], 5, 1)
+    b = session(nominal, truth, TRACKERS["day2"], 5, 2)
+    ids = tuple(f"P{k:03d}" for k in range(5))
+    both = Measurements(np.vstack([a.readings, b.readings]), np.vstack([a.poses, b.poses]),
+                        ids=ids + ids, sessions=("mon",) * 5 + ("tue",) * 5, source="f.csv")
+    assert both.ids[0] == "mon/P000" and both.ids[5] == "tue/P000"
+    assert len(set(both.ids)) == 10
+    with pytest.raises(pincal.InputError, match=r"f.csv.*'P001' is repeated in session 'mon' "
+                                                r"\(rows 2 and 4\)"):
+        Measurements(a.readings, a.poses, ids=("P000", "P001", "P002", "P001", "P004"),
+                     sessions=("mon",) * 5, source="f.csv")
+
+
+def test_combined_sessions_round_trip_through_a_file(robots, tmp_path):
+    nominal, truth = robots
+    day1 = _labelled(session(nominal, truth, TRACKERS["day1"], 6, 1), "day1",
+                     tuple(f"P{k}" for k in range(6)))
+    pincal.write_measurements(tmp_path / "day1.csv", day1, nominal)
+    pincal.write_measurements(tmp_path / "day2.csv",
+                              session(nominal, truth, TRACKERS["day2"], 6, 2), nominal)
+    parts = [pincal.read_measurements(tmp_path / f, nominal) for f in ("day1.csv", "day2.csv")]
+    assert "id" in parts[0].passthrough and "session" in parts[0].passthrough
+    merged = combine_sessions(parts, ["a", "b"])
+    assert merged.session_names == ("day1", "b")  # a file's own labels win
+    pincal.write_measurements(tmp_path / "both.csv", merged, nominal)
+    back = pincal.read_measurements(tmp_path / "both.csv", nominal)
+    assert back.ids == merged.ids and back.sessions == merged.sessions
+    np.testing.assert_allclose(back.poses, merged.poses, rtol=0, atol=1e-12)
+
+
+def test_file_names_that_are_not_session_names_still_make_sessions(robots, tmp_path, run_cli):
+    nominal, truth = robots
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
+
+    write_geometry(tmp_path / "g.yaml", nominal)
+    names = ["tracker run 1.csv", "2024-05-17_leica_at960_session_afternoon_second_half.csv"]
+    for name, (tracker, seed) in zip(names, ((TRACKERS["day1"], 1), (TRACKERS["day2"], 2))):
+        pincal.write_measurements(tmp_path / name, session(nominal, truth, tracker, 30, seed),
+                                  nominal)
+    code, out, err = run_cli("calibrate", tmp_path / "g.yaml", *(tmp_path / n for n in names),
+                             "--method", "ls", "--gains", "--unknown-frames",
+                             "instrument,target", "-o", tmp_path / "cal")
+    assert code == 0, err
+    cal = pincal.Calibration.read(tmp_path / "cal")
+    assert cal.measurements.session_names == ("tracker_run_1",
+                                              "2024-05-17_leica_at960_session_afternoon")
+
+
+def test_seed60_with_sessions_sees_each_session_through_its_frame(robots, monkeypatch):
+    from pincal.mechanisms.hexapod import seed60_geometry
+
+    nominal, truth = robots
+    meas = two_days(nominal, truth.replace(gains=nominal.gain_values), noise=1e-5)
+    # Let every gate criterion pass so the cross-validation's refits run too (each fold
+    # a subset of rows, with its sessions' frames).
+    monkeypatch.setattr(seed60_geometry, "_lower", lambda after, before: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        cal = pincal.calibrate(nominal, meas, model="seed60", method="ls",
+                               unknown_frames=("instrument", "target"))
+    gate = cal.geometry_gate
+    # The nominal robot seen through each session's first frame estimate: a fraction of a
+    # millimetre off (metres when every row used the first session's frame).
+    assert gate["fit"]["nominal"]["position_max_mm"] < 5
+    assert "cross-validation" in gate["held_out"]["source"]
+    assert gate["held_out"]["nominal"]["position_max_mm"] < 5

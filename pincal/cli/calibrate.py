@@ -189,12 +189,10 @@ def run(args: argparse.Namespace) -> int:
     if len(parts) == 1:
         meas = parts[0]
     else:
-        from pincal.measurements import combine_sessions
+        from pincal.measurements import combine_sessions, session_names_for
 
-        stems = [Path(path).stem for path in args.measurements]
-        if len(set(stems)) < len(stems):
-            stems = [f"{k + 1}-{stem}" for k, stem in enumerate(stems)]
-        meas = combine_sessions(parts, stems)
+        meas = combine_sessions(parts, session_names_for(Path(p).stem
+                                                         for p in args.measurements))
     val_meas = read_measurements(args.validation, geometry) if args.validation else None
     mode = "off" if args.no_outlier_check else ("exclude" if args.exclude_outliers else "detect")
     options = dict(model=args.model, method=args.method, solver=args.solver, rot_weight=rot,

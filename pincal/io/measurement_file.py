@@ -179,12 +179,12 @@ def write_measurements(
     Readings are written in ``length_unit`` unless ``reading_unit`` names an
     actuator unit (``rev``), in which case they are written as they are.
     """
-    cols: list[tuple[str, object]] = []
-    if "id" not in m.passthrough:
-        cols.append(("id", list(m.ids)))
-    if "session" not in m.passthrough and m.session_names != ("",):
+    # The ids and sessions are the measurements' own (a file's id and session columns,
+    # or what combining files made of them), not the columns as they were read.
+    cols: list[tuple[str, object]] = [("id", list(m.ids))]
+    if m.session_names != ("",):
         cols.append(("session", list(m.sessions)))
-    cols += list(m.passthrough.items())
+    cols += [(k, v) for k, v in m.passthrough.items() if k not in ("id", "session")]
     if reading_unit is None or reading_unit in LENGTH_UNITS or reading_unit == "m":
         ru = length_unit if reading_unit is None or reading_unit == "m" else reading_unit
         cols += [(f"s{k + 1}_{ru}", from_si(m.readings[:, k], ru)) for k in range(6)]

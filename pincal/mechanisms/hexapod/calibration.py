@@ -308,9 +308,9 @@ def calibrate_hexapod(
             return result
         from pincal.mechanisms.hexapod.seed60_geometry import geometry_gate
 
-        def refit(sub: Measurements) -> np.ndarray:
-            return calibrate(em, sub, method=method, solver=solver, rot_weight=L,
-                             max_iter=max_iter, **options).delta
+        def refit(rows: np.ndarray) -> np.ndarray:
+            return calibrate(em_fit.for_rows(rows), fit_meas.subset(rows), method=method,
+                             solver=solver, rot_weight=L, max_iter=max_iter, **options).delta
 
         written, gate, r_geometry = geometry_gate(em, result.delta, nominal, fit_meas,
                                                   measurements, held_out, result.weights, refit)

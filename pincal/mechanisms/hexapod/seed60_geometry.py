@@ -69,9 +69,27 @@ def _assembly(geometry: Any, meas: Measurements) -> tuple[NDArray[np.bool_], Arr
 
 
 def _residuals(poses: Array, frames: tuple[Array | None, Array | None], meas: Measurements) -> Array:
-    e = pose_error(meas.poses, observed_poses(poses, *frames))
+    """Pose errors (N, 6) in the base frame, each row through its own instrument frame
+    (``frames[0]`` may be one per row)."""
+    from pincal.error_models.frames import to_base_frame
+
+    e = to_base_frame(pose_error(meas.poses, observed_poses(poses, *frames)), frames[0])
     e[:, ~np.asarray(meas.components)] = 0.0
     return e
+
+
+def _row_frames(em: ErrorModel, delta: Array, meas: Measurements
+                ) -> tuple[Array | None, Array | None]:
+    """``(instrument_T_base per row or one, output_T_target)`` of ``em`` at ``delta`` for
+    the rows of ``meas``: a row's session's instrument frame (rows of a session the model
+    does not know: the first session's)."""
+    I, T = em.frames(delta)
+    names = tuple(getattr(em, "session_names", ("",)))
+    if len(names) > 1:
+        frames = em.instrument_frames(delta)  # type: ignore[attr-defined]
+        where = {n: k for k, n in enumerate(names)}
+        I = np.array([frames[where.get(x, 0)] for x in meas.sessions])
+    return I, T
 
 
 def _lower(after: dict[str, float], before: dict[str, float]) -> bool:
@@ -94,20 +112,19 @@ def geometry_gate(
     every: Measurements,
     held_out: Measurements | None,
     weights: Array,
-    refit: Callable[[Measurements], Array],
+    refit: Callable[[Array], Array],
     folds: int = GATE_FOLDS,
 ) -> tuple[bool, dict[str, Any], Array | None]:
     """Decide whether the geometry of the seed60 estimate ``delta`` is written.
 
     ``fit``: the measurements the estimate was fitted to; ``every``: every measurement
     given (outliers included); ``held_out``: validation measurements, or ``None`` for a
-    cross-validation in ``folds`` folds, each fitted by ``refit(measurements) -> delta``.
+    cross-validation in ``folds`` folds, each fitted by ``refit(rows of fit) -> delta``.
     Returns ``(written, record, residuals of the geometry at the fit poses or None)``;
     ``record`` (JSON-able) holds the reason and every number the decision used.
     """
     comps = np.asarray(fit.components, dtype=bool)
     weights = np.asarray(weights, dtype=float)
-    nominal_frames = em.frames(em.zero())
     record: dict[str, Any] = {"written": False, "reason": "", "criteria": (
         "assembles at every measured pose; does not fit the measurements worse than the nominal "
         "robot; lowers the largest and the RMS weighted pose error at held-out poses")}
@@ -118,7 +135,7 @@ def geometry_gate(
 
     try:
         geometry = em.geometry(delta)
-        frames = em.frames(delta)
+        em.frames(delta)
     except (PincalError, ValueError, np.linalg.LinAlgError) as err:
         return refuse(f"the identified δl, δa, δb do not form a valid geometry ({err})")
 
@@ -138,8 +155,9 @@ def geometry_gate(
     # 2. The fit poses: not worse than the nominal robot.
     where = {pid: k for k, pid in enumerate(checked.ids)}
     fit_rows = [where[pid] for pid in fit.ids]
-    r_fit = _residuals(poses_all[fit_rows], frames, fit)
-    r_nom = _residuals(forward_kinematics(nominal, fit.readings).poses, nominal_frames, fit)
+    r_fit = _residuals(poses_all[fit_rows], _row_frames(em, delta, fit), fit)
+    r_nom = _residuals(forward_kinematics(nominal, fit.readings).poses,
+                       _row_frames(em, em.zero(), fit), fit)
     fb, fa = _indicators(r_nom, weights, comps), _indicators(r_fit, weights, comps)
     record["fit"] = {"nominal": fb, "geometry": fa}
     if not _lower(fa, fb):
@@ -148,9 +166,9 @@ def geometry_gate(
 
     # 3. Held-out poses.
     if held_out is not None:
-        r_after = _residuals(poses_all[len(every):], frames, held_out)
-        r_before = _residuals(forward_kinematics(nominal, held_out.readings).poses, nominal_frames,
-                              held_out)
+        r_after = _residuals(poses_all[len(every):], _row_frames(em, delta, held_out), held_out)
+        r_before = _residuals(forward_kinematics(nominal, held_out.readings).poses,
+                              _row_frames(em, em.zero(), held_out), held_out)
         record["held_out"] = {"source": held_out.source, "poses": len(held_out)}
     else:
         n = len(fit)
@@ -162,7 +180,7 @@ def geometry_gate(
                 train = np.setdiff1d(np.arange(n), test)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    d_f = refit(fit.subset(train))
+                    d_f = refit(train)
                 g_f = em.geometry(d_f)
                 sub = fit.subset(test)
                 ok_f, poses_f, res_f = _assembly(g_f, sub)
@@ -173,7 +191,7 @@ def geometry_gate(
                         f"{k} does not assemble at {bad.size} of its held-out poses "
                         f"({', '.join(sub.ids[j] for j in bad[:8])}; leg-length residuals up to "
                         f"{np.max(res_f[bad]):.3g} m)")
-                r_after[test] = _residuals(poses_f, em.frames(d_f), sub)
+                r_after[test] = _residuals(poses_f, _row_frames(em, d_f, sub), sub)
         except InputError as err:
             return refuse(f"too few poses to hold any out for the cross-validation ({n} poses, "
                           f"{k} folds: {err}); give held-out measurements (--validation)")
