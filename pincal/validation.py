@@ -19,7 +19,7 @@ A :class:`ValidationResult` is a record (``validation.json``, schema
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -117,8 +117,9 @@ class ValidationResult:
             lines += [""] + table(self.before_registered, self.after_registered,
                                   "registered")
             for name in self.registration.get("unknown_sessions", []):
-                lines.append(f"session {name} is not one of the calibration's: its raw numbers "
-                             "use the calibration's first instrument frame")
+                lines.append(f"{_session_label(name)}: not of a session the calibration "
+                             "knows; their raw numbers use its first instrument frame, only the "
+                             "registered ones mean something")
             for name, r in self.registration.get("sessions", {}).items():
                 lines.append(f"instrument frame{f' of session {name}' if name else ''} re-fitted: the "
                              f"instrument moved {r['moved_m'] * 1e3:.4f} mm and turned "
@@ -206,7 +207,8 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
                          calibration: Mapping[str, Any] | None = None,
                          by_session: Mapping[str, Array] | None = None,
                          register: str | None = None,
-                         rot_weight: float | None = None) -> ValidationResult:
+                         rot_weight: float | None = None,
+                         sessions: Sequence[str] = ()) -> ValidationResult:
     """Prediction errors of ``nominal`` and ``calibrated`` on ``measurements``.
 
     ``observe(robot, readings, frames)`` is the mechanism's measurement model
@@ -216,13 +218,34 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
     frame). ``register="instrument"`` also re-fits each session's instrument frame to
     these measurements, for each robot (geometry and target frame held), and reports
     the errors after that registration and how far the instrument moved.
+
+    ``sessions``: the calibration's measurement sessions. When it had several (each its
+    own instrument frame), rows of a session it does not know have no instrument frame:
+    without ``register`` that is an error (their raw errors would be those of an
+    arbitrary frame); a single-session calibration sees such rows through its one frame,
+    with a warning when they are labelled as another session.
     """
     from pincal.error_models.frames import to_base_frame
+    from pincal.exceptions import InputError, UsageError, warn
 
     if register not in (None, "instrument"):
-        from pincal.exceptions import UsageError
-
         raise UsageError(f"register={register!r}: valid: 'instrument' (or none)")
+    known = set(by_session or {}) | {s for s in sessions if s}
+    unknown = [s for s in measurements.session_names if s not in known and (known or s)]
+    if unknown:
+        listed = ", ".join(_session_label(s) for s in unknown[:5])
+        if len(by_session or {}) > 1 and register is None:
+            raise InputError(
+                f"{listed} are not of a measurement session the calibration knows "
+                f"({', '.join(sorted(by_session or {}))}); each of its sessions has its own "
+                "instrument frame, so the frame these rows were measured through is unknown: "
+                "add a 'session' column naming one (if the instrument stayed where it was), or "
+                "validate with --register instrument (re-fits the instrument's frame to these "
+                "rows)", source=measurements.source)
+        if register is None and known:
+            warn(f"{measurements.source}: {listed} are seen through the calibration's "
+                 f"instrument frame (session {', '.join(sorted(known))}); if the instrument "
+                 "was moved, validate with --register instrument")
     comps = np.asarray(measurements.components)
     I_rows = _instrument_rows(frames[0], measurements, by_session or {})
     errs = []
@@ -254,11 +277,13 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
                              else [float(v) for v in I_raw])
     from dataclasses import replace
 
-    unknown = [s for s in measurements.session_names if s not in (by_session or {})
-               and (by_session or s != "")]
     return replace(out, errors_before_registered=reg_errs[0], errors_after_registered=reg_errs[1],
                    registration={"what": "instrument", "sessions": sessions,
                                  "unknown_sessions": unknown})
+
+
+def _session_label(name: str) -> str:
+    return f"the rows of session {name!r}" if name else "the rows without a session"
 
 
 def _instrument_rows(I: Array | None, measurements: Measurements,

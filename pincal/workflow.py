@@ -250,7 +250,7 @@ def validate(calibration: Calibration, measurements: Measurements, *,
         calibration={"model": calibration.model, "method": calibration.method,
                      "robot": getattr(calibration.calibrated, "name", "")},
         by_session=calibration.frames.by_session, register=register,
-        rot_weight=calibration.rot_weight)
+        rot_weight=calibration.rot_weight, sessions=calibration.measurements.session_names)
 
 
 def certify(calibration: Calibration, instrument_bound: float | None = None, *,

@@ -289,3 +289,32 @@ def test_seed60_with_sessions_sees_each_session_through_its_frame(robots, monkey
     assert gate["fit"]["nominal"]["position_max_mm"] < 5
     assert "cross-validation" in gate["held_out"]["source"]
     assert gate["held_out"]["nominal"]["position_max_mm"] < 5
+
+
+def test_validating_rows_of_no_known_session_against_several_is_refused(robots):
+    nominal, truth = robots
+    cal = calibrate(nominal, two_days(nominal, truth), method="ls")
+    rows = session(nominal, truth, TRACKERS["day2"], 10, 7)  # no session column
+    with pytest.raises(pincal.InputError, match=r"the rows without a session are not of a "
+                                                r"measurement session the calibration knows "
+                                                r"\(day1, day2\).*--register instrument"):
+        pincal.validate(cal, rows)
+    v = pincal.validate(cal, rows, register="instrument")  # registration needs no frame
+    assert v.registration["unknown_sessions"] == [""]
+    assert np.max(np.abs(v.errors_after_registered)) < 1e-9
+    assert "the rows without a session: not of a session" in v.summary()
+    # Labelled as one of the calibration's sessions, the same rows validate raw.
+    labelled = Measurements(rows.readings, rows.poses, ids=rows.ids, sessions=("day2",) * 10)
+    assert np.max(np.abs(pincal.validate(cal, labelled).errors_after)) < 1e-9
+
+
+def test_a_single_session_calibration_knows_its_own_label(robots):
+    nominal, truth = robots
+    mon = session(nominal, truth, TRACKERS["day1"], 40, 1, name="mon")
+    cal = calibrate(nominal, mon, method="ls")
+    again = session(nominal, truth, TRACKERS["day1"], 10, 8, name="mon")
+    v = pincal.validate(cal, again, register="instrument")
+    assert v.registration["unknown_sessions"] == []
+    with pytest.warns(pincal.PincalWarning, match="session 'tue' are seen through the "
+                                                  "calibration's instrument frame"):
+        pincal.validate(cal, session(nominal, truth, TRACKERS["day1"], 10, 9, name="tue"))

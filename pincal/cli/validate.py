@@ -84,7 +84,11 @@ def run(args: argparse.Namespace) -> int:
     note_input(args.measurements)
     meas = read_measurements(args.measurements, calibrated)
     note_rows(len(meas), args.measurements)
-    if cal is not None and args.nominal is None:
+    if cal is not None:
+        if args.nominal is not None:  # the calibration's frames and sessions, another nominal
+            from dataclasses import replace as _replace
+
+            cal = _replace(cal, nominal=geometry_arg(args.nominal))
         res = validate(cal, meas, register=args.register)
         nominal_name = cal.nominal.name
     else:
