@@ -342,6 +342,7 @@ def register_instrument(robot: Any, measurements: Measurements,
     import warnings as _warnings
 
     from pincal.error_models.frames import WithMeasurementFrames, initial_frames
+    from pincal.exceptions import InputError, warn
     from pincal.identify.calibrate import calibrate
 
     I_cal, T = frames
@@ -356,13 +357,30 @@ def register_instrument(robot: Any, measurements: Measurements,
         rows = measurements.session_index == k
         part = measurements.subset(rows)
         I_raw = by_session.get(name, I_cal)
-        I0, _ = initial_frames(part.poses, base[rows], instrument=True, target=False,
-                               position_only=part.position_only, output_T_target=T)
+        try:
+            I0, _ = initial_frames(part.poses, base[rows], instrument=True, target=False,
+                                   position_only=part.position_only, output_T_target=T)
+        except InputError as err:
+            raise InputError(
+                f"cannot register the instrument's frame to {_session_label(name) if name else 'the rows'}"
+                f" ({len(part)} poses): {getattr(err, 'message', err)}; the "
+                "registration needs at least three measured points off one line (or one full "
+                "pose)", source=measurements.source) from None
         model = WithMeasurementFrames(_FixedRobot(robot, observe), instrument=True, target=False,
                                       instrument_T_base=I0, output_T_target=T)
         with _warnings.catch_warnings():
             _warnings.simplefilter("ignore")
             fit = calibrate(model, part, method="ls", rot_weight=L)
+        label = _session_label(name) if name else "the rows"
+        if fit.rank < model.n_params:
+            warn(f"registering the instrument's frame to {label} of {measurements.source}: "
+                 f"these {len(part)} poses determine only {fit.rank} of its {model.n_params} "
+                 "parameters (the rest stay at the first estimate); the registered numbers are "
+                 "optimistic -- measure poses that turn about two axes and move along three")
+        if not fit.converged:
+            warn(f"registering the instrument's frame to {label} of {measurements.source}: "
+                 "the fit did not converge; the registered numbers are those of its last "
+                 "iterate")
         I_reg, _ = model.frames(fit.delta)
         errors[rows] = fit.residuals_after
         fitted[name] = (I_reg, I_raw)

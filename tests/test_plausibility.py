@@ -73,8 +73,9 @@ def test_radians_under_deg_headers_are_refused(campaign, tmp_path):
 
 def test_degrees_under_rad_headers_are_refused(campaign, tmp_path):
     robot, meas = campaign
-    refused(robot, write(tmp_path / "d.csv", meas, ang_unit="rad", ang_scale=180 / np.pi),
-            "orientation columns .roll_rad")
+    msg = refused(robot, write(tmp_path / "d.csv", meas, ang_unit="rad", ang_scale=180 / np.pi),
+                  "orientation columns .roll_rad")
+    assert "degrees written as radians (a factor 57.3)" in msg
 
 
 def test_readings_in_metres_under_mm_headers_are_refused(campaign, tmp_path):

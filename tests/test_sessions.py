@@ -318,3 +318,15 @@ def test_a_single_session_calibration_knows_its_own_label(robots):
     with pytest.warns(pincal.PincalWarning, match="session 'tue' are seen through the "
                                                   "calibration's instrument frame"):
         pincal.validate(cal, session(nominal, truth, TRACKERS["day1"], 10, 9, name="tue"))
+
+
+def test_a_registration_the_rows_cannot_determine_is_refused(robots):
+    from dataclasses import replace
+
+    nominal, truth = robots
+    cal = calibrate(nominal, two_days(nominal, truth), method="ls")
+    rows = session(nominal, truth, TRACKERS["day2"], 2, 7, name="day2")
+    points = replace(rows, components=(True,) * 3 + (False,) * 3, source="two.csv")
+    with pytest.raises(pincal.InputError, match=r"two.csv.*cannot register the instrument's "
+                                                r"frame to the rows of session 'day2' \(2 poses\)"):
+        pincal.validate(cal, points, register="instrument")

@@ -133,15 +133,17 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
 
 
 def _pose_residuals(geometry: HexapodGeometry, measurements: Measurements, I: np.ndarray | None,
-                    T: np.ndarray | None) -> np.ndarray:
+                    T: np.ndarray | None, session_index: np.ndarray | None = None) -> np.ndarray:
     """Measured minus predicted instrument pose, through the frames, in the base frame
-    (``I``: one pose, one per session (S, 6), or ``None``)."""
+    (``I``: one pose, one per session (S, 6), or ``None``; ``session_index``: each row's
+    session in the model's numbering, default the measurements' own)."""
     from pincal.error_models.frames import observed_poses, to_base_frame
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
     from pincal.rotations import pose_error
 
     if I is not None and np.ndim(I) == 2:
-        I = np.asarray(I)[measurements.session_index]
+        I = np.asarray(I)[measurements.session_index if session_index is None
+                          else session_index]
     P = observed_poses(forward_kinematics(geometry, measurements.readings).poses, I, T)
     e = to_base_frame(pose_error(measurements.poses, P), I)
     e[:, ~np.asarray(measurements.components)] = 0.0
@@ -356,8 +358,10 @@ def calibrate_hexapod(
         I_nom, T_nom = em.frames(em.zero())
         if index is not None:
             I_nom = em.instrument_frames(em.zero())
-        result.residuals_before = _pose_residuals(nominal, fit_meas, I_nom, T_nom)
-        result.residuals_after = _pose_residuals(geometry, fit_meas, I, T)
+        # The model's session numbering: a session dropped whole as outliers keeps its place.
+        rows = getattr(em_fit, "session_index", None)
+        result.residuals_before = _pose_residuals(nominal, fit_meas, I_nom, T_nom, rows)
+        result.residuals_after = _pose_residuals(geometry, fit_meas, I, T, rows)
         result.weights = row_weights(L, options.get("axis_weights"))
     meta = dict(nominal.metadata)
     meta.pop("calibration", None)

@@ -361,12 +361,19 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                         ", ".join(f"{c}_{units.get('rotation_vector', '<unit>')}"
                                   for c in ("rx", "ry", "rz"))
                         if fmt == "rotation_vector" else fmt)
+                cause = _unit_causes(ratio, "angles", geometry)
+                raw = np.abs(measurements.poses[:, 3:])
+                if fmt == "orientation" and units.get("orientation") == "rad" and (
+                        np.max(raw[:, 1]) > np.pi / 2 + 1e-6 or np.max(raw) > np.pi + 1e-6):
+                    # Degrees under _rad headers wrap around: the ratio is no clean 57.3.
+                    cause = (f"angles up to {np.max(raw):.4g} under _rad headers, beyond the "
+                             "range of roll, pitch and yaw in radians (pitch within ±1.571): "
+                             "degrees written as radians (a factor 57.3)?")
                 raise InputError(
                     f"implausible measurements: the measured orientations turn {ratio:.4g} times "
                     "as far (median angle from a central pose) as the forward kinematics of the "
-                    f"readings predicts; check the orientation columns ({cols}): "
-                    + _unit_causes(ratio, "angles", geometry), source=src,
-                    column=cols.split(",")[0].strip())
+                    f"readings predicts; check the orientation columns ({cols}): " + cause,
+                    source=src, column=cols.split(",")[0].strip())
     if "instrument" not in unknown_frames and (T is not None or "target" not in unknown_frames):
         pred = observed_poses(P, geometry.instrument_T_base, T)
         off = float(np.median(np.linalg.norm(M[:, :3] - pred[:, :3], axis=1)))
