@@ -160,7 +160,8 @@ def perturb(nominal: Any, *, errors: str | None = None, sigma: float | None = No
     return actual
 
 
-def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
+def calibrate(robot: Any, measurements: Measurements | Sequence[Measurements], *,
+              method: str = "linf",
               model: str = "physical", solver: str = "auto", rot_weight: float | None = None,
               axis_weights: ArrayLike | None = None, unknown_frames: Sequence[str] = (),
               gains: bool = False, residual: str = "pose", outliers: str = "detect",
@@ -173,6 +174,10 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
 
     Parameters
     ----------
+    measurements:
+        One set, or several (a list): each then a measurement session named after its
+        file (unless its rows carry ``session`` labels), with its own instrument frame
+        (identify it: ``unknown_frames=("instrument", ...)``).
     method:
         ``linf`` minimises the largest weighted residual (the paper's LP),
         ``ls`` least squares, ``l1`` least absolute deviations.
@@ -203,8 +208,18 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
     provenance:
         What produced the inputs (the command line passes its arguments).
     """
+    from pincal.measurements import Measurements as _Measurements
     from pincal.provenance import provenance as make_provenance
 
+    parts = [measurements] if isinstance(measurements, _Measurements) else list(measurements)
+    if len(parts) == 1:
+        measurements = parts[0]
+    else:
+        from pincal.measurements import combine_sessions, session_names_for
+
+        measurements = combine_sessions(parts, session_names_for(
+            Path(m.source).stem if m.source and not m.source.startswith("<") else f"s{k + 1}"
+            for k, m in enumerate(parts)))
     if rcond is not None:
         extra: dict[str, Any] = {"rcond": float(rcond)}
     else:
@@ -217,7 +232,8 @@ def calibrate(robot: Any, measurements: Measurements, *, method: str = "linf",
                    outliers=outliers, outlier_threshold=outlier_threshold, max_iter=max_iter,
                    regularization=float(regularization), strategy=strategy, **extra)
     prov = provenance if provenance is not None else make_provenance(
-        {"measurements": {"path": measurements.source, "sha256": measurements.checksum}},
+        {("measurements" if k == 0 else f"measurements_{k + 1}"):
+         {"path": m.source, "sha256": m.checksum} for k, m in enumerate(parts)},
         command="pincal.calibrate", robot=getattr(robot, "name", None),
         **{k: (v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v)
            for k, v in options.items() if k != "held_out"},

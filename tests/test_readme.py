@@ -49,3 +49,33 @@ def test_every_readme_shell_block_runs_in_order(tmp_path):
         assert "internal error" not in r.stderr, r.stderr
     assert (tmp_path / "cal" / "calibration.json").is_file()
     assert (tmp_path / "cal-linf" / "validation.json").is_file()
+
+
+@pytest.mark.slow
+def test_the_campaign_numbers_the_readme_quotes(tmp_path):
+    """The README's campaign paragraph quotes the raw and registered validation RMS and
+    how far the tracker moved: they are what the example gives."""
+    import numpy as np
+
+    import pincal
+
+    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    m = re.search(r"the raw validation says ([\d.]+) mm RMS — almost all of it the bump of the "
+                  r"tracker \(([\d.]+) mm and ([\d.]+)°.*?and the registered one ([\d.]+) mm", text)
+    assert m, "the README's campaign paragraph changed: update this test"
+    raw, moved, turned, registered = map(float, m.groups())
+    ex = ROOT / "examples" / "campaign"
+    geometry = pincal.load_geometry(ex / "hexapod.yaml")
+    with pytest.warns(pincal.PincalWarning, match="outlier"):
+        cal = pincal.calibrate(geometry, [pincal.read_measurements(ex / f, geometry)
+                                          for f in ("day1.csv", "day2.csv")],
+                               method="ls", gains=True, unknown_frames=("instrument", "target"),
+                               outliers="exclude")
+    v = pincal.validate(cal, pincal.read_measurements(ex / "check.csv", geometry),
+                        register="instrument")
+    digits = lambda x: 0.5 * 10 ** -(len(str(x).split(".")[1]))  # noqa: E731
+    assert abs(v.after.position_rms * 1e3 - raw) <= digits(raw)
+    assert abs(v.after_registered.position_rms * 1e3 - registered) <= digits(registered)
+    s = v.registration["sessions"]["day2"]
+    assert abs(s["moved_m"] * 1e3 - moved) <= digits(moved)
+    assert abs(np.degrees(s["turned_rad"]) - turned) <= digits(turned)
