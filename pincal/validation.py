@@ -225,7 +225,7 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
     arbitrary frame); a single-session calibration sees such rows through its one frame,
     with a warning when they are labelled as another session.
     """
-    from pincal.error_models.frames import to_base_frame
+    from pincal.error_models.frames import instrument_frame_per_row, to_base_frame
     from pincal.exceptions import InputError, UsageError, warn
 
     if register not in (None, "instrument"):
@@ -247,7 +247,7 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
                  f"instrument frame (session {', '.join(sorted(known))}); if the instrument "
                  "was moved, validate with --register instrument")
     comps = np.asarray(measurements.components)
-    I_rows = _instrument_rows(frames[0], measurements, by_session or {})
+    I_rows = instrument_frame_per_row(by_session or {}, measurements.sessions, frames[0])
     errs = []
     for robot in (nominal, calibrated):
         e = to_base_frame(map_rows(pose_error, np.asarray(measurements.poses, dtype=float),
@@ -284,15 +284,6 @@ def validate_calibration(nominal: Any, calibrated: Any, frames: tuple[Array | No
 
 def _session_label(name: str) -> str:
     return f"the rows of session {name!r}" if name else "the rows without a session"
-
-
-def _instrument_rows(I: Array | None, measurements: Measurements,
-                     by_session: Mapping[str, Array]) -> Array | None:
-    """Each row's instrument frame (N, 6): its session's, else ``I``; ``None`` if none."""
-    if I is None and not by_session:
-        return None
-    default = np.zeros(6) if I is None else np.asarray(I, dtype=float)
-    return np.array([by_session.get(s, default) for s in measurements.sessions])
 
 
 def _instrument_move(I_raw: Array | None, I_reg: Array) -> tuple[float, float]:

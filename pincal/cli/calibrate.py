@@ -163,7 +163,7 @@ def session_text(cal: Any) -> str:
     for k, name in enumerate(m.session_names):
         rows = m.session_index == k
         ind = indicators(cal.residuals_after[rows], cal.components)
-        pose = cal.frames.by_session.get(name, cal.frames.instrument_T_base)
+        pose = cal.frames.instrument_for(name)
         where = ("" if pose is None else
                  "[" + ", ".join(f"{v * 1e3:.3f}" for v in pose[:3]) + ", "
                  + ", ".join(f"{np.degrees(v):.4f}" for v in pose[3:]) + "]")

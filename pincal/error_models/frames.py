@@ -25,7 +25,7 @@ those combinations.
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -86,6 +86,16 @@ def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
         return Pb
 
     return map_rows(block, P) if P.ndim == 2 else block(P)
+
+
+def instrument_frame_per_row(by_session: Mapping[str, Array], sessions: Sequence[str],
+                             default: Array | None = None) -> Array | None:
+    """Each row's instrument frame (N, 6): its session's in ``by_session``, else
+    ``default`` (the identity when ``None``); ``None`` when there are no frames at all."""
+    if default is None and not by_session:
+        return None
+    d = np.zeros(6) if default is None else np.asarray(default, dtype=float)
+    return np.array([np.asarray(by_session.get(s, d), dtype=float) for s in sessions]).reshape(-1, 6)
 
 
 def to_base_frame(errors: Array, instrument_T_base: Array | None) -> Array:

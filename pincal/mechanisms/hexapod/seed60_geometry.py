@@ -83,12 +83,13 @@ def _row_frames(em: ErrorModel, delta: Array, meas: Measurements
     """``(instrument_T_base per row or one, output_T_target)`` of ``em`` at ``delta`` for
     the rows of ``meas``: a row's session's instrument frame (rows of a session the model
     does not know: the first session's)."""
+    from pincal.error_models.frames import instrument_frame_per_row
+
     I, T = em.frames(delta)
     names = tuple(getattr(em, "session_names", ("",)))
     if len(names) > 1:
-        frames = em.instrument_frames(delta)  # type: ignore[attr-defined]
-        where = {n: k for k, n in enumerate(names)}
-        I = np.array([frames[where.get(x, 0)] for x in meas.sessions])
+        by_session = dict(zip(names, em.instrument_frames(delta)))  # type: ignore[attr-defined]
+        I = instrument_frame_per_row(by_session, meas.sessions, by_session[names[0]])
     return I, T
 
 
