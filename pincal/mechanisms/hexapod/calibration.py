@@ -110,6 +110,7 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
     """
     from pincal.error_models.frames import compose_poses
     from pincal.instruments import fit_pose_to_points
+    from pincal.mechanisms.hexapod.error_models import base_alignment_pose
     from pincal.rotations import pose_to_transform
 
     def inverse(P: np.ndarray) -> np.ndarray:
@@ -120,7 +121,7 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
 
     a, b = geometry.a_platform.copy(), geometry.b_base.copy()
     if base and I is not None:
-        G = fit_pose_to_points(b, nominal.b_base[None])[0]  # b_nominal ~ G b
+        G = base_alignment_pose(geometry, nominal)  # b_nominal ~ G b
         R, t = pose_to_transform(G)
         b = b @ R.T + t
         I = compose_poses(I, inverse(G))

@@ -50,13 +50,19 @@ _AXES = ("x", "y", "z")
 _JAC_CHUNK = 4096
 
 
-def base_alignment(geometry: HexapodGeometry, nominal: HexapodGeometry) -> Array:
-    """Rotation (3, 3) of the rigid motion that best maps ``geometry``'s base joints onto
+def base_alignment_pose(geometry: HexapodGeometry, nominal: HexapodGeometry) -> Array:
+    """Pose (6,) of the rigid motion that best maps ``geometry``'s base joints onto
     ``nominal``'s (least squares): the canonical base frame of a calibration whose
-    instrument frame is unknown."""
+    instrument frame is unknown (:func:`pincal.mechanisms.hexapod.calibration.fix_gauge`
+    moves the calibrated geometry into it)."""
     from pincal.instruments import fit_pose_to_points
 
-    return rpy_to_matrix(fit_pose_to_points(geometry.b_base, nominal.b_base[None])[0, 3:])
+    return fit_pose_to_points(geometry.b_base, nominal.b_base[None])[0]
+
+
+def base_alignment(geometry: HexapodGeometry, nominal: HexapodGeometry) -> Array:
+    """Rotation (3, 3) of :func:`base_alignment_pose`."""
+    return rpy_to_matrix(base_alignment_pose(geometry, nominal)[3:])
 
 
 def physical_parameters() -> tuple[Parameter, ...]:
