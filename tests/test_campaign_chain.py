@@ -23,6 +23,24 @@ CONFIGS = {
 }
 
 
+def random_config(seed):
+    """A campaign drawn at random (seeded): any mix of the features above."""
+    rng = np.random.default_rng(1000 + seed)
+    n_sessions = int(rng.choice([1, 1, 2, 3]))
+    frames = tuple(f for f in ("instrument", "target") if rng.random() < 0.6)
+    if n_sessions > 1 and "instrument" not in frames:
+        frames = ("instrument",) + frames
+    return (bool(rng.random() < 0.6), frames, int(rng.choice([0, 1, 3])), n_sessions,
+            bool(rng.random() < 0.25), str(rng.choice(["linf", "ls", "l1"])))
+
+
+RANDOM = [f"random-{k}" for k in range(6)]
+
+
+def config_of(name):
+    return random_config(int(name.split("-")[1])) if name in RANDOM else CONFIGS[name]
+
+
 def make_campaign(folder, config, seed):
     gains, frames, n_out, n_sessions, tight, method = config
     rng = np.random.default_rng(seed)
@@ -30,9 +48,10 @@ def make_campaign(folder, config, seed):
     if gains:
         nominal = nominal.replace(reading_unit="rev", gains=np.full(6, 0.005),
                                   stroke=(-180.0, 180.0))
-    if tight:  # the home pose one hundredth of a revolution above the stroke's lower end
+    if tight:  # the home pose just above the stroke's lower end
         home = nominal.readings_from_lengths(np.linalg.norm(nominal.home_leg_vectors(), axis=1))
-        nominal = nominal.replace(stroke=(float(home.min()) - 0.01, 180.0))
+        margin = 0.01 if gains else 5e-5  # a hundredth of a revolution, or 0.05 mm
+        nominal = nominal.replace(stroke=(float(home.min()) - margin, nominal.stroke[1]))
     actual = pincal.perturb(nominal, errors="table5" if tight else "table4")
     if gains:
         actual = actual.replace(gains=nominal.gain_values * (1 + rng.uniform(-0.03, 0.03, 6)))
@@ -50,7 +69,13 @@ def make_campaign(folder, config, seed):
         for row in rng.choice(45, n_out, replace=False) if k == 0 else []:
             P[row, :3] += 3e-3
         parts.append(Measurements(m.readings, P, ids=m.ids))
-    meas = parts[0] if n_sessions == 1 else combine_sessions(parts, ["mon", "tue"])
+    names = ["mon", "tue", "wed"][:n_sessions]
+    if n_sessions == 1:
+        meas = parts[0]
+    else:  # one file with a session column, ids restarting in each session
+        meas = combine_sessions([Measurements(m.readings, m.poses, ids=m.ids,
+                                              sessions=(n,) * len(m))
+                                 for m, n in zip(parts, names)], names)
     pincal.write_measurements(folder / "meas.csv", meas, nominal)
     check_tracker = None if "instrument" not in frames else compose_poses(
         np.array([0.001, 0.0, 0.0, 0.0, 0.003, 0.0]),
@@ -65,12 +90,13 @@ def make_campaign(folder, config, seed):
     return method, frames, n_out
 
 
-@pytest.mark.parametrize("name", list(CONFIGS))
+@pytest.mark.parametrize("name", list(CONFIGS) + RANDOM)
 def test_every_command_accepts_every_output(name, tmp_path, run_cli):
-    method, frames, n_out = make_campaign(tmp_path, CONFIGS[name], seed=len(name))
+    config = config_of(name)
+    method, frames, n_out = make_campaign(tmp_path, config, seed=len(name))
     args = ["calibrate", tmp_path / "nominal.yaml", tmp_path / "meas.csv", "--method", method,
             "-o", tmp_path / "cal"]
-    if CONFIGS[name][0]:
+    if config[0]:
         args.append("--gains")
     if frames:
         args += ["--unknown-frames", ",".join(frames)]
@@ -83,7 +109,7 @@ def test_every_command_accepts_every_output(name, tmp_path, run_cli):
     cal = tmp_path / "cal"
     yaml = cal / "calibrated.yaml"
     record = pincal.Calibration.read(cal)
-    if CONFIGS[name][4]:
+    if config[4]:
         assert any("home" in w and "stroke" in w for w in record.warnings)  # said at calibrate
     register = ["--register", "instrument"] if "instrument" in frames else []
     from pincal.io.tables import write_table
