@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 from pincal.exceptions import InputError, UsageError
 from pincal.identify.calibrate import IterationRecord, ParameterEstimate, fit_objective
 from pincal.identify.identifiability import Identifiability
+from pincal.io.folders import FolderKind, json_object, pincal_record
 from pincal.measurements import Measurements
 from pincal.metrics import FitIndicators
 
@@ -65,9 +66,25 @@ CALIBRATED_FILE = "calibrated.yaml"
 NOMINAL_FILE = "nominal.yaml"
 VALIDATION_FILE = "validation.json"
 FRAME_NAMES = ("instrument_T_base", "output_T_target")
-#: A folder holding one of these is a calibration folder ``--force`` may replace
-#: (``report.json``: written by pincal before calibration.json existed).
-FOLDER_MARKERS = (RECORD_FILE, "report.json")
+
+
+def _legacy_report(d: Mapping[str, Any]) -> bool:
+    """``report.json`` as pincal wrote it before calibration.json existed (git log -S
+    report.json): the fit's dict plus the provenance and the geometry file's name."""
+    return (isinstance(d["provenance"]["pincal_version"], str) and "parameters" in d
+            and d.get("calibrated_geometry") == "calibrated.yaml")
+
+
+#: What pincal writes into a calibration folder (calibrate; validate -o, certify and report
+#: into it; the legacy report.json): ``--force`` replaces a folder holding only these.
+CALIBRATION_FOLDER = FolderKind(
+    "calibration folder",
+    records=((RECORD_FILE, pincal_record("calibration")),
+             ("report.json", json_object(_legacy_report))),
+    files=(CALIBRATED_FILE, NOMINAL_FILE, VALIDATION_FILE, "certificate.json",
+           "certificate_map_*.png", "report.html", "scene.html"),
+    pincal_json=("validation", "certificate"),
+    folders=(("figures", FolderKind("report figures folder", files=("*.png",))),))
 
 
 @dataclass(frozen=True, eq=False)
@@ -491,7 +508,7 @@ class Calibration(FitIndicators):
         from pincal.mechanisms import mechanism
 
         mech = mechanism(self.mechanism)
-        with folder_being_written(folder, force=force, markers=FOLDER_MARKERS) as tmp:
+        with folder_being_written(folder, force=force, kind=CALIBRATION_FOLDER) as tmp:
             if self.calibrated is not None:
                 mech.write_robot(tmp / CALIBRATED_FILE, self.calibrated,
                                  header=header or f"Calibrated by pincal ({self.model} model, "

@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from pincal.calibration import Calibration
+from pincal.calibration import CALIBRATION_FOLDER, Calibration
 from pincal.design import make_design, sample_feasible
 from pincal.exceptions import PincalWarning
 from pincal.io.atomic import atomic_write
-from pincal.io.folders import folder_being_written
+from pincal.io.folders import FolderKind, folder_being_written, json_object
 from pincal.io.tables import write_table
 from pincal.mechanisms import mechanism_of
 from pincal.provenance import provenance
@@ -50,15 +50,28 @@ __all__ = ["run_demo", "DEMO_FILES"]
 
 DEMO_FILES = ("nominal.yaml", "actual.yaml", "poses.csv", "measurements.csv",
               "validation_measurements.csv", "demo.json", "report.html")
-#: A folder holding this is a demo folder ``--force`` may replace.
+#: The demo's record (its summary).
 DEMO_MARKER = "demo.json"
+#: The files of the demo's export/ folder.
+EXPORT_FILES = {"urdf": "calibrated.urdf", "control": "control.json",
+                "ros2": "ros2_params.yaml", "python": "hexapod_ik.py", "c_header": "hexapod_ik.h"}
+#: What the demo writes (and ``pincal report``, ``certify``, ``validate -o`` may add into
+#: its calibration folders): ``--force`` replaces a folder holding only these.
+DEMO_FOLDER = FolderKind(
+    "demo folder",
+    records=((DEMO_MARKER, json_object(lambda d: "runs" in d and "seed" in d)),),
+    files=(*DEMO_FILES, "scene.html"),
+    folders=(("linf", CALIBRATION_FOLDER), ("ls", CALIBRATION_FOLDER),
+             ("export", FolderKind("demo export folder",
+                                   files=(*EXPORT_FILES.values(), "calibrated.closures.yaml"))),
+             *CALIBRATION_FOLDER.folders))
 
 
 def run_demo(out_dir: str | Path = "pincal-demo", *, seed: int = 0, noise_mm: float = 0.01,
              force: bool = False, report: bool = True, echo: Any = print) -> dict[str, Any]:
     """Run the demo into ``out_dir``; return a summary dict (also written to demo.json)."""
     out = Path(out_dir)
-    with folder_being_written(out, force=force, markers=(DEMO_MARKER,)) as tmp:
+    with folder_being_written(out, force=force, kind=DEMO_FOLDER) as tmp:
         summary = _run(tmp, out, seed=seed, noise_mm=noise_mm, report=report)
     _print_summary(summary, out, echo)
     return summary
@@ -148,8 +161,7 @@ def _run(out: Path, final: Path, *, seed: int, noise_mm: float, report: bool) ->
     exp = out / "export"
     exp.mkdir()
     Calibration.read(out / "linf").export(
-        urdf=exp / "calibrated.urdf", control=exp / "control.json", ros2=exp / "ros2_params.yaml",
-        python=exp / "hexapod_ik.py", c_header=exp / "hexapod_ik.h", force=True)
+        force=True, **{what: exp / name for what, name in EXPORT_FILES.items()})
 
     if report:
         from pincal.report.html import build_report

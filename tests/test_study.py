@@ -102,6 +102,7 @@ def test_study_cli_quick(tmp_path, run_cli):
         assert (tmp_path / "s" / name).exists(), name
     t7 = (tmp_path / "s" / "table7.md").read_text()
     assert "Maximum error" in t7
+    _replaced_only_while_all_is_pincals(tmp_path / "s", "study_folder")
     assert "## physical model" in t7 and "## seed60 model" in t7 and "After: paper" in t7
 
 
@@ -278,6 +279,23 @@ def test_study_cli_explain(tmp_path, run_cli):
     assert "| seed60 | linear |" in md and "least-squares fit leaves" in md
     for name in ("explanation.csv", "win_rates.csv", "explanation.json"):
         assert (tmp_path / "x" / name).exists()
+    _replaced_only_while_all_is_pincals(tmp_path / "x", "explain_folder")
+
+
+def _replaced_only_while_all_is_pincals(folder, kind):
+    """--force would replace the folder the study just wrote, but not with a file of the
+    user's in it, nor as the other kind of study folder."""
+    import pincal.cli.study as study_cli
+    from pincal.exceptions import UsageError
+    from pincal.io.folders import check_folder_target
+
+    assert check_folder_target(folder, force=True, kind=getattr(study_cli, kind)()) == folder
+    other = "explain_folder" if kind == "study_folder" else "study_folder"
+    with pytest.raises(UsageError, match="not a pincal result"):
+        check_folder_target(folder, force=True, kind=getattr(study_cli, other)())
+    (folder / "thesis.tex").write_text("mine")
+    with pytest.raises(UsageError, match="1 entry pincal does not write into a study.*thesis.tex"):
+        check_folder_target(folder, force=True, kind=getattr(study_cli, kind)())
 
 
 def test_table7_trials_repeat_the_noise_not_the_poses(seed_geometry):

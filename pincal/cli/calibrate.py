@@ -173,7 +173,7 @@ def session_text(cal: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.calibration import FOLDER_MARKERS, RECORD_FILE
+    from pincal.calibration import CALIBRATION_FOLDER, RECORD_FILE
     from pincal.io.folders import check_folder_target
     from pincal.provenance import provenance
     from pincal.workflow import calibrate, load_geometry, read_measurements, validate
@@ -183,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     frames = _parse_frames(args.unknown_frames)
     if args.outlier_threshold is not None and not args.outlier_threshold > 0:
         raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
-    out = check_folder_target(args.output, force=args.force, markers=FOLDER_MARKERS)
+    out = check_folder_target(args.output, force=args.force, kind=CALIBRATION_FOLDER)
     geometry = load_geometry(args.geometry)
     parts = [read_measurements(path, geometry) for path in args.measurements]
     if len(parts) == 1:

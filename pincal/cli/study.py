@@ -124,11 +124,11 @@ def run(args: argparse.Namespace) -> int:
     target = Path(args.output)
     if args.explain:
         return _explain(args, nominal, target)
-    check_folder_target(target, force=args.force, markers=(STUDY_MARKER,))  # before the work
+    check_folder_target(target, force=args.force, kind=study_folder())  # before the work
     t0 = time.perf_counter()
     rows = _run(nominal, cfg, args, run_study)
     t_study = time.perf_counter() - t0
-    with folder_being_written(target, force=args.force, markers=(STUDY_MARKER,)) as out:
+    with folder_being_written(target, force=args.force, kind=study_folder()) as out:
         figs, md, found, label = _write(out, nominal, cfg, rows, summarise, t_study, args)
     print(f"pincal study: {cfg.n_cases()} cases, {len(rows)} calibrations in {t_study:.1f} s "
           f"(after evaluated: {label}; pose sets: {cfg.pose_design})")
@@ -142,6 +142,33 @@ def run(args: argparse.Namespace) -> int:
 
 #: The record file that marks a folder as a pincal study (``--force`` replaces only such).
 STUDY_MARKER = "study.json"
+STUDY_FILES = ("study.csv", "summary.csv", "table7.md", "verification.csv", "fig*.png")
+
+
+def _made_by(command: str) -> Any:
+    """A test of a record without a schema: its provenance names pincal and ``command``."""
+    def test(d: Any) -> bool:
+        prov = d["provenance"]
+        return isinstance(prov["pincal_version"], str) and prov["options"]["command"] == command
+    return test
+
+
+def study_folder() -> Any:
+    """What the study writes (:class:`~pincal.io.folders.FolderKind`): ``--force``
+    replaces a folder holding only these."""
+    from pincal.io.folders import FolderKind, json_object
+
+    return FolderKind("study folder", records=((STUDY_MARKER, json_object(_made_by("study"))),),
+                      files=STUDY_FILES)
+
+
+def explain_folder() -> Any:
+    """What ``study --explain`` writes (a :class:`~pincal.io.folders.FolderKind`)."""
+    from pincal.io.folders import FolderKind, json_object
+
+    return FolderKind("study --explain folder",
+                      records=((EXPLAIN_MARKER, json_object(_made_by("study --explain"))),),
+                      files=EXPLAIN_FILES)
 
 
 def _run(nominal: Any, cfg: Any, args: argparse.Namespace, run_study: Any) -> Any:
@@ -236,7 +263,7 @@ def _explain(args: argparse.Namespace, nominal: Any, target: Path) -> int:
     from pincal.io.folders import check_folder_target, folder_being_written
     from pincal.study import explanation_study, table7_trials
 
-    check_folder_target(target, force=args.force, markers=(EXPLAIN_MARKER,))  # before the work
+    check_folder_target(target, force=args.force, kind=explain_folder())  # before the work
     kw: dict[str, Any] = {"trials": args.trials}
     if args.quick:
         kw = {"trials": min(args.trials, 4), "noise_mm": (0.001,), "instruments": ("points",),
@@ -246,7 +273,7 @@ def _explain(args: argparse.Namespace, nominal: Any, target: Path) -> int:
                              progress=not args.no_progress, **kw)
     elapsed = time.perf_counter() - t0
     t7 = table7_trials(nominal, trials=kw["trials"], seed=args.seed)
-    with folder_being_written(target, force=args.force, markers=(EXPLAIN_MARKER,)) as out:
+    with folder_being_written(target, force=args.force, kind=explain_folder()) as out:
         md = _write_explanation(out, rows, t7, kw, elapsed, args)
     print(f"pincal study --explain: {len(rows)} calibrations in {elapsed:.1f} s")
     print(md)
@@ -256,6 +283,7 @@ def _explain(args: argparse.Namespace, nominal: Any, target: Path) -> int:
 
 #: The record file of ``pincal study --explain``'s folder.
 EXPLAIN_MARKER = "explanation.json"
+EXPLAIN_FILES = ("explanation.csv", "win_rates.csv", "explanation.md")
 
 
 def _write_explanation(out: Path, rows: Any, t7: Any, kw: dict[str, Any], elapsed: float,
