@@ -37,7 +37,9 @@ def run(args: argparse.Namespace) -> int:
         from pincal.calibration import Calibration
 
         cal = Calibration.read(path)
-        print(f"{path}: calibration of {cal.calibrated.name!r} ({cal.mechanism}), fitted to "
+        what = (f"of {cal.calibrated.name!r}" if cal.has_geometry
+                else f"(no geometry: {cal.no_geometry_reason})")
+        print(f"{path}: calibration {what} ({cal.mechanism}), fitted to "
               f"{len(cal.fit_ids)} of {len(cal.measurements)} measurements from "
               f"{cal.measurements.source}")
         print(cal.summary())
