@@ -39,3 +39,18 @@ def test_check_still_names_the_calibrated_robot(small, tmp_path, run_cli):
     code, out, err = run_cli("check", folder)
     assert code == 0, err
     assert out.startswith(f"{folder}: calibration of 'seed-hexapod' (hexapod), fitted to 20 of 20")
+
+
+@pytest.mark.parametrize("given, bad", [("instrumnet", "instrumnet"),
+                                        ("instrument,tagret", "tagret"),
+                                        ("instrument, platform", "platform")])
+def test_check_refuses_unknown_frame_names(small, tmp_path, run_cli, given, bad):
+    robot, meas, _ = small
+    path = tmp_path / "m.csv"
+    pincal.write_measurements(path, meas, robot)
+    code, _, err = run_cli("check", path, "--geometry", "seed-hexapod", "--unknown-frames", given)
+    assert code == 2, err
+    assert f"--unknown-frames: unknown {bad!r}" in err and "valid: instrument, target" in err
+    code, out, err = run_cli("check", path, "--geometry", "seed-hexapod", "--unknown-frames",
+                             "instrument,target")
+    assert code == 0 and "plausible" in out, err

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from pincal.choices import FRAME_CHOICES, METHODS, MODELS, RESIDUALS, SOLVERS, STRATEGIES
-from pincal.cli.common import add_geometry
+from pincal.choices import METHODS, MODELS, RESIDUALS, SOLVERS, STRATEGIES
+from pincal.cli.common import add_geometry, parse_frames
 from pincal.exceptions import UsageError
 from pincal.units import LENGTH_UNITS, to_si
 
@@ -124,16 +124,6 @@ def _parse_axis_weights(text: str | None) -> np.ndarray | None:
     return w
 
 
-def _parse_frames(text: str | None) -> tuple[str, ...]:
-    if not text:
-        return ()
-    frames = tuple(f.strip() for f in text.split(",") if f.strip())
-    bad = [f for f in frames if f not in FRAME_CHOICES]
-    if bad:
-        raise UsageError(f"--unknown-frames: unknown {bad}; valid: {', '.join(FRAME_CHOICES)}")
-    return frames
-
-
 def summary_table(result: Any) -> str:
     """Fit indicators before and after (a Calibration or anything with before/after)."""
     b, a = result.before, result.after
@@ -180,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
 
     rot = parse_rot_weight(args.rot_weight)
     axis = _parse_axis_weights(args.axis_weights)
-    frames = _parse_frames(args.unknown_frames)
+    frames = parse_frames(args.unknown_frames)
     if args.outlier_threshold is not None and not args.outlier_threshold > 0:
         raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
     out = check_folder_target(args.output, force=args.force, kind=CALIBRATION_FOLDER)

@@ -27,11 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "check that its poses are what its readings give on this geometry "
                         "(units, gains, frames) as `pincal calibrate` does before fitting")
     p.add_argument("--unknown-frames", metavar="instrument,target",
-                   help="the frames the calibration will identify (as for pincal calibrate)")
+                   help="the frames the calibration will identify (as for pincal calibrate: "
+                        "instrument, target or both, comma-separated)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pincal.cli.common import parse_frames
+
+    frames = parse_frames(args.unknown_frames)
     path = Path(args.file)
     if path.is_dir() or path.name == "calibration.json":
         from pincal.calibration import Calibration
@@ -121,8 +125,6 @@ def run(args: argparse.Namespace) -> int:
                 from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
 
                 g = geometry_arg(args.geometry)
-                frames = tuple(f.strip() for f in (args.unknown_frames or "").split(",")
-                               if f.strip())
                 check_readings_in_stroke(g, m.readings, source=str(path))
                 mechanism_of(g).check_plausible(g, m, unknown_frames=frames)
                 print(f"  plausible on {g.name!r}: the measured poses are what the readings give "

@@ -20,6 +20,7 @@ __all__ = [
     "add_frame",
     "frames_or_error",
     "parse_units",
+    "parse_frames",
     "geometry_arg",
     "calibration_arg",
     "calibration_or_geometry",
@@ -33,6 +34,21 @@ __all__ = [
 #: How every command that takes a calibration describes the argument.
 CALIBRATION_HELP = ("a calibration: the folder `pincal calibrate -o DIR` wrote, or its "
                     "calibrated.yaml or calibration.json")
+
+
+def parse_frames(text: str | None) -> tuple[str, ...]:
+    """``--unknown-frames instrument,target``: the frame names, each one of
+    :data:`pincal.choices.FRAME_CHOICES` (a usage error names the valid ones)."""
+    from pincal.choices import FRAME_CHOICES
+
+    if not text:
+        return ()
+    frames = tuple(f.strip() for f in text.split(",") if f.strip())
+    bad = [f for f in frames if f not in FRAME_CHOICES]
+    if bad:
+        raise UsageError(f"--unknown-frames: unknown {', '.join(map(repr, bad))}; valid: "
+                         f"{', '.join(FRAME_CHOICES)}")
+    return frames
 
 
 #: What the running command is working on, for the out-of-memory message.
