@@ -107,4 +107,74 @@ def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     short = tmp_path / "short.csv"
     short.write_text("\n".join(lines[:-3]) + "\n")
     code, _, err = run_cli("certify", d / "cal", "--measurements", short, "--force")
-    assert code == 3 and "not the file the calibration was fitted to" in err
+    assert code == 3 and "not one of the files the calibration was fitted to" in err
+
+
+@pytest.fixture(scope="module")
+def two_files(calibrated_dir):
+    """The 48 measurements split into two files, calibrated together, with 10 held-out
+    poses as --validation."""
+    from pincal.cli import main
+
+    d = calibrated_dir
+    header, *rows = [ln for ln in (d / "meas.csv").read_text().splitlines()
+                     if ln and not ln.startswith("#")]
+    rows = [r + ",lab" for r in rows]  # one session: the instrument did not move
+    (d / "a.csv").write_text("\n".join([header + ",session", *rows[:24]]) + "\n")
+    (d / "b.csv").write_text("\n".join([header + ",session", *rows[24:]]) + "\n")
+    assert main(["plan", "seed-hexapod", "--poses", "10", "--design", "random", "--seed", "9",
+                 "-o", str(d / "vposes.csv")]) == 0
+    assert main(["simulate", "seed-hexapod", str(d / "actual.yaml"), str(d / "vposes.csv"),
+                 "-o", str(d / "held-out.csv")]) == 0
+    assert main(["calibrate", "seed-hexapod", str(d / "a.csv"), str(d / "b.csv"),
+                 "--validation", str(d / "held-out.csv"), "-o", str(d / "cal2")]) == 0
+    return d
+
+
+def test_certify_measurements_is_a_check_against_each_fitted_file(two_files, run_cli):
+    d = two_files
+    assert Calibration.read(d / "cal2").measurements.checksum is None  # several files
+    fast = ("--samples", "0", "--map-resolution", "0", "--force")
+    code, out, err = run_cli("certify", d / "cal2", "--measurements", d / "b.csv", *fast)
+    assert code == 0, err
+    # It certifies what the calibration was fitted to (both files), and says so.
+    assert f"the 48 measurements {d / 'cal2'} was fitted to ({d / 'a.csv'} + {d / 'b.csv'})" in out
+    assert f"--measurements {d / 'b.csv'}: one of the files it was fitted to" in out
+    fitted = f"it was fitted to {d / 'a.csv'}, {d / 'b.csv'}"
+    # The whole file they were cut from is not one of them (so are the held-out poses).
+    code, out, err = run_cli("certify", d / "cal2", "--measurements", d / "meas.csv", *fast)
+    assert code == 3 and "not one of the files the calibration was fitted to" in err
+    assert fitted in err and "omit --measurements" in err and "wrote" not in out
+    code, _, err = run_cli("certify", d / "cal2", "--measurements", d / "held-out.csv", *fast)
+    assert code == 3 and "the calibration's held-out validation file" in err and fitted in err
+
+
+def test_certify_refuses_the_campaigns_validation_file(tmp_path, run_cli):
+    # The reviewer's case: the README campaign, certified "with" its 30 validation poses,
+    # printed "106 measurements of examples/campaign/check.csv".
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
+    cal = tmp_path / "cal"
+    code, _, err = run_cli("calibrate", ex / "hexapod.yaml", ex / "day1.csv", ex / "day2.csv",
+                           "--method", "ls", "--gains", "--unknown-frames", "instrument,target",
+                           "--exclude-outliers", "-o", cal)
+    assert code == 0, err
+    code, out, err = run_cli("certify", cal, "--measurements", ex / "check.csv",
+                             "--instrument", "pose", "--samples", "0", "--map-resolution", "0")
+    assert code == 3 and "check.csv" not in out
+    assert "not one of the files the calibration was fitted to" in err
+    assert f"{ex / 'day1.csv'}, {ex / 'day2.csv'}" in err
+    assert not (cal / "certificate.json").exists()
+
+
+def test_certify_measurements_without_a_recorded_checksum_cannot_check(calibrated_dir, tmp_path,
+                                                                       run_cli):
+    import pincal
+
+    robot = pincal.load_geometry("seed-hexapod")
+    poses = pincal.plan(robot, 20, design="random", seed=3).poses
+    meas = pincal.simulate(robot, pincal.perturb(robot, errors="table4"), poses, seed=4)
+    folder = pincal.calibrate(robot, meas).write(tmp_path / "mem")  # fitted in memory
+    code, _, err = run_cli("certify", folder, "--measurements", calibrated_dir / "meas.csv")
+    assert code == 3 and "cannot be checked" in err and "holds no checksum" in err

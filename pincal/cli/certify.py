@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Any
 
 from pincal.choices import CERTIFIED_INSTRUMENTS as INSTRUMENTS
 from pincal.cli.common import CALIBRATION_HELP
@@ -62,8 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="points instrument: target positions on the platform [mm] (default: "
                         "pincal simulate's four targets)")
     p.add_argument("--measurements", metavar="FILE",
-                   help="the measurement CSV the calibration was fitted to (default: the "
-                        "measurements kept in its record); a file with other contents is refused")
+                   help="a check only: refuse unless FILE is (byte for byte, by SHA-256) one of "
+                        "the measurement files the calibration was fitted to. The certificate "
+                        "always uses the measurements kept in the calibration's record (every "
+                        "file of it, outliers left out as in the fit)")
     p.add_argument("--samples", type=int, default=600, metavar="N",
                    help="random workspace poses searched by the guaranteed certificate "
                         "(default 600; corners and face centres are always included)")
@@ -87,12 +90,51 @@ def _positive(value: float | None, option: str, unit: str, required: bool = Fals
     return float(value)
 
 
+def _fitted_files(cal: Any) -> list[tuple[str, str | None]]:
+    """(path, SHA-256) of each measurement file the calibration was fitted to: ``pincal
+    calibrate`` records them as the inputs ``measurements``, ``measurements_2``, ... of its
+    provenance (the front door as ``measurements``); else the record's own measurements."""
+    import re
+
+    inputs = (cal.provenance or {}).get("inputs", {}) or {}
+    roles = sorted((r for r in inputs if re.fullmatch(r"measurements(_[0-9]+)?", r)),
+                   key=lambda r: int(r.partition("_")[2] or 1))
+    files = [(str(inputs[r].get("path") or ""), inputs[r].get("sha256")) for r in roles]
+    if not files and cal.measurements.source:
+        files = [(cal.measurements.source, cal.measurements.checksum)]
+    return files
+
+
+def _check_is_a_fitted_file(cal: Any, given: str, fitted: list[tuple[str, str | None]],
+                            folder: Path) -> None:
+    """``--measurements FILE``: refuse a file that is not one of the calibration's inputs."""
+    from pincal.provenance import sha256_file
+
+    names = ", ".join(f for f, _ in fitted) or "measurements given in memory"
+    if not any(sha for _, sha in fitted):
+        raise InputError(f"cannot be checked: the record ({folder / 'calibration.json'}) holds no "
+                         f"checksum of the measurements it was fitted to ({names}); certify "
+                         "without --measurements (the record holds those measurements)",
+                         source=given)
+    sha = sha256_file(given)
+    if any(sha == recorded for _, recorded in fitted):
+        return
+    held_out = ((cal.provenance or {}).get("inputs", {}) or {}).get("validation") or {}
+    what = (f"the calibration's held-out validation file ({held_out.get('path')}), not one it "
+            "was fitted to" if held_out.get("sha256") == sha else
+            "not one of the files the calibration was fitted to (its SHA-256 matches none of "
+            f"theirs in {folder / 'calibration.json'})")
+    raise InputError(f"{what}; it was fitted to {names}. The certificate always uses the "
+                     "measurements kept in the record: omit --measurements, or give one of "
+                     "those files to check it", source=given)
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pincal.cli.common import calibration_arg
     from pincal.units import to_si
-    from pincal.workflow import certify, read_measurements, write_certificate
+    from pincal.workflow import certify, write_certificate
 
     eps_mm = _positive(args.instrument_bound_mm, "--instrument-bound-mm", "millimetres")
     ang_deg = _positive(args.instrument_bound_deg, "--instrument-bound-deg", "degrees")
@@ -122,15 +164,10 @@ def run(args: argparse.Namespace) -> int:
 
     check_writable(folder / "certificate.json", force=args.force)
     meas = cal.fit_measurements
-    meas_path = meas.source
+    fitted = _fitted_files(cal)
+    meas_path = " + ".join(f for f, _ in fitted) or meas.source or "the calibration's measurements"
     if args.measurements is not None:
-        given = read_measurements(args.measurements, cal.calibrated)
-        recorded = cal.measurements.checksum
-        if recorded and given.checksum != recorded:
-            raise InputError(f"not the file the calibration was fitted to (its SHA-256 differs from "
-                             f"the one in {folder / 'calibration.json'}); certify with the "
-                             "measurements that were calibrated", source=args.measurements)
-        meas_path = args.measurements
+        _check_is_a_fitted_file(cal, args.measurements, fitted, folder)
     if meas.position_only and args.instrument != "position":
         raise UsageError(f"{meas_path} holds positions only: use --instrument position")
     if not meas.position_only and args.instrument == "position":
@@ -147,8 +184,12 @@ def run(args: argparse.Namespace) -> int:
                          "sigma_mm": sigma_mm})
     written = write_certificate(cert, folder, force=args.force)
     n_params = cert.guaranteed.n_parameters if cert.guaranteed is not None else len(cal.parameters)
-    print(f"pincal certify: {len(meas)} measurements of {meas_path}; the deployed geometry "
-          f"of {folder} re-linearised with the physical model ({n_params} parameters)")
+    print(f"pincal certify: the {len(meas)} measurements {folder} was fitted to ({meas_path}"
+          f"{', kept in its record' if args.measurements is None else ''}); the deployed geometry "
+          f"re-linearised with the physical model ({n_params} parameters)")
+    if args.measurements is not None:
+        print(f"--measurements {args.measurements}: one of the files it was fitted to (SHA-256 "
+              "matches)")
     if cal.model not in ("physical", "placement"):
         print(f"note: the calibration used the {cal.model} model; what is certified is "
               "the geometry it wrote out")
