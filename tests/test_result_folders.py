@@ -71,8 +71,7 @@ def test_everything_pincal_writes_into_a_calibration_folder_is_replaced(measured
                    measured / "v.csv", "-o", cal)[0] == 0
     assert run_cli("validate", cal, measured / "v.csv", "-o", cal / "validation_day2.json")[0] == 0
     assert run_cli("certify", cal, "--samples", "0", "--map-resolution", "2")[0] == 0
-    assert run_cli("report", cal, "--no-scene")[0] == 0
-    assert run_cli("report", cal)[0] == 0  # scene.html too
+    assert run_cli("report", cal)[0] == 0  # report.html, scene.html, figures/
     names = {p.name for p in cal.iterdir()}
     assert {"validation.json", "validation_day2.json", "certificate.json", "report.html",
             "scene.html", "figures", "certificate_map_xy.png"} <= names
@@ -205,7 +204,7 @@ def test_the_demo_folder_is_replaced_only_when_all_of_it_is_the_demos(demo_run, 
     out = tmp_path / "demo"
     shutil.copytree(demo_run[0], out)
     # What a user may add with pincal itself: the report, a validation, in a run folder too.
-    assert run_cli("report", out)[0] == 0
+    assert run_cli("report", out, "--no-scene")[0] == 0
     assert run_cli("report", out / "linf", "--no-scene")[0] == 0
     assert run_cli("validate", out / "ls", out / "validation_measurements.csv",
                    "-o", out / "ls" / "validation_again.json")[0] == 0
