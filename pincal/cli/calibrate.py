@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from pincal.choices import FRAME_CHOICES, METHODS, MODELS, RESIDUALS, SOLVERS, STRATEGIES
-from pincal.cli.common import add_geometry
+from pincal.choices import METHODS, MODELS, RESIDUALS, SOLVERS, STRATEGIES
+from pincal.cli.common import add_geometry, parse_frames
 from pincal.exceptions import UsageError
 from pincal.units import LENGTH_UNITS, to_si
 
@@ -124,16 +124,6 @@ def _parse_axis_weights(text: str | None) -> np.ndarray | None:
     return w
 
 
-def _parse_frames(text: str | None) -> tuple[str, ...]:
-    if not text:
-        return ()
-    frames = tuple(f.strip() for f in text.split(",") if f.strip())
-    bad = [f for f in frames if f not in FRAME_CHOICES]
-    if bad:
-        raise UsageError(f"--unknown-frames: unknown {bad}; valid: {', '.join(FRAME_CHOICES)}")
-    return frames
-
-
 def summary_table(result: Any) -> str:
     """Fit indicators before and after (a Calibration or anything with before/after)."""
     b, a = result.before, result.after
@@ -173,17 +163,17 @@ def session_text(cal: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pincal.calibration import FOLDER_MARKERS, RECORD_FILE
+    from pincal.calibration import CALIBRATION_FOLDER, RECORD_FILE
     from pincal.io.folders import check_folder_target
     from pincal.provenance import provenance
     from pincal.workflow import calibrate, load_geometry, read_measurements, validate
 
     rot = parse_rot_weight(args.rot_weight)
     axis = _parse_axis_weights(args.axis_weights)
-    frames = _parse_frames(args.unknown_frames)
+    frames = parse_frames(args.unknown_frames)
     if args.outlier_threshold is not None and not args.outlier_threshold > 0:
         raise UsageError(f"--outlier-threshold {args.outlier_threshold}: must be positive")
-    out = check_folder_target(args.output, force=args.force, markers=FOLDER_MARKERS)
+    out = check_folder_target(args.output, force=args.force, kind=CALIBRATION_FOLDER)
     geometry = load_geometry(args.geometry)
     parts = [read_measurements(path, geometry) for path in args.measurements]
     if len(parts) == 1:
