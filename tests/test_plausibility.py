@@ -212,3 +212,19 @@ def test_a_probe_off_the_platform_not_declared_is_named(bracket):
     robot, _, meas = bracket  # the target 0.42 m off the platform's origin, not declared
     with pytest.raises(pincal.InputError, match="--unknown-frames target"):
         check_plausibility(robot, meas, unknown_frames=("instrument",))
+
+
+def test_degrees_under_rad_rotation_vector_headers_name_degrees(campaign, tmp_path):
+    robot, meas = campaign
+    msg = refused(robot, write(tmp_path / "rv.csv", meas, orientation=("rx", "ry", "rz"),
+                               rotation_vector=True, ang_unit="rad", ang_scale=180 / np.pi),
+                  "orientation columns .rx_rad")
+    assert "degrees written as radians" in msg and "centimetres" not in msg
+
+
+def test_revolutions_under_a_metre_header_suggest_declaring_the_actuators(campaign, tmp_path):
+    robot, meas = campaign
+    # Revolutions of a 5 mm lead screw written under s*_m headers.
+    msg = refused(robot, write(tmp_path / "rev_m.csv", meas, read_unit="m", read_scale=200.0),
+                  "outside the stroke")
+    assert "reading_unit: rev" in msg

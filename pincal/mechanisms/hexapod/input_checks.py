@@ -144,7 +144,11 @@ def check_readings_in_stroke(
         if factor > 20:
             hint = (f"; the readings reach {factor:.3g} times the stroke's limits: they are "
                     "likely in a smaller unit than their columns say (millimetres under _m "
-                    "headers: a factor 1000; counts under _rev: the encoder's resolution)")
+                    "headers: a factor 1000; counts under _rev: the encoder's resolution")
+            if geometry.readings_are_lengths:
+                hint += ("; motor revolutions or encoder counts under a length header: declare "
+                         "'actuators: {reading_unit: rev, gains: [...]}' in the geometry file")
+            hint += ")"
         raise InputError(
             f"readings outside the stroke [{format_reading(geometry, lo, False)}, "
             f"{format_reading(geometry, hi)}] in rows "
@@ -169,6 +173,8 @@ def _unit_causes(factor: float, what: str, geometry: HexapodGeometry) -> str:
     """The likely causes of ``what`` being ``factor`` times too large (or small)."""
     f = factor if factor >= 1 else 1.0 / factor
     for ref, text in _UNIT_FACTORS:
+        if (what == "angles") != (text == "radians and degrees"):
+            continue  # an angle is not off by a length ratio, nor a length by 57.3
         if abs(np.log(f / ref)) < np.log(1.15):
             return f"a factor {ref:.4g}: {what} in the wrong unit ({text})?"
     causes = f"a factor {f:.3g}, which is no common unit ratio"
@@ -363,7 +369,12 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                         if fmt == "rotation_vector" else fmt)
                 cause = _unit_causes(ratio, "angles", geometry)
                 raw = np.abs(measurements.poses[:, 3:])
-                if fmt == "orientation" and units.get("orientation") == "rad" and (
+                in_rad = units.get("rotation_vector" if fmt == "rotation_vector"
+                                   else "orientation") == "rad"
+                if in_rad and ratio > tolerance and "57.3" not in cause:
+                    cause = (cause.rstrip("?") + "; or degrees written as radians: their angles "
+                             "wrap around, so the ratio need not be 57.3?")
+                if fmt == "orientation" and in_rad and (
                         np.max(raw[:, 1]) > np.pi / 2 + 1e-6 or np.max(raw) > np.pi + 1e-6):
                     # Degrees under _rad headers wrap around: the ratio is no clean 57.3.
                     cause = (f"angles up to {np.max(raw):.4g} under _rad headers, beyond the "
