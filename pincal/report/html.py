@@ -1,7 +1,7 @@
 """The calibration report: one self-contained HTML page (plus its PNGs).
 
 ``build_report(DIR)`` reads every calibration result under ``DIR`` -- ``DIR``
-itself or its sub-folders holding a ``report.json`` written by ``pincal
+itself or its sub-folders holding a ``calibration.json`` written by ``pincal
 calibrate`` (and optionally a ``validation.json`` written by ``pincal
 validate``) -- and writes ``DIR/report.html`` and ``DIR/figures/*.png``:
 summary and Table 7 indicators, per-pose error bars before/after (the
