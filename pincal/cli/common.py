@@ -131,12 +131,16 @@ def geometry_arg(spec: str) -> Any:
     calibrated.yaml of a calibration that wrote no geometry is refused with its reason."""
     from pathlib import Path
 
-    from pincal.calibration import CALIBRATED_FILE, RECORD_FILE, Calibration
     from pincal.workflow import load_geometry
 
     p = Path(spec)
-    if p.name == CALIBRATED_FILE and not p.exists() and p.with_name(RECORD_FILE).is_file():
-        return Calibration.read(p).require_geometry(f"a GEOMETRY argument ({p})")
+    if p.suffix == ".yaml" and not p.exists():
+        # Only here: the calibration record imports the identification code (scipy), which
+        # commands given a preset or an existing geometry file do not need (~0.3 s).
+        from pincal.calibration import CALIBRATED_FILE, RECORD_FILE, Calibration
+
+        if p.name == CALIBRATED_FILE and p.with_name(RECORD_FILE).is_file():
+            return Calibration.read(p).require_geometry(f"a GEOMETRY argument ({p})")
     return load_geometry(spec)
 
 
