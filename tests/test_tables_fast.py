@@ -195,6 +195,65 @@ def test_written_numbers_read_back_bit_for_bit(tmp_path):
     np.testing.assert_array_equal(t.values["readings"], v)
 
 
+def _hard_floats(rng, n):
+    """Numbers whose text is easy to get wrong: random bit patterns (subnormals, huge, tiny),
+    decimal boundaries and their neighbours, the 1e-4 and 1e16 notation switches, zeros."""
+    bits = rng.integers(0, 2**63, n, dtype=np.uint64) | (
+        rng.integers(0, 2, n, dtype=np.uint64) << np.uint64(63))
+    x = bits.view(np.float64)
+    dec = np.array([float(f"{m}e{p}") for m in (1, 5, 9, 99, 9999999999999999) for p in
+                    range(-325, 309, 3)])
+    edges = np.concatenate([dec, np.nextafter(dec, np.inf), np.nextafter(dec, -np.inf)])
+    scaled = rng.uniform(-10, 10, n) * 10.0 ** rng.integers(-9, 18, n)
+    tiny = rng.normal(0, 3e-5, n)
+    v = np.concatenate([x, edges, -edges, scaled, tiny, [0.0, -0.0, 1e-4, 1e16, 5e-324]])
+    v = v[np.isfinite(v)]
+    return v[: len(v) // 6 * 6].reshape(-1, 6)
+
+
+def test_orjson_text_is_repr_text():
+    """The orjson formatter's text, after its rewrite, is repr's (format_number's) digit for
+    digit: shortest round-trip digits, the same notation, zeros as 0."""
+    pytest.importorskip("orjson")
+    oj = tables._orjson()
+    assert oj is not None, "orjson failed the notation check: the writer fell back to repr"
+    rng = np.random.default_rng(5)
+    v = _hard_floats(rng, 60_000)
+    v[3, :] = 0.0
+    v[4, 2] = -0.0
+    assert tables._format_block_orjson(oj, v) == tables._format_block_repr(v)
+    # Blocks of many zeros or small numbers, and the mixes _format_block routes either way.
+    for block in (np.zeros((50, 6)), rng.normal(0, 3e-5, (50, 6)),
+                  np.column_stack([rng.normal(0, 3e-5, 50), rng.normal(0, 50, (50, 5))])):
+        assert tables._format_block(block) == tables._format_block_repr(block)
+        assert tables._format_block_orjson(oj, block) == tables._format_block_repr(block)
+    lines = tables._format_block(v).split("\n")
+    assert [float(x) for x in lines[7].split(",")] == v[7].tolist()
+
+
+def test_writer_without_orjson_and_with_a_wrong_one(tmp_path, monkeypatch):
+    """Without orjson, or with one whose notation the rewrite does not know, the writer uses
+    repr and writes the same bytes."""
+    rng = np.random.default_rng(6)
+    v = _hard_floats(rng, 3000)
+    cols = [("id", [f"P{k}" for k in range(len(v))])] + [(f"c{k}", v[:, k]) for k in range(6)]
+    write_table(tmp_path / "a.csv", cols)
+
+    class WrongNotation:
+        OPT_SERIALIZE_NUMPY = 0
+
+        @staticmethod
+        def dumps(a, option=0):
+            return repr(a.tolist()).replace(" ", "").replace("e-", "E-").encode()
+
+    for fake in (None, WrongNotation):
+        monkeypatch.setitem(__import__("sys").modules, "orjson", fake)
+        monkeypatch.setattr(tables, "_orjson_state", [])
+        assert tables._orjson() is None
+        write_table(tmp_path / "b.csv", cols)
+        assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()
+
+
 def test_a_pipe_is_read_once(tmp_path):
     """``pincal fk g <(make readings)``: the fast path must not open the pipe a second time."""
     import os

@@ -626,8 +626,9 @@ WRITE_CHUNK_ROWS = 32768
 _NEEDS_QUOTES = re.compile(r'[,"\r\n]')
 
 
-def _format_block(block: NDArray[np.float64]) -> list[str]:
-    """Rows of ``block`` (n, k) as comma-separated :func:`format_number` texts.
+def _format_block_repr(block: NDArray[np.float64]) -> str:
+    """Rows of ``block`` (n, k) as comma-separated :func:`format_number` texts, one line a
+    row, ``"\n"`` between them (none after the last).
 
     ``repr`` of a nested list formats every float in C, with the same shortest
     round-trip digits as ``repr(float)``; zeros are written ``0`` as
@@ -638,9 +639,88 @@ def _format_block(block: NDArray[np.float64]) -> list[str]:
     for i, j in zip(zi.tolist(), zj.tolist()):
         rows[i][j] = 0
     if not rows:
-        return []
-    text = repr(rows)[2:-2].replace(", ", ",")
-    return text.split("],[")
+        return ""
+    return repr(rows)[2:-2].replace(", ", ",").replace("],[", "\n")
+
+
+#: orjson writes the shortest round-trip digits too (~25x faster than ``repr``), in a
+#: notation of its own for a few numbers: positional for 1e-6 <= |x| < 1e-4 (``repr``:
+#: ``4.5e-05``), one-digit exponents (``1.5e-7``; ``repr``: ``1.5e-07``) and ``0.0`` for
+#: zero. These patterns rewrite those tokens to ``repr``'s (and zero to ``0``).
+# Each pattern starts with a literal (the regex engine then scans with a fast search); the
+# callback keeps a match that does not start a number ("10.00001", "100.0") as it is.
+_OJ_SMALL = re.compile(rb"0\.0000\d+")
+_OJ_EXP = re.compile(rb"e-(\d)(?!\d)")
+_OJ_ZERO = re.compile(rb"0\.0(?!\d)")
+_OJ_NEG_ZERO = re.compile(rb"-0\.0(?!\d)")
+
+
+def _starts_number(m: re.Match[bytes]) -> bool:
+    return m.start() == 0 or m.string[m.start() - 1] in b"[,-"
+
+
+def _small_repr(m: re.Match[bytes]) -> bytes:
+    return repr(float(m.group())).encode("ascii") if _starts_number(m) else m.group()
+
+
+def _zero(m: re.Match[bytes]) -> bytes:
+    return b"0" if m.start() == 0 or m.string[m.start() - 1] in b"[," else m.group()
+
+
+#: Numbers whose notation the rewrite is checked on before orjson is trusted.
+_OJ_CHECK = (0.1, 1.0, -2.5, 100.0, 1e15, 1e16, 1.2345678901234567e16, 9999999999999998.0,
+             1e22, 1e-4, 9.999999999999999e-05, 4.5e-05, -4.038204824413954e-05, 1e-05,
+             1.5e-07, 5.889142309065749e-07, 1e-10, 2.2250738585072014e-308, 5e-324,
+             1.7976931348623157e308, 123456.789, 3091.2000000000003, -0.00012)
+_orjson_state: list[Any] = []
+
+
+def _orjson() -> Any:
+    """The orjson module if it is installed and its numbers, after the rewrite, are
+    ``repr``'s on :data:`_OJ_CHECK`; else ``None`` (the ``repr`` path is used)."""
+    if not _orjson_state:
+        try:
+            import orjson
+        except ImportError:
+            orjson = None
+        if orjson is not None:
+            a = np.array(_OJ_CHECK, dtype=float).reshape(1, -1)
+            try:
+                ok = _format_block_orjson(orjson, a) == _format_block_repr(a)
+            except Exception:  # noqa: BLE001 - any failure means: do not use it
+                ok = False
+            if not ok:
+                orjson = None
+        _orjson_state.append(orjson)
+    return _orjson_state[0]
+
+
+def _format_block_orjson(orjson: Any, block: NDArray[np.float64]) -> str:
+    """:func:`_format_block_repr`'s text, formatted by orjson (finite numbers only)."""
+    b = orjson.dumps(np.ascontiguousarray(block, dtype=np.float64),
+                     option=orjson.OPT_SERIALIZE_NUMPY)
+    mag = np.abs(block)
+    if (mag < 1e-4).any():
+        if (block == 0.0).any():
+            b = _OJ_ZERO.sub(_zero, _OJ_NEG_ZERO.sub(_zero, b))
+        if ((mag < 1e-4) & (mag > 0.0)).any():
+            b = _OJ_EXP.sub(rb"e-0\g<1>", _OJ_SMALL.sub(_small_repr, b))
+    return b[2:-2].replace(b"],[", b"\n").decode("ascii")
+
+
+def _format_block(block: NDArray[np.float64]) -> str:
+    """Rows of ``block`` (n, k) as comma-separated :func:`format_number` texts, one line a
+    row, ``"\n"`` between them: by orjson where it is installed and every number is finite
+    (it writes no ``nan``/``inf``), else by ``repr``. Both give the same bytes."""
+    if len(block) == 0:
+        return ""
+    oj = _orjson()
+    if oj is not None and np.isfinite(block).all():
+        mag = np.abs(block)
+        # Each number below 1e-4 is rewritten in Python (~1.4 us): past ~40 %, repr is faster.
+        if np.count_nonzero((mag < 1e-4) & (mag > 0.0)) <= block.size // 4:
+            return _format_block_orjson(oj, block)
+    return _format_block_repr(block)
 
 
 def _columns_kind(values: Any) -> str:
@@ -669,10 +749,12 @@ def _write_fast(fh: IO[str], names: list[str], columns: Sequence[Any], kinds: li
     arrays = [(kind, np.column_stack(b) if kind == "float" else b) for kind, b in blocks]
     for lo in range(0, n, WRITE_CHUNK_ROWS):
         hi = min(n, lo + WRITE_CHUNK_ROWS)
-        parts = [_format_block(a[lo:hi]) if kind == "float" else [str(x) for x in a[lo:hi]]
-                 for kind, a in arrays]
-        lines = parts[0] if len(parts) == 1 else map(",".join, zip(*parts))
-        fh.write("\n".join(lines))
+        if len(arrays) == 1 and arrays[0][0] == "float":
+            fh.write(_format_block(arrays[0][1][lo:hi]))
+        else:
+            parts = [_format_block(a[lo:hi]).split("\n") if kind == "float"
+                     else [str(x) for x in a[lo:hi]] for kind, a in arrays]
+            fh.write("\n".join(map(",".join, zip(*parts))))
         fh.write("\n")
 
 
