@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pincal.exceptions import InputError, UsageError
-from pincal.identify.calibrate import IterationRecord, ParameterEstimate, fit_objective
+from pincal.identify.calibrate import FitObjective, IterationRecord, ParameterEstimate
 from pincal.identify.identifiability import Identifiability
 from pincal.io.folders import FolderKind, json_object, pincal_record
 from pincal.measurements import Measurements
@@ -167,7 +167,7 @@ def _measurements_from_dict(d: Mapping[str, Any]) -> Measurements:
 
 
 @dataclass(frozen=True, eq=False)
-class Calibration(FitIndicators):
+class Calibration(FitObjective, FitIndicators):
     """One calibration's result (see the module docstring).
 
     Attributes
@@ -301,16 +301,6 @@ class Calibration(FitIndicators):
             "calibrate with --model physical", source=self.source or None)
 
     @property
-    def rank(self) -> int:
-        """Number of identifiable parameters."""
-        return self.identifiability.rank
-
-    @property
-    def condition_number(self) -> float:
-        """Condition number of the column-scaled Jacobian on the identifiable set."""
-        return self.identifiability.condition_identifiable
-
-    @property
     def rot_weight(self) -> float:
         """Length per radian weighting orientation residuals [m/rad] (before axis weights)."""
         rot = self.options.get("rot_weight")
@@ -318,20 +308,6 @@ class Calibration(FitIndicators):
             return float(rot)
         aw = self.options.get("axis_weights")
         return float(self.weights[3] / (1.0 if aw is None else aw[3] or 1.0))
-
-    def _weighted(self, r: Array) -> Array:
-        c = np.asarray(self.components) & (np.asarray(self.weights) > 0)
-        return r[:, c] * np.asarray(self.weights)[c]
-
-    @property
-    def objective_before(self) -> float:
-        """The method's objective of the weighted residuals before [m]."""
-        return fit_objective(self.method, self._weighted(self.residuals_before))
-
-    @property
-    def objective_after(self) -> float:
-        """The method's objective of the weighted residuals after [m]."""
-        return fit_objective(self.method, self._weighted(self.residuals_after))
 
     @property
     def problems(self) -> list[str]:

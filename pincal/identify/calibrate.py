@@ -75,8 +75,46 @@ def fit_objective(method: str, weighted_residuals: Array) -> float:
     return float(np.sqrt(np.mean(r**2)))
 
 
+class FitObjective:
+    """The fit's objective and identifiability summary, for results that hold
+    ``method``, ``weights`` (6,), ``components``, ``residuals_before``/``_after`` and an
+    ``identifiability`` (:class:`CalibrationResult` and the calibration record)."""
+
+    method: str
+    weights: Array
+    components: tuple[bool, ...]
+    residuals_before: Array
+    residuals_after: Array
+    identifiability: Identifiability
+
+    @property
+    def rank(self) -> int:
+        """Number of identifiable parameters."""
+        return self.identifiability.rank
+
+    @property
+    def condition_number(self) -> float:
+        """Condition number of the column-scaled Jacobian on the identifiable set."""
+        return self.identifiability.condition_identifiable
+
+    def weighted(self, residuals: Array) -> Array:
+        """The residual components the fit used (measured, weight > 0), weighted [m]."""
+        c = np.asarray(self.components, dtype=bool) & (np.asarray(self.weights) > 0)
+        return np.asarray(residuals)[:, c] * np.asarray(self.weights)[c]
+
+    @property
+    def objective_before(self) -> float:
+        """The method's objective of the weighted residuals before [m]."""
+        return fit_objective(self.method, self.weighted(self.residuals_before))
+
+    @property
+    def objective_after(self) -> float:
+        """The method's objective of the weighted residuals after [m]."""
+        return fit_objective(self.method, self.weighted(self.residuals_after))
+
+
 @dataclass
-class CalibrationResult(FitIndicators):
+class CalibrationResult(FitObjective, FitIndicators):
     """Everything a calibration produced; :meth:`to_dict` is the ``report.json`` content."""
 
     model: str
@@ -105,25 +143,6 @@ class CalibrationResult(FitIndicators):
     #: What ``residuals_after`` are residuals of: ``"geometry"`` (the calibrated model) or
     #: ``"linear model"`` (a linear error model with no geometry written).
     after_model: str = "geometry"
-
-    @property
-    def rank(self) -> int:
-        return self.identifiability.rank
-
-    @property
-    def condition_number(self) -> float:
-        return self.identifiability.condition_identifiable
-
-    def weighted(self, residuals: Array) -> Array:
-        return residuals[:, np.asarray(self.components)] * self.weights[np.asarray(self.components)]
-
-    @property
-    def objective_before(self) -> float:
-        return fit_objective(self.method, self.weighted(self.residuals_before))
-
-    @property
-    def objective_after(self) -> float:
-        return fit_objective(self.method, self.weighted(self.residuals_after))
 
     def parameter(self, name: str) -> ParameterEstimate:
         for p in self.parameters:
