@@ -451,7 +451,10 @@ class _IteratedFit:
                 r_c, pred_c = model.residuals(cand, self.readings, self.measured,
                                               initial=self.predicted)
                 f_c = self.weighted_objective(r_c)
-            except NumericalError:
+            except (NumericalError, InputError):
+                # The candidate is no robot (a leg of non-positive length, no assembly):
+                # a rejected step, halved like one that does not help -- never the data's
+                # fault, which the starting point has already passed.
                 f_c = float("inf")
             self.model_time += time.perf_counter() - t2
             if f_c < obj * (1 - 1e-12) or f_c <= self.xtol:
