@@ -26,7 +26,12 @@ class SupportResult:
     ``upper`` is always a valid upper bound (dual certificate); ``lower`` the
     value at a vertex of ``P`` (a valid lower bound); ``exact`` says the two
     agree (the LP was solved to optimality). ``vertex`` (K, P) is that vertex
-    in parameter units; ``pivots`` the simplex pivots used.
+    in parameter units; ``pivots`` the simplex pivots used. ``basis`` (K, r) and
+    ``side`` (K, r) are the final basis of each direction (its rows and the bound,
+    ±1, each is at): any direction ``c`` has the upper bound ``λᵀ b̂_B + |λ|₁`` with
+    ``M_Bᵀ λ = c_w`` (the basis' parallelotope contains the polytope), which is how
+    :mod:`~pincal.certificate.branch_bound` bounds the support over a whole cell of
+    directions from the basis found at its centre (``None`` when rank is 0).
     """
 
     upper: Array
@@ -34,6 +39,8 @@ class SupportResult:
     exact: NDArray[np.bool_]
     vertex: Array
     pivots: NDArray[np.int64]
+    basis: NDArray[np.int64] | None = None
+    side: Array | None = None
 
 
 @dataclass
@@ -212,12 +219,18 @@ class Polytope:
         return vals[np.arange(len(k)), k], k
 
     def support(self, C: Array, *, stop_below: Array | float | None = None,
-                max_pivots: int | None = None, batch: int = 512) -> SupportResult:
+                max_pivots: int | None = None, batch: int = 512,
+                warm: tuple[NDArray[np.int64], Array] | None = None,
+                rtol: float = 0.0) -> SupportResult:
         """``max_{z∈P} c^T z`` for each row of ``C`` (K, P) [parameter units].
 
         ``stop_below``: per direction, stop as soon as the dual bound is at or
         below this value (the direction cannot matter); such answers have
-        ``exact`` False but a valid ``upper``.
+        ``exact`` False but a valid ``upper``. ``warm``: a starting basis and its
+        sides (K, r) per direction (e.g. the final basis of a nearby direction); the
+        default starts from the cached vertex that is best for each direction.
+        ``rtol``: also stop once the dual bound is within this fraction of the value at
+        the current vertex (a bracket good enough for a bound that needs no more).
         """
         C = np.atleast_2d(np.asarray(C, dtype=float))
         K = C.shape[0]
@@ -236,17 +249,22 @@ class Polytope:
         ex = np.empty(K, dtype=bool)
         W = np.empty((K, self.rank))
         pv = np.empty(K, dtype=np.int64)
+        Bs = np.empty((K, self.rank), dtype=np.int64)
+        sd = np.empty((K, self.rank))
         for s in range(0, K, batch):
             sl = slice(s, min(K, s + batch))
-            u_, l_, e_, w_, p_ = self._simplex(Cw[sl], thr[sl], max_pivots)
-            up[sl], lo[sl], ex[sl], W[sl], pv[sl] = u_, l_, e_, w_, p_
+            start = None if warm is None else (warm[0][sl], warm[1][sl])
+            u_, l_, e_, w_, p_, b_, d_ = self._simplex(Cw[sl], thr[sl], max_pivots, start, rtol)
+            up[sl], lo[sl], ex[sl], W[sl], pv[sl], Bs[sl], sd[sl] = u_, l_, e_, w_, p_, b_, d_
         lk = self.leakage(C)
         unb = lk > 1e-9
         up[unb] = np.inf
         ex[unb] = False
-        return SupportResult(up, lo, ex, self.to_params(W), pv)
+        return SupportResult(up, lo, ex, self.to_params(W), pv, Bs, sd)
 
-    def _simplex(self, Cw: Array, thr: Array, max_pivots: int | None) -> tuple[Array, ...]:
+    def _simplex(self, Cw: Array, thr: Array, max_pivots: int | None,
+                 start: tuple[NDArray[np.int64], Array] | None = None,
+                 rtol: float = 0.0) -> tuple[Array, ...]:
         """Batched primal simplex on ``l <= M w <= u`` (``u - l = 2``), maximising ``Cw w``.
 
         Each direction starts at the cached vertex with the best value for it.
@@ -263,19 +281,28 @@ class Polytope:
         K = Cw.shape[0]
         cap = max_pivots if max_pivots is not None else 40 * r + 200
         bland_after = 10 * r + 50
-        _, kbest = self.cached_lower(Cw)
-        B_out = np.array([self._cache_B[k] for k in kbest])  # (K, r)
-        side_out = np.array([self._cache_side[k] for k in kbest])  # (K, r)
+        if start is None:
+            _, kbest = self.cached_lower(Cw)
+            B_out = np.array([self._cache_B[k] for k in kbest])  # (K, r)
+            side_out = np.array([self._cache_side[k] for k in kbest])  # (K, r)
+            Binv = np.array([self._cache_Binv[k] for k in kbest])
+        else:
+            B_out = np.array(start[0], dtype=np.int64)
+            side_out = np.array(start[1], dtype=float)
+            # Neighbouring directions often share their basis: invert each one once.
+            keys = np.ascontiguousarray(B_out).view(np.dtype((np.void, B_out.itemsize * r)))
+            _, first, inv_idx = np.unique(keys.ravel(), return_index=True, return_inverse=True)
+            Binv = np.linalg.inv(M[B_out[first]])[inv_idx.ravel()]
         optimal = np.zeros(K, dtype=bool)
         piv = np.zeros(K, dtype=np.int64)
         u_row, l_row = bh + 1.0, bh - 1.0
         rowmax = float(np.max(np.abs(M))) if M.size else 1.0
         idx = np.arange(K)
         B, side, c, th = B_out.copy(), side_out.copy(), Cw.copy(), thr.copy()
-        Binv = np.array([self._cache_Binv[k] for k in kbest])
         cn = np.abs(c).sum(axis=1)
         n_piv = np.zeros(K, dtype=np.int64)
         since = np.zeros(K, dtype=np.int64)
+        Binv_out = np.empty((K, r, r))
 
         def fresh(Bm: Array, sd: Array, Bi: Array, cc: Array) -> tuple[Array, Array, Array, Array]:
             lam_ = np.matmul(cc[:, None, :], Bi)[:, 0, :]
@@ -300,9 +327,13 @@ class Polytope:
             opt = viol[ar, p] <= tol[ar]
             U = np.einsum("kq,kq->k", lam, bh[B]) + np.abs(lam).sum(axis=1)
             fin = opt | (U <= th) | (n_piv >= cap)
+            if rtol > 0:
+                cur = np.einsum("kq,kq->k", c, w)
+                fin |= U - cur <= rtol * np.abs(U)
             if np.any(fin):
                 f = idx[fin]
                 B_out[f], side_out[f] = B[fin], side[fin]
+                Binv_out[f] = Binv[fin]
                 optimal[f] = opt[fin]
                 piv[f] = n_piv[fin]
                 keep = ~fin
@@ -377,15 +408,16 @@ class Polytope:
                     lam[ref], w[ref], Mw[ref], gam[ref] = fresh(B[ref], side[ref], Binv[ref], c[ref])
                     since[ref] = 0
             n_piv += 1
-        # Final answers from a fresh factorisation of each final basis.
+        # Final answers from each final basis' inverse (refactorised at least every 50
+        # pivots); the multipliers' residual is accounted for, so the bound stays sound.
         B, side = B_out, side_out
         MB = M[B]
-        lam = np.linalg.solve(np.swapaxes(MB, 1, 2), Cw[:, :, None])[..., 0]
+        lam = np.matmul(Cw[:, None, :], Binv_out)[:, 0, :]
         resid = Cw - np.einsum("kpq,kp->kq", MB, lam)
         upper = np.einsum("kq,kq->k", lam, bh[B]) + np.abs(lam).sum(axis=1)
         # Rounding in lam: add the residual's worst case over a crude box of P.
         upper = upper + np.abs(resid) @ self._crude_box()
-        wv = np.linalg.solve(MB, (bh[B] + side)[:, :, None])[..., 0]
+        wv = np.matmul(Binv_out, (bh[B] + side)[:, :, None])[..., 0]
         Mv = wv @ M.T
         viol = np.max(np.maximum(Mv - u_row, l_row - Mv), axis=1)
         lower = np.where(viol <= 1e-7, np.einsum("kq,kq->k", Cw, wv), -np.inf)
@@ -396,7 +428,7 @@ class Polytope:
             self._add_cache_many(B[pick], side[pick], wv[pick])
         self.lp_count += K
         self.pivot_count += int(piv.sum())
-        return upper, lower, exact, wv, piv
+        return upper, lower, exact, wv, piv, B, side
 
     def _crude_box(self) -> Array:
         """A sound, loose bound of ``|w_j|`` over ``P`` (from one basis' parallelotope)."""

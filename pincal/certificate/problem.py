@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,6 +41,26 @@ class CertificationProblem:
         () -> (m, P, P) second derivatives of the weighted measured rows, or None.
     direction_hessians:
         Poses (N, 6) -> (N, 6, P, P) second derivatives of the pose error, or None.
+    cell_curvature:
+        (centres, half-widths) (N, d) -> :class:`~pincal.certificate.branch_bound.CellCurvature`,
+        an enclosure of the second derivatives of ``directions`` over boxes of the
+        workspace coordinates (what the branch and bound needs), or None (no proof
+        of the workspace maximum, only the search).
+    curvature_basis:
+        (Pb, P) matrix ``B`` of the basis ``ζ = B z`` the curvature is given in
+        (None: the parameters themselves).
+    cell_remainder:
+        ``(centres, half-widths, linear_bounds (N, 6), bounds)`` -> (N, 6): a rigorous
+        bound of the linearisation remainder over each box (half-width 0: at a
+        point), given bounds of the linear error there; ``bounds`` bounds linear
+        functionals over the consistent parameters (:class:`ParameterBounds`).
+    row_remainder:
+        ``(bounds, instrument_rotation (n,))`` -> (m,): a rigorous bound of each weighted
+        measured row's linearisation remainder over the consistent parameters (the
+        instrument's rotation error per measurement at most ``instrument_rotation``
+        [rad]), or None (the Hessian estimate is used).
+    coordinates:
+        Names of the workspace coordinates (the box's axes).
     """
 
     A: Array
@@ -57,6 +78,11 @@ class CertificationProblem:
     directions: Callable[[Array], Array]
     row_hessians: Callable[[], Array] | None = None
     direction_hessians: Callable[[Array], Array] | None = None
+    cell_curvature: Callable[[Array, Array], Any] | None = None
+    curvature_basis: Array | None = None
+    cell_remainder: Callable[[Array, Array, Array, Any], Array] | None = None
+    row_remainder: Callable[[Any, Array], Array] | None = None
+    coordinates: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 @dataclass
