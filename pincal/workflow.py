@@ -229,7 +229,8 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
             confidence: float | None = 0.95, sigma: float | None = None,
             targets: ArrayLike | None = None, samples: int = 600, map_resolution: int = 11,
             max_condition: float | None = None, seed: int = 0,
-            measurements: Measurements | None = None) -> Certificate:
+            measurements: Measurements | None = None, prove: bool = True,
+            proof_time: float = 100.0, proof_tolerance: float = 0.15) -> Certificate:
     """Bounds on the calibrated robot's pose error anywhere in its workspace.
 
     ``instrument_bound`` [m]: every measured coordinate is in error by at most
@@ -239,7 +240,10 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
     ``sigma`` [m] the Gaussian noise (default: estimated from the residuals).
     The certificate is computed from the measurements the calibration was
     fitted to (kept in the record; ``measurements`` overrides them, and must be
-    the same poses).
+    the same poses). ``prove``: prove the guaranteed bound over the whole
+    workspace box by branch and bound, until it is within ``1 + proof_tolerance``
+    of the largest bound attained at a pose or ``proof_time`` [s] is spent (the
+    bound is valid either way; its gap is reported).
     """
     for name, v in (("instrument_bound", instrument_bound), ("angle_bound", angle_bound),
                     ("sigma", sigma)):
@@ -255,15 +259,22 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
                         angle_bound=angle_bound, confidence=confidence, sigma=sigma,
                         targets=None if targets is None else np.asarray(targets, float),
                         samples=samples, map_resolution=map_resolution,
-                        max_condition=max_condition, seed=seed)
+                        max_condition=max_condition, seed=seed, prove=prove,
+                        proof_time=proof_time, proof_tolerance=proof_tolerance)
     cert.inputs = {"measurements": meas.source, "measurements_sha256": meas.checksum,
                    "n_measurements": len(meas), "calibration_model": calibration.model,
                    "calibration_method": calibration.method}
     cert.options = {"instrument": instrument, "instrument_bound_m": instrument_bound,
                     "angle_bound_rad": angle_bound, "confidence": confidence, "sigma_m": sigma,
                     "samples": samples, "seed": seed, "map_resolution": map_resolution,
-                    "max_condition": max_condition,
+                    "max_condition": max_condition, "prove": prove,
+                    "proof_time_s": proof_time, "proof_tolerance": proof_tolerance,
                     "targets_m": None if targets is None else np.asarray(targets, float).tolist()}
+    if cert.guaranteed is not None:
+        from pincal.exceptions import warn
+
+        for w in cert.guaranteed.warnings:
+            warn(w)
     return cert
 
 

@@ -34,7 +34,10 @@ from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
 
 EPS = 1e-5  # instrument bound: 0.01 mm
-FAST = SearchOptions(samples=200, stat_samples=3000, refine=3, map_resolution=0, hessian_poses=16)
+# The workspace maximum by search only (the branch and bound has its own tests, on small
+# workspaces, in test_certify_proof.py).
+FAST = SearchOptions(samples=200, stat_samples=3000, refine=3, map_resolution=0, hessian_poses=16,
+                     prove=False)
 
 
 @pytest.fixture(autouse=True)
@@ -282,15 +285,36 @@ def test_a_group_the_data_cannot_determine_is_unbounded_and_the_other_still_cert
     assert d["orientation"]["bound"] is None and d["orientation"]["unbounded"]
 
 
-def test_unknown_measurement_frames_leave_the_base_frame_undetermined(seed_geometry, design48):
+def test_identified_frames_bound_the_robots_own_pose_error_in_calibrates_gauge(seed_geometry,
+                                                                            design48):
+    """With the instrument frame identified the base frame is fixed as calibrate fixes it (the
+    base joints' best fit to the nominal ones): the certificates are finite and hold for the
+    true robot expressed in that frame; the identifiable count is calibrate's."""
+    from pincal.mechanisms.hexapod.certification import gauge_fixed
+
     L = seed_geometry.characteristic_length()
-    actual, sim, _ = scenario(seed_geometry, design48, 22, PoseInstrument(EPS / np.sqrt(3), L))
+    rng = np.random.default_rng([22, 1])
+    eps = 3e-7  # a very accurate instrument: with the frame the remainder is large
+    actual = random_error_set(1e-4, rng).actual(seed_geometry).replace(
+        instrument_T_base=np.array([1.5, -0.5, 0.2, 0.3, -0.2, 1.2]))
+    sim = simulate_measurements(seed_geometry, actual, design48,
+                                PoseInstrument(eps / np.sqrt(3), L, "uniform"), rng)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = calibrate_hexapod(seed_geometry, sim.measurements, method="ls",
                                 unknown_frames=("instrument",))
-    cert = certify_calibration(res, sim.measurements, instrument="pose", bound=3 * EPS,
-                               confidence=0.95, options=FAST)
-    assert cert.guaranteed.status == "unbounded" and cert.statistical.status == "unbounded"
-    assert "base frame itself is undetermined" in cert.guaranteed.message
-    assert any(k.startswith("b") for k in cert.guaranteed.unbounded[0]["combination"])
+    cert = certify_calibration(res, sim.measurements, nominal=seed_geometry, instrument="pose",
+                               bound=eps, confidence=0.95, options=FAST)
+    g, s = cert.guaranteed, cert.statistical
+    assert g.identifiable == (res.rank, len(res.parameters), 6)  # 42 of 48, 6 gauge equations
+    assert g.status == "certified", g.message
+    assert s.status == "certified"
+    truth = gauge_fixed(actual, seed_geometry, ("instrument",))
+    Q = fresh_poses(res.calibrated, 1500, 22)
+    e = np.abs(true_pose_errors(res.calibrated, truth, Q))
+    pos, rot = max_components(e)
+    assert pos <= g.bound("position") and rot <= g.bound("orientation")
+    assert pos <= s.bound("position") and rot <= s.bound("orientation")
+    print(f"\ninstrument frame identified: guaranteed {g.bound('position') * 1e3:.4f} mm, "
+          f"statistical {s.bound('position') * 1e3:.4f} mm, true (calibrate's gauge) "
+          f"{pos * 1e3:.4f} mm")

@@ -308,11 +308,8 @@ class _BranchAndBound:
             tau[:, :, k] = np.where(np.isfinite(A), t, np.inf)
         U = F.max(axis=1) + tau.sum(axis=2)
         if self.remainder is not None:
-            ok = np.all(np.isfinite(U), axis=1)
-            rem = np.full((N, 6), np.inf)
-            if np.any(ok):
-                rem[ok] = self.remainder(c0[ok], h[ok], U[ok])
-            U = U + rem
+            # (infinite linear bounds give infinite remainders)
+            U = U + self.remainder(c0, h, U)
         infeasible = curv.infeasible if curv.infeasible is not None else np.zeros(N, bool)
         self.n_cells += N
         return U, tau, infeasible
@@ -344,12 +341,14 @@ class _BranchAndBound:
 def prove_maximum(poly: Polytope, problem: CertificationProblem,
                   options: BranchAndBoundOptions | None = None, *,
                   remainder: Callable[[Array, Array, Array], Array] | None = None,
-                  incumbent: dict[str, float] | None = None) -> tuple[dict[str, ProvenBound],
-                                                                       dict[str, Any]]:
+                  incumbent: dict[str, float] | None = None,
+                  groups: list[str] | None = None) -> tuple[dict[str, ProvenBound],
+                                                            dict[str, Any]]:
     """Branch and bound (module docstring): per group the proven bound, the attained one
     and their pose, plus statistics. ``remainder(centres, halfwidths, linear_bounds)``:
     the linearisation remainder over cells (N, 6), or None. ``incumbent``: values
-    attained by the search (per group), a first target."""
+    attained by the search (per group), a first target. ``groups``: those to prove (the
+    others are ignored)."""
     opt = options or BranchAndBoundOptions()
     if problem.cell_curvature is None:
         raise ValueError("the problem gives no cell curvature: no branch and bound")
@@ -359,8 +358,10 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
     root_lo = np.zeros((1, d), dtype=np.int64)
     root_hi = np.full((1, d), _RES, dtype=np.int64)
     U, tau, infeas = bb.evaluate(root_lo, root_hi)
-    comp_group = np.array([0, 0, 0, 1, 1, 1])
-    names = list(GROUPS)
+    names = list(GROUPS) if groups is None else [g for g in GROUPS if g in groups]
+    comp_group = np.array([names.index(g) if g in names else -1
+                           for g in GROUPS for _ in GROUPS[g]])
+    live = comp_group >= 0
 
     def targets() -> Array:
         b = bb.best()
@@ -369,10 +370,10 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
 
     T = targets()
     if opt.stop_fraction > 0:
-        bb.threshold = opt.stop_fraction * T[comp_group]
+        bb.threshold = np.where(live, opt.stop_fraction * T[np.maximum(comp_group, 0)], np.inf)
 
     def ratio(u: Array) -> float:
-        return float(np.max(u / T[comp_group]))
+        return float(np.max(u[live] / T[comp_group[live]]))
 
     heap: list[tuple[float, int]] = []
     cells: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], Array, Array]] = {}
@@ -392,7 +393,8 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
             break
         T = targets()
         if opt.stop_fraction > 0:
-            bb.threshold = opt.stop_fraction * T[comp_group]
+            bb.threshold = np.where(live, opt.stop_fraction * T[np.maximum(comp_group, 0)],
+                                    np.inf)
         batch: list[int] = []
         while heap and len(batch) < opt.batch:
             _, i = heapq.heappop(heap)
@@ -407,8 +409,8 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
         for i in batch:
             lo, hi, u, tk = cells[i]
             width = hi - lo
-            if np.all(np.isfinite(tk)):
-                comp = int(np.argmax(u / T[comp_group]))
+            if np.all(np.isfinite(tk[live])):
+                comp = int(np.argmax(np.where(live, u / T[np.maximum(comp_group, 0)], -np.inf)))
                 k = int(np.argmax(tk[comp]))
                 if width[k] < 2:
                     k = int(np.argmax(width))
@@ -458,7 +460,7 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
         val, k = best[g]
         out[g] = ProvenBound(g, proven, val, bb.points[k] if bb.n_points else np.full(d, np.nan),
                              complete=not stop and all(
-                                 np.max(cells[i][2][idx]) <= T[gi] for i in open_ids),
+                                 np.max(cells[i][2][idx]) <= T[gi] * (1 + 1e-12) for i in open_ids),
                              worst_cell=worst)
     stats = {"cells_evaluated": int(bb.n_cells), "corner_points": int(bb.n_points),
              "lps": int(poly.lp_count - bb.lp_count0), "lps_curvature": int(bb.n_lp_curv),

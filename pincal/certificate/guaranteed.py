@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,16 +107,13 @@ class _GuaranteedEvaluator:
         up[lk > 1e-9] = np.inf
         return up.reshape(N, 6)
 
-def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentModel, eps: float,
-                       options: SearchOptions | None = None) -> GuaranteedCertificate:
-    """The set-membership certificate for instrument bound ``eps`` [m] (see module docstring)."""
-    opt = options or SearchOptions()
-    rng = np.random.default_rng([opt.seed, 1])
-    if not (eps > 0 and np.isfinite(eps)):
-        raise UsageError(f"instrument bound {eps!r}: expected a positive length")
-    t0 = time.perf_counter()
-    eps_rows = instrument.row_bounds(eps, problem.measured_poses, problem.components,
-                                     problem.weights, problem.rot_weight)
+#: A bound within this factor of the smallest consistent one gets a warning.
+CONSISTENCY_MARGIN = 2.0
+
+
+def _instrument_rotation(problem: CertificationProblem, instrument: InstrumentModel,
+                         eps: float, eps_rows: Array) -> Array:
+    """(n, 6) bound of each pose component's instrument error [m, rad]."""
     n = problem.measured_poses.shape[0]
     per_pose = np.zeros((n, 6))
     comp = np.nonzero(np.asarray(problem.components, dtype=bool) & (problem.weights > 0))[0]
@@ -123,52 +121,122 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     if instrument.kind == "points":
         G = instrument.pose_error_map(problem.measured_poses)
         per_pose[:, 3:] = eps * np.abs(G[:, 3:]).sum(axis=2)
-    base_rows = eps_rows + row_bch_allowance(problem, per_pose[:, 3:])
+    return per_pose
+
+
+def _inconsistent(cert: GuaranteedCertificate, problem: CertificationProblem, raw: Polytope,
+                  base_rows: Array, eps: float, t0: float) -> GuaranteedCertificate:
+    scale = raw.consistency.scale
+    cert.status = "inconsistent"
+    for c in raw.consistency.conflicts[:50]:
+        i = c["row"]
+        k = int(problem.row_component[i])
+        w = problem.weights[k]
+        need = abs(problem.b[i] - problem.A[i] @ _w_to_z(raw)) / w
+        cert.conflicts.append({
+            "measurement": problem.pose_ids[int(problem.row_pose[i])],
+            "component": COMPONENT_LABELS[k],
+            "residual_at_best_fit": float(need),
+            "residual_unit": "m" if k < 3 else "rad",
+            "bound": float(base_rows[i] / w),
+            "ratio": float(c["residual_over_bound"]),
+            "weight": c["weight"],
+        })
+    cert.message = (
+        f"the instrument bound is inconsistent with the measurements: no parameter set "
+        f"explains every measured coordinate within its bound (the smallest consistent "
+        f"bound is {scale:.4g} times the given one). Either the bound is too small or the "
+        f"error model misses an error source; the {len(raw.consistency.conflicts)} "
+        "measurement components active at the best L-infinity fit conflict (listed by "
+        "their weight in the fit's dual, largest first)")
+    cert.search = {"time_s": time.perf_counter() - t0}
+    return cert
+
+
+def _refusal_advice(poly: Polytope, problem: CertificationProblem, rho: Array,
+                    base_rows: Array) -> list[str]:
+    """What would make a refused (nonlinear) certificate possible, in the user's terms."""
+    advice: list[str] = []
+    ratio = rho / base_rows
+    finite = np.isfinite(ratio)
+    worst = float(np.max(ratio[finite])) if np.any(finite) else float("inf")
+    k = int(np.argmax(np.where(finite, ratio, np.inf))) if np.any(finite) else 0
+    pid = problem.pose_ids[int(problem.row_pose[k])] if len(problem.pose_ids) else "?"
+    if np.isfinite(worst):
+        advice.append(
+            f"the remainder reaches {worst:.2g} times the instrument bound (measurement {pid}, "
+            f"{COMPONENT_LABELS[int(problem.row_component[k])]}); it grows with the square of "
+            f"the consistent parameters' spread, so an instrument about {max(2.0, 2 * worst):.2g} "
+            "times more accurate would make it certifiable")
+    else:
+        advice.append("the consistent parameters reach so far that a leg could fold over its "
+                      "base joint: the linear model is meaningless there")
+    if poly.rank:
+        W, _ = poly.box()
+        j = int(np.argmax(W))
+        v = poly.V[:, j] / poly.col
+        v = v / np.max(np.abs(v))
+        order = np.argsort(-np.abs(v))[:4]
+        names = problem.parameter_names
+        combo = ", ".join(f"{v[i]:+.2f} {names[i]}" for i in order if abs(v[i]) > 0.05)
+        advice.append(f"the least determined parameter combination is ({combo}); measure more "
+                      "poses that separate it (poses far from home in orientation and position, "
+                      "which turn the legs the most), or full poses instead of positions")
+    return advice
+
+
+def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentModel, eps: float,
+                       options: SearchOptions | None = None) -> GuaranteedCertificate:
+    """The set-membership certificate for instrument bound ``eps`` [m] (see module docstring)."""
+    from pincal.certificate.remainder import ParameterBounds
+
+    opt = options or SearchOptions()
+    rng = np.random.default_rng([opt.seed, 1])
+    if not (eps > 0 and np.isfinite(eps)):
+        raise UsageError(f"instrument bound {eps!r}: expected a positive length")
+    t0 = time.perf_counter()
+    eps_rows = instrument.row_bounds(eps, problem.measured_poses, problem.components,
+                                     problem.weights, problem.rot_weight)
+    per_pose = _instrument_rotation(problem, instrument, eps, eps_rows)
+    eta_rot = np.linalg.norm(per_pose[:, 3:], axis=1)
+    rigorous = problem.row_remainder is not None
+    base_rows = eps_rows if rigorous else eps_rows + row_bch_allowance(problem, per_pose[:, 3:])
     cert = GuaranteedCertificate("certified", eps, instrument.describe(),
                                  n_parameters=problem.A.shape[1])
-    H_rows = problem.row_hessians() if problem.row_hessians is not None else None
+    if problem.identifiable is not None:
+        cert.identifiable = problem.identifiable
+    H_rows = None
+    if not rigorous and problem.row_hessians is not None:
+        H_rows = problem.row_hessians()
 
     def row_rem(poly: Polytope) -> Array:
-        if H_rows is None or poly.rank == 0:
+        if poly.rank == 0:
+            return np.zeros(problem.A.shape[0])
+        if rigorous:
+            return problem.row_remainder(ParameterBounds(poly), eta_rot)  # type: ignore[misc]
+        if H_rows is None:
             return np.zeros(problem.A.shape[0])
         W, _ = poly.box()
         return box_remainder(H_rows, poly.V, poly.col, W)
 
-    poly = Polytope(problem.A, problem.b, base_rows)
-    raw = poly
+    raw = Polytope(problem.A, problem.b, base_rows)
+    poly = raw
     cert.rank = poly.rank
     cert.consistency = raw.consistency
+    scale = raw.consistency.scale
+    cert.min_consistent_bound = float(eps * scale)
+    if raw.consistency.consistent and scale * CONSISTENCY_MARGIN > 1.0:
+        cert.warnings.append(
+            f"the instrument bound {eps * 1e3:.4g} mm is within a factor {CONSISTENCY_MARGIN:g} of "
+            f"the smallest bound consistent with the measurements ({eps * scale * 1e3:.4g} mm): "
+            "the certificate rests on the bound being right -- a true instrument error larger "
+            "than the bound would go unnoticed and the certified bounds could be exceeded")
     if not raw.consistency.consistent:
-        scale = raw.consistency.scale
         probe = Polytope(problem.A, problem.b, base_rows * scale * (1 + 1e-6))
         rho = row_rem(probe)
-        poly = Polytope(problem.A, problem.b, base_rows + rho)
+        poly = Polytope(problem.A, problem.b, base_rows + np.where(np.isfinite(rho), rho, 0.0))
         if not poly.consistency.consistent:
-            cert.status = "inconsistent"
-            cert.min_consistent_bound = float(eps * scale)
-            for c in raw.consistency.conflicts[:50]:
-                i = c["row"]
-                k = int(problem.row_component[i])
-                w = problem.weights[k]
-                need = abs(problem.b[i] - problem.A[i] @ _w_to_z(raw)) / w
-                cert.conflicts.append({
-                    "measurement": problem.pose_ids[int(problem.row_pose[i])],
-                    "component": COMPONENT_LABELS[k],
-                    "residual_at_best_fit": float(need),
-                    "residual_unit": "m" if k < 3 else "rad",
-                    "bound": float(base_rows[i] / w),
-                    "ratio": float(c["residual_over_bound"]),
-                    "weight": c["weight"],
-                })
-            cert.message = (
-                f"the instrument bound is inconsistent with the measurements: no parameter set "
-                f"explains every measured coordinate within its bound (the smallest consistent "
-                f"bound is {scale:.4g} times the given one). Either the bound is too small or the "
-                f"error model misses an error source; the {len(raw.consistency.conflicts)} "
-                "measurement components active at the best L-infinity fit conflict (listed by "
-                "their weight in the fit's dual, largest first)")
-            cert.search = {"time_s": time.perf_counter() - t0}
-            return cert
+            return _inconsistent(cert, problem, raw, base_rows, eps, t0)
     # Directions the measurements cannot see, if they move the platform, leave no finite bound.
     S0 = structured_poses(problem.bounds, problem.feasible)
     C0 = problem.directions(S0)
@@ -181,7 +249,10 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
             cert.unbounded = unbounded_report(poly, problem.parameter_names,
                                                np.concatenate([C0, Cs]), np.vstack([S0, samples]))
             cert.message = unbounded_message(poly.rank, poly.P, leaking, problem.parameter_names)
-            if len(leaking) == len(GROUPS):
+            if len(leaking) == len(GROUPS) or (rigorous and leaking):
+                if len(leaking) < len(GROUPS):
+                    cert.message += (". The other group cannot be proven either: the linear "
+                                     "model's remainder depends on the undetermined one")
                 cert.status = "unbounded"
                 cert.search = {"time_s": time.perf_counter() - t0}
                 return cert
@@ -190,36 +261,44 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
             cert.message = (f"{poly.P - poly.rank} unidentified parameter direction(s) do not "
                             "move the platform; the linearisation remainder ignores them")
     active = {g: idx for g, idx in GROUPS.items() if g not in leaking}
-    # Fixed point: every row's bound covers its own linearisation remainder.
+    # Fixed point: every row's bound covers its own linearisation remainder over the
+    # (widened) consistent set.
     settled = False
     ratio = 0.0
     iterations = 0
-    while iterations < 5:
+    t_hat = 0.0  # the rows are widened by t_hat times their bounds
+    rho = np.zeros_like(base_rows)
+    while iterations < 12:
         iterations += 1
         rho = row_rem(poly)
-        need = base_rows + rho
-        ratio = float(np.max(rho / base_rows))
-        if np.all(poly.eps >= need * (1 - 1e-12)):
+        ratio = float(np.max(rho / base_rows)) if np.all(np.isfinite(rho)) else float("inf")
+        if ratio <= t_hat * (1 + 1e-12) and np.isfinite(ratio):
             settled = True
+            if rigorous:
+                poly = Polytope(problem.A, problem.b, base_rows + rho)
             break
-        if ratio > 0.5:
+        if not np.isfinite(ratio) or ratio > 2.0:
             break
-        poly = Polytope(problem.A, problem.b, base_rows + 1.25 * rho)
+        # Quadratic growth: rho(t) ~ rho(0) (1 + t)^2 has a fixed point below t = 1 only if
+        # rho(0) < 1/4 of the bound; widen a little beyond the last remainder and retry.
+        t_hat = 1.15 * ratio + 1e-3
+        poly = Polytope(problem.A, problem.b, base_rows * (1.0 + t_hat))
     if not settled:
-        # Quadratic growth: rho(t eps) ~ t^2 rho(eps) has no fixed point t = 1 + ratio t^2
-        # once ratio > 1/4; the linear model is not accurate over the consistent set.
         cert.status = "nonlinear"
+        cert.advice = _refusal_advice(poly, problem, rho, base_rows)
         cert.message = (
             "the parameters consistent with the measurements spread so far that the linearised "
-            f"model's second-order remainder reaches {ratio:.2g} times the instrument bound on "
-            "some measured row: a linear certificate cannot be trusted. Measure more (or more "
-            "varied) poses, or full poses instead of positions")
+            "model's remainder reaches "
+            + (f"{ratio:.2g} times" if np.isfinite(ratio) else "beyond")
+            + " the instrument bound on some measured row: a linear certificate cannot be "
+            "trusted. " + "; ".join(cert.advice))
         cert.search = {"time_s": time.perf_counter() - t0}
         return cert
     cert.row_remainder_max = float(np.max(poly.eps - base_rows))
     cert.remainder_iterations = iterations
     cert.rank = poly.rank
     t_poly = time.perf_counter()
+    pbounds = ParameterBounds(poly) if rigorous else None
 
     ev = _GuaranteedEvaluator(poly, problem.directions)
     v0, s0, z0 = ev.exact(S0, chunk=16, bounds=problem.bounds)
@@ -273,38 +352,85 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         k = int(np.argmax(v_r))
         worst[g] = (q_r[k], float(v_r[k]))
         inc[g] = max(inc[g], float(v_r[k]))
-    # Remainder of the workspace poses: Hessians at the worst poses, corners and samples.
-    rem = workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
-                               [w[0] for w in worst.values()], opt.hessian_poses, rng)
+    t_search = time.perf_counter()
+
+    def pointwise_remainder(Q: Array) -> Array:
+        """Rigorous remainder (N, 6) at poses ``Q`` (from their linear bounds)."""
+        Q = np.atleast_2d(Q)
+        lin, _, _ = ev.exact(Q)
+        lin = np.nan_to_num(lin, nan=np.inf)
+        return problem.cell_remainder(Q, np.zeros_like(Q), lin, pbounds)  # type: ignore[misc]
+
+    # The proof over the whole box.
+    proof: dict[str, Any] = {}
+    proof_stats: dict[str, Any] = {}
+    if rigorous and opt.prove and problem.cell_curvature is not None:
+        from pincal.certificate.branch_bound import BranchAndBoundOptions, prove_maximum
+
+        bb_opt = BranchAndBoundOptions(tolerance=opt.tolerance, time_limit=opt.prove_time,
+                                       max_cells=opt.prove_cells)
+        proof, proof_stats = prove_maximum(
+            poly, problem, bb_opt,
+            remainder=lambda c, h, U: problem.cell_remainder(c, h, U, pbounds),  # type: ignore[misc]
+            incumbent=inc, groups=list(active))
+    if not rigorous:
+        ws = workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
+                                 [w[0] for w in worst.values()], opt.hessian_poses, rng)
     local_gain: dict[str, float] = {}
     for g in leaking:
         cert.groups[g] = GroupBound.infinite(g)
     for g, idx in active.items():
+        idx_l = list(idx)
         q, lin = worst[g]
         if lin < inc[g]:  # a sample or corner stayed the maximum
-            kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
+            kk = int(np.nanargmax(np.nan_to_num(allV[:, idx_l], nan=-np.inf).max(axis=1)))
             q, lin = allQ[kk], inc[g]
         pv, ps, _ = ev.exact(q[None])
         per_axis = {COMPONENT_LABELS[i]: float(pv[0, i]) for i in idx}
         local_gain[g] = first_order_gain(
-            lambda Q, gl=list(idx): np.max(ev.exact(Q, groups=gl)[0][:, gl], axis=1),
+            lambda Q, gl=idx_l: np.max(ev.exact(Q, groups=gl)[0][:, gl], axis=1),
             problem.bounds, q)
-        r_g = rem[g]
-        if g == "orientation":
-            r_g += 0.5 * lin**2  # rotation vector vs integrated twist (second order)
-        wc = COMPONENT_LABELS[int(np.asarray(list(idx))[np.argmax(pv[0, list(idx)])])]
-        cert.groups[g] = GroupBound(
-            group=g, bound=lin + r_g, linear_max=lin, remainder=r_g, worst_pose=q,
+        wc = COMPONENT_LABELS[int(np.asarray(idx_l)[np.argmax(pv[0, idx_l])])]
+        if rigorous:
+            rq = pointwise_remainder(q[None])[0]
+            attained = float(np.max(pv[0, idx_l] + rq[idx_l]))
+            r_g = float(np.max(rq[idx_l]))
+            pb = proof.get(g)
+            if pb is not None:
+                # The proof's best corner, with its own pointwise remainder.
+                if np.all(np.isfinite(pb.attained_pose)):
+                    rb = pointwise_remainder(pb.attained_pose[None])[0]
+                    pl = ev.exact(pb.attained_pose[None])[0][0]
+                    attained = max(attained, float(np.max(pl[idx_l] + rb[idx_l])))
+                bound = float(pb.proven)
+            else:
+                bound = lin + r_g
+        else:
+            r_g = ws[g] + (0.5 * lin**2 if g == "orientation" else 0.0)
+            bound, attained = lin + r_g, lin
+        gb = GroupBound(
+            group=g, bound=bound, linear_max=lin, remainder=r_g, worst_pose=q,
             worst_component=wc, per_axis=per_axis,
-            norm_bound=float(np.sqrt(3.0) * (lin + r_g)),
+            norm_bound=float(np.sqrt(3.0) * bound),
             sample_max=sample_max[g],
             refinement_gain=float(lin / sample_max[g] - 1.0) if sample_max[g] > 0 else 0.0)
-    t_search = time.perf_counter()
+        gb.attained = attained
+        gb.proven = g in proof
+        if g in proof:
+            gb.proof_complete = bool(proof[g].complete)
+        cert.groups[g] = gb
+    t_proof = time.perf_counter()
+    if rigorous:
+        cert._pointwise_remainder = pointwise_remainder  # type: ignore[attr-defined]
     if opt.map_resolution > 0:
         cert.maps = bound_maps(lambda Q: ev.exact(Q, chunk=opt.map_resolution)[0], problem,
-                          cert.groups, opt.map_resolution,
-                          {g: cert.groups[g].remainder for g in GROUPS})
+                               cert.groups, opt.map_resolution,
+                               {g: cert.groups[g].remainder for g in GROUPS})
     t_maps = time.perf_counter()
+    guarantee = ("proven over the whole workspace box (branch and bound: the bound is an "
+                 "upper bound of every pose's worst case, cell by cell)" if proof else
+                 "proven at every evaluated pose; workspace maximum by search (corners, faces, "
+                 "samples, local ascent), not proven between samples")
     cert.search = {
         "structured_poses": int(len(S0)),
         "random_samples": int(len(samples)),
@@ -319,11 +445,15 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         "worst_pose_is_local_maximum": {g: bool(v <= 1e-3) for g, v in local_gain.items()},
         "time_polytope_s": t_poly - t0,
         "time_search_s": t_search - t_poly,
-        "time_maps_s": t_maps - t_search,
+        "time_proof_s": t_proof - t_search,
+        "time_maps_s": t_maps - t_proof,
         "time_s": t_maps - t0,
-        "guarantee": "proven at every evaluated pose; workspace maximum by search "
-                     "(corners, faces, samples, local ascent), not proven between samples",
+        "guarantee": guarantee,
+        "remainder": "rigorous (leg-length analysis)" if rigorous else
+                     "Hessian estimate at sampled poses, doubled",
     }
+    if proof_stats:
+        cert.search["proof"] = proof_stats
     cert._poly = poly  # type: ignore[attr-defined]
     cert._evaluator = ev  # type: ignore[attr-defined]
     return cert

@@ -61,6 +61,10 @@ class CertificationProblem:
         [rad]), or None (the Hessian estimate is used).
     coordinates:
         Names of the workspace coordinates (the box's axes).
+    identifiable:
+        ``(rank, n_parameters, gauge)``: the identifiable count as calibrate states it
+        (rank of the column-scaled Jacobian over all the model's parameters) and the
+        number of gauge equations that remove the directions it misses, or None.
     """
 
     A: Array
@@ -83,6 +87,7 @@ class CertificationProblem:
     cell_remainder: Callable[[Array, Array, Array, Any], Array] | None = None
     row_remainder: Callable[[Any, Array], Array] | None = None
     coordinates: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
+    identifiable: tuple[int, int, int] | None = None
 
 
 @dataclass
@@ -94,6 +99,10 @@ class SearchOptions:
     for the statistical certificate (closed form, so many more); ``refine``:
     local ascents started from the best poses of each group; ``map_resolution``:
     grid points per axis of each map (0: no maps); ``seed``: random seed.
+    ``prove``: prove the workspace maximum of the guaranteed certificate by branch and
+    bound (when the problem allows it), until the proven bound is within
+    ``1 + tolerance`` of the attained one or ``prove_time`` [s] / ``prove_cells`` are spent
+    (the proven bound is valid either way, the gap is reported).
     """
 
     samples: int = 600
@@ -103,3 +112,7 @@ class SearchOptions:
     map_resolution: int = 11
     seed: int = 0
     hessian_poses: int = 48
+    prove: bool = True
+    tolerance: float = 0.15
+    prove_time: float = 100.0
+    prove_cells: int = 40000

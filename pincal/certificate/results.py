@@ -33,10 +33,20 @@ class GroupBound:
     norm_bound: float  # bound of the error vector's length anywhere: sqrt(3) x bound
     sample_max: float  # maximum over the sampled poses (before local refinement)
     refinement_gain: float  # relative increase due to local refinement
+    attained: float = float("nan")  # largest bound proven at a single (commandable) pose
+    proven: bool = False  # bound proven over the whole workspace box (branch and bound)
+    proof_complete: bool = False  # ... and within the requested gap of the attained one
 
     @property
     def unbounded(self) -> bool:
         return not np.isfinite(self.bound)
+
+    @property
+    def gap(self) -> float:
+        """``bound / attained``: how far the workspace bound can be above the true maximum
+        of the pointwise bound (1 would be exact)."""
+        a = self.attained
+        return float(self.bound / a) if np.isfinite(a) and a > 0 else float("nan")
 
     @classmethod
     def infinite(cls, group: str) -> GroupBound:
@@ -62,6 +72,10 @@ class GroupBound:
             "per_axis_at_worst_pose": {k: conv(v) for k, v in self.per_axis.items()},
             "sample_maximum": conv(self.sample_max),
             "refinement_gain_relative": float(self.refinement_gain),
+            "attained": conv(self.attained) if np.isfinite(self.attained) else None,
+            "proven_over_workspace": bool(self.proven),
+            "proof_within_tolerance": bool(self.proof_complete),
+            "gap_bound_over_attained": None if not np.isfinite(self.gap) else float(self.gap),
         }
 
     @classmethod
@@ -74,12 +88,16 @@ class GroupBound:
 
         if d.get("unbounded"):
             return cls.infinite(group)
+        att = d.get("attained")
         return cls(group, si(d["bound"]), si(d["linear_worst_case"]),
                    si(d["linearisation_remainder"]), np.array(d["worst_pose_si"], dtype=float),
                    d["worst_component"],
                    {k: si(v) for k, v in d.get("per_axis_at_worst_pose", {}).items()},
                    si(d["norm_bound"]), si(d["sample_maximum"]),
-                   float(d["refinement_gain_relative"]))
+                   float(d["refinement_gain_relative"]),
+                   attained=float("nan") if att is None else si(att),
+                   proven=bool(d.get("proven_over_workspace", False)),
+                   proof_complete=bool(d.get("proof_within_tolerance", False)))
 
 
 @dataclass
@@ -102,6 +120,10 @@ class GuaranteedCertificate:
     search: dict[str, Any] = field(default_factory=dict)
     maps: dict[str, Any] = field(default_factory=dict)
     message: str = ""
+    warnings: list[str] = field(default_factory=list)
+    advice: list[str] = field(default_factory=list)  # what would make a refusal certifiable
+    #: (rank, n_parameters, gauge equations): calibrate's identifiable count.
+    identifiable: tuple[int, int, int] | None = None
 
     def bound(self, group: str) -> float:
         """The certified bound of ``group`` (``position`` [m] or ``orientation`` [rad]);
@@ -110,11 +132,16 @@ class GuaranteedCertificate:
 
     def pointwise(self, poses: Array) -> Array:
         """Proven bounds (N, 6) of each pose-error component at ``poses`` [m, rad]: the LP
-        worst case plus the workspace remainder allowance (12 LPs per pose)."""
+        worst case plus the linearisation remainder there (rigorous when the mechanism
+        provides it, else the workspace allowance); 12 LPs per pose."""
         if self.status not in ("certified", "partial"):
             return np.full((np.atleast_2d(poses).shape[0], 6), np.inf)
         _live(self, "_evaluator")
-        vals, _, _ = self._evaluator.exact(np.atleast_2d(poses), chunk=16)
+        Q = np.atleast_2d(poses)
+        vals, _, _ = self._evaluator.exact(Q, chunk=16)
+        rem = getattr(self, "_pointwise_remainder", None)
+        if rem is not None:
+            return vals + rem(Q)
         allow = np.array([self.groups["position"].remainder] * 3
                          + [self.groups["orientation"].remainder] * 3)
         return vals + allow
@@ -138,6 +165,12 @@ class GuaranteedCertificate:
             "remainder_iterations": self.remainder_iterations,
             "rank": self.rank,
             "n_parameters": self.n_parameters,
+            "identifiable": None if self.identifiable is None else {
+                "rank": self.identifiable[0], "n_parameters": self.identifiable[1],
+                "gauge_equations": self.identifiable[2],
+                "definition": IDENTIFIABLE_DEFINITION},
+            "warnings": list(self.warnings),
+            "advice": list(self.advice),
             "search": self.search,
             "maps": maps_to_dict(self.maps, length_unit, angle_unit),
             "assumptions": GUARANTEED_ASSUMPTIONS,
@@ -159,7 +192,11 @@ class GuaranteedCertificate:
             remainder_iterations=int(d.get("remainder_iterations", 0)),
             rank=int(d.get("rank", 0)), n_parameters=int(d.get("n_parameters", 0)),
             search=dict(d.get("search", {})), maps=maps_from_dict(d.get("maps", {})),
-            message=d.get("message", ""))
+            message=d.get("message", ""), warnings=list(d.get("warnings", [])),
+            advice=list(d.get("advice", [])),
+            identifiable=None if not d.get("identifiable") else (
+                int(d["identifiable"]["rank"]), int(d["identifiable"]["n_parameters"]),
+                int(d["identifiable"]["gauge_equations"])))
 
 
 @dataclass
@@ -235,16 +272,31 @@ class StatisticalCertificate:
             maps=maps_from_dict(d.get("maps", {})), message=d.get("message", ""))
 
 
+IDENTIFIABLE_DEFINITION = (
+    "rank of the column-scaled weighted identification Jacobian over all the model's parameters "
+    "(frames and gains included), singular values above 1e-7 times the largest -- the count "
+    "calibrate states; the gauge equations (base / platform frame fixed by the best fit of "
+    "the joints to the nominal ones when the instrument / target frame was identified) remove "
+    "the directions it misses")
+
 GUARANTEED_ASSUMPTIONS = [
     "every measured coordinate's error is within the stated instrument bound (pose instrument: "
     "each position component within EPS, each base-frame rotation-vector component within the "
     "angle bound; points instrument: each point coordinate within EPS, propagated to the pose "
     "through the linearised rigid fit)",
-    "the error model (per leg l0, a, b) describes the real robot exactly: no other error source",
-    "the true parameters lie in the region where the second-order Taylor bound holds (the "
-    "calibration converged; the remainder is bounded with finite-difference Hessians and added)",
-    "the workspace maximum is found by search (corners, faces, random samples, local ascent); "
-    "the bound is proven at every evaluated pose, not between them",
+    "the error model (per leg l0, a, b, and the actuator gains if they were identified) "
+    "describes the real robot exactly: no other error source",
+    "the true parameters are those consistent with the measurements near the calibrated ones "
+    "(inside the polytope widened by the remainder allowance; a consistent parameter set "
+    "far from it would be another solution branch); the linearisation remainder is bounded "
+    "rigorously (leg-length analysis) over that set",
+    "points instrument: the rigid fit's own second-order terms (about eps^2 / target radius) "
+    "are neglected",
+    "with identified instrument / target frames, the pose error is that in the base / platform "
+    "frame fixed by the best fit of the joints to the nominal ones (as calibrate fixes it)",
+    "the bound over the workspace is proven by branch and bound over the whole box when "
+    "search.guarantee says so; otherwise it is the maximum found by search, proven only at "
+    "the evaluated poses",
 ]
 STATISTICAL_ASSUMPTIONS = [
     "instrument errors are Gaussian, independent between measurements, with the stated "

@@ -25,7 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "driven by the calibrated geometry anywhere in its workspace. Guaranteed: with every "
             "measured coordinate in error by at most --instrument-bound-mm, the parameters "
             "consistent with the data form a polytope; the worst case over it is found by linear "
-            "programs at the workspace's corners, faces, random poses and by local ascent. "
+            "programs at the workspace's corners, faces, random poses and by local ascent, then "
+            "proven over the whole workspace box by branch and bound (the proven bound, the "
+            "largest bound attained at a pose and their ratio, the gap, are reported). "
             "Statistical: with Gaussian noise (--sigma-mm, or estimated from the residuals), a "
             "band that holds at every pose at once with probability --confidence (Scheffe). "
             "Writes PNG maps of the bounds and then DIR/certificate.json (the certificate's "
@@ -73,6 +75,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="largest leg-Jacobian condition number of a commandable pose "
                         "(default as pincal plan)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the search (default 0)")
+    p.add_argument("--no-proof", action="store_true",
+                   help="skip the branch and bound: the workspace maximum of the guaranteed "
+                        "bound is then found by search only (proven at the searched poses)")
+    p.add_argument("--proof-time", type=float, default=100.0, metavar="S",
+                   help="time budget of the branch and bound [s] (default 100); the bound is "
+                        "proven either way, a shorter budget leaves a larger gap")
+    p.add_argument("--proof-tolerance", type=float, default=0.15, metavar="T",
+                   help="stop the branch and bound once the proven bound is within 1 + T of "
+                        "the largest bound attained at a pose (default 0.15)")
     p.add_argument("--force", action="store_true", help="overwrite an existing certificate.json")
     p.set_defaults(func=run)
 
@@ -102,6 +113,11 @@ def run(args: argparse.Namespace) -> int:
                          "e.g. 0.95")
     if args.samples < 0 or args.map_resolution < 0 or args.map_resolution == 1:
         raise UsageError("--samples must be >= 0 and --map-resolution 0 or at least 2")
+    if not (math.isfinite(args.proof_time) and args.proof_time > 0):
+        raise UsageError(f"--proof-time {args.proof_time}: expected a positive number of seconds")
+    if not (math.isfinite(args.proof_tolerance) and args.proof_tolerance > 0):
+        raise UsageError(f"--proof-tolerance {args.proof_tolerance}: expected a positive number, "
+                         "e.g. 0.15")
     if ang_deg is not None and args.instrument != "pose":
         raise UsageError("--instrument-bound-deg applies to --instrument pose only")
     if ang_deg is not None and eps_mm is None:
@@ -141,13 +157,22 @@ def run(args: argparse.Namespace) -> int:
                    confidence=args.confidence,
                    sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
                    targets=targets, samples=args.samples, map_resolution=args.map_resolution,
-                   max_condition=args.max_condition, seed=args.seed)
+                   max_condition=args.max_condition, seed=args.seed, prove=not args.no_proof,
+                   proof_time=args.proof_time, proof_tolerance=args.proof_tolerance)
     cert.options.update({"instrument_bound_mm": eps_mm, "instrument_bound_deg": ang_deg,
                          "sigma_mm": sigma_mm})
     written = write_certificate(cert, folder, force=args.force)
-    n_params = cert.guaranteed.n_parameters if cert.guaranteed is not None else len(cal.parameters)
+    g0 = cert.guaranteed
+    what = "physical model" + (" with actuator gains" if cal.options.get("gains") else "")
+    if cal.frames.identified:
+        what += " and the identified " + " and ".join(f"{f} frame" for f in cal.frames.identified)
+    ident = g0.identifiable if g0 is not None else None
+    count = (f"{ident[0]} of {ident[1]} parameters identifiable" +
+             (f", {ident[2]} gauge directions fixed" if ident[2] else "")) if ident else \
+        f"{len(cal.parameters)} parameters"
     print(f"pincal certify: {len(meas)} measurements of {meas_path}; the deployed geometry "
-          f"of {folder} re-linearised with the physical model ({n_params} parameters)")
+          f"of {folder} re-linearised with the {what} ({count}; calibrate: {cal.rank} of "
+          f"{len(cal.parameters)})")
     if cal.model not in ("physical", "placement"):
         print(f"note: the calibration used the {cal.model} model; what is certified is "
               "the geometry it wrote out")
@@ -182,14 +207,31 @@ def run(args: argparse.Namespace) -> int:
             rem = [f"{gb.remainder * 1e3:.2e} mm" if k == "position" else
                    f"{np.degrees(gb.remainder):.2e} deg"
                    for k, gb in (("position", gp), ("orientation", go)) if not gb.unbounded]
-            print(f"  linearisation allowance {' / '.join(rem)}; search: "
+            print(f"  linearisation remainder at the worst pose {' / '.join(rem)}; search: "
                   f"{g.search['structured_poses']} corner/face poses + "
                   f"{g.search['random_samples']} random poses, {g.search['lps_total']} LPs, "
                   f"{g.search['time_s']:.2f} s")
-            lm = g.search.get("worst_pose_is_local_maximum", {})
-            if lm:
-                print("  worst poses are local maxima (first-order check): "
-                      + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in lm.items()))
+            pf = g.search.get("proof")
+            if pf:
+                gaps = ", ".join(f"{k} {gb.gap:.3f}" for k, gb in (("position", gp),
+                                                                    ("orientation", go))
+                                 if not gb.unbounded)
+                att = [f"{gb.attained * 1e3:.6g} mm" if k == "position" else
+                       f"{np.degrees(gb.attained):.6g} deg"
+                       for k, gb in (("position", gp), ("orientation", go)) if not gb.unbounded]
+                done = "within the tolerance" if all(
+                    gb.proof_complete for gb in (gp, go) if not gb.unbounded) else \
+                    f"stopped by the {pf['stopped_by']}"
+                print(f"  proven over the whole workspace box (branch and bound, "
+                      f"{pf['cells_evaluated']} cells, {pf['time_s']:.1f} s, {done}); largest "
+                      f"bound attained at a pose {' / '.join(att)}; gap proven/attained {gaps}")
+            else:
+                print("  workspace maximum found by search, proven only at the searched poses "
+                      "(--no-proof)")
+                lm = g.search.get("worst_pose_is_local_maximum", {})
+                if lm:
+                    print("  worst poses are local maxima (first-order check): "
+                          + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in lm.items()))
             if g.status == "partial":
                 print(f"  note: {g.message}")
         else:

@@ -3,18 +3,57 @@
 What is certified is the *deployed* robot: the controller uses the calibrated
 geometry (``calibrated.yaml``) to turn a desired pose ``q`` into readings
 ``s = IK(g_cal, q)``; the real robot, with its unknown true geometry, goes to
-``FK(g_true, s)``. Its pose error at ``q`` is, to first order, ``J_q z`` with
-``z = δp_true − δp_cal`` the physical parameters' deviation (per leg
-``l0``, ``a`` (3), ``b`` (3)) and ``J_q`` the ``physical`` model's Jacobian
-at ``g_cal`` and ``q``. The measurement rows are re-linearised at ``g_cal``
-too, whatever model produced the calibration (``physical``, ``placement``,
-even ``seed60``): the certificate is about the geometry that was written out.
-With unknown measurement frames the frames' parameters join ``z`` as
-nuisance parameters (they move the measured poses, not the robot).
+``FK(g_true, s)``. Its pose error at ``q`` is, to first order, ``c(q) z`` with
+``z = δp_true − δp_cal`` the physical parameters' deviation (per leg ``l0``,
+``a`` (3), ``b`` (3); and the six actuator gains ``k_i`` when the calibration
+identified them: they are part of the deployed robot, since they turn readings
+into leg lengths) and ``c(q)`` the model's Jacobian at ``g_cal`` and ``q``.
+Readings may be in any unit (``l_i = l0_i + k_i s_i``). The measurement rows are
+re-linearised at ``g_cal`` too, whatever model produced the calibration
+(``physical``, ``placement``, even ``seed60``): the certificate is about the
+geometry that was written out.
+
+Measurement frames
+    Frames the calibration identified (``instrument_T_base``, ``output_T_target``)
+    join ``z`` as nuisance parameters: they move the measured poses, not the
+    robot. With the instrument frame identified, a rigid motion of the base
+    frame is invisible to the measurements, so the robot's pose error is only
+    defined once the base frame is fixed: pincal fixes it as calibrate does (the
+    base frame in which the base joints best match the nominal ones, least
+    squares). That gauge is six exact linear equations on the base joints,
+    ``Σ_i δb_i = 0`` and ``Σ_i (b_i,nom − b̄_nom) × δb_i = 0`` (the Kabsch fit is the
+    identity), which hold for the calibrated and for the true geometry alike,
+    so ``z`` satisfies them too; likewise the platform joints when the target
+    frame was identified. The certificate bounds the pose error in those
+    frames. The identifiable count it states is calibrate's: the rank of the
+    column-scaled weighted Jacobian over all the model's parameters (frames and
+    gains included) at relative tolerance 1e-7 (:mod:`pincal.identify.identifiability`);
+    the gauge equations remove exactly the directions that rank misses.
+
+Linearisation remainder (rigorous)
+    At fixed readings a parameter deviation ``z`` moves the platform from
+    ``(R, t)`` to ``(exp([δω]×) R, t + δt)``. Leg ``i``'s vector changes by
+    ``Δ_i = (exp(δω) − I) R a_i + exp(δω) R δa_i + δt − δb_i`` and its length by
+    exactly ``δl0_i + s_i δk_i``. Writing ``|v + Δ| − |v| = u·Δ + g`` with
+    ``0 <= g <= |Δ⊥|² / (|v| + u·Δ)`` (``Δ⊥`` the part of ``Δ`` across the leg)
+    and ``|exp(ω) − I − [ω]×| <= ½|ω|²``, ``|exp(ω) − I| <= |ω|``, the pose error is
+    ``e = c z − J_leg⁻¹ n`` with per leg ``|n_i| <= g_i + ½|δω|²|a_i| + |δω||δa_i|``. The
+    functionals involved (``|P⊥(R δa_i − δb_i)|``, ``|δa_i|``, ``|δl0_i + s_i δk_i|``,
+    frame parameters) are bounded over the consistent set by its principal box;
+    ``|δt|``, ``|δω|`` follow from the linear bound and the remainder itself (a
+    fixed point, valid by continuity along ``t z``, ``t`` from 0 to 1). The
+    weak combinations -- a base joint sliding along its leg with the leg offset
+    -- hardly move ``Δ⊥``, which is why this stays small where a bound through
+    Hessians in absolute values does not. Measured rows add the composition
+    with the frames and with the instrument's rotation error
+    (:func:`~pincal.certificate.remainder.rotation_composition_error`), boxes of
+    the workspace use enclosures of ``J_leg⁻¹``, the leg lengths and directions over
+    the box (:mod:`~pincal.mechanisms.hexapod.cell_bounds`).
 
 The workspace is the geometry's workspace box, restricted to poses whose
 readings are within the stroke and whose leg Jacobian condition number is
-below ``max_condition`` (as for pose design).
+below ``max_condition`` (as for pose design); the branch and bound proves the
+bound over the whole box (a superset).
 """
 
 from __future__ import annotations
@@ -40,7 +79,7 @@ from pincal.instruments import default_targets
 from pincal.measurements import Measurements
 from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION, hexapod_design_space
 from pincal.mechanisms.hexapod.error_models import PhysicalModel
-from pincal.mechanisms.hexapod.geometry import HexapodGeometry
+from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
 
 __all__ = [
@@ -50,6 +89,7 @@ __all__ = [
     "instrument_model",
     "physical_hessians",
     "true_pose_errors",
+    "gauge_fixed",
 ]
 
 Array = NDArray[np.float64]
@@ -57,10 +97,12 @@ Array = NDArray[np.float64]
 HESSIAN_STEP = 1e-5
 
 
-def _physical_jacobian(a: Array, b: Array, R: Array, t: Array) -> Array:
+def _physical_jacobian(a: Array, b: Array, R: Array, t: Array,
+                       readings: Array | None = None) -> Array:
     """The ``physical`` model's Jacobian (..., 6, 42) for geometries ``a``, ``b`` (..., 6, 3)
     at platform poses ``R`` (..., 3, 3), ``t`` (..., 3) (batched over geometries and poses;
-    the same formula as :class:`~pincal.mechanisms.hexapod.error_models.PhysicalModel`)."""
+    the same formula as :class:`~pincal.mechanisms.hexapod.error_models.PhysicalModel`);
+    with ``readings`` (..., 6) the six gain columns ``J_leg⁻¹ diag(s)`` are appended."""
     aR = np.einsum("...ij,...kj->...ki", R, a)
     v = aR + t[..., None, :] - b
     u = v / np.linalg.norm(v, axis=-1, keepdims=True)
@@ -71,30 +113,44 @@ def _physical_jacobian(a: Array, b: Array, R: Array, t: Array) -> Array:
     m = np.concatenate([np.ones(u.shape[:-1] + (1,)),
                         -np.einsum("...ki,...ij->...kj", u, R), u], axis=-1)  # (..., 6, 7)
     J = Jinv[..., :, :, None] * m[..., None, :, :]  # (..., 6 [pose], 6 [leg], 7)
-    return J.reshape(J.shape[:-2] + (42,))
+    J = J.reshape(J.shape[:-2] + (42,))
+    if readings is None:
+        return J
+    return np.concatenate([J, Jinv * readings[..., None, :]], axis=-1)
 
 
 def physical_hessians(geometry: HexapodGeometry, readings: Array, poses: Array,
-                      step: float = HESSIAN_STEP) -> Array:
-    """Second derivatives (N, 6, 42, 42) of the pose error at fixed ``readings`` with respect
-    to the ``physical`` parameters, at ``geometry`` (central differences of the Jacobian;
-    ``H[n, i, j, k] = d J[n, i, j] / d p_k``). All 84 perturbed forward kinematics run as
-    one vectorised Newton iteration started at ``poses`` (the unperturbed solutions)."""
+                      step: float = HESSIAN_STEP, *, gains: bool = False) -> Array:
+    """Second derivatives (N, 6, P, P) of the pose error at fixed ``readings`` with respect
+    to the ``physical`` parameters (P = 42, or 48 with the six ``gains``), at ``geometry``
+    (central differences of the Jacobian; ``H[n, i, j, k] = d J[n, i, j] / d p_k``). All
+    2P perturbed forward kinematics run as one vectorised Newton iteration started at
+    ``poses`` (the unperturbed solutions). Leg lengths are ``l0 + k s`` (readings in the
+    geometry's reading unit)."""
     from pincal.rotations import rpy_to_matrix, so3_exp
 
     poses = np.atleast_2d(poses)
+    s = np.asarray(readings, dtype=float)
     n = poses.shape[0]
-    P = 42
-    D = np.concatenate([np.eye(P), -np.eye(P)]) * step  # (2P, 42)
-    d = D.reshape(2 * P, 6, 7)
+    P = 48 if gains else 42
+    D = np.concatenate([np.eye(P), -np.eye(P)]) * step  # (2P, P)
+    d = D[:, :42].reshape(2 * P, 6, 7)
     a = geometry.a_platform[None] + d[:, :, 1:4]  # (2P, 6, 3)
     b = geometry.b_base[None] + d[:, :, 4:7]
     l0 = geometry.leg_offsets[None] + d[:, :, 0]
-    target = l0[:, None, :] + np.asarray(readings)[None]  # (2P, N, 6)
+    if geometry.gains is None and not gains:
+        target = l0[:, None, :] + s[None]  # (2P, N, 6)
+    else:
+        # Gain steps are relative to the gains' size so that they move legs by ~step.
+        k = geometry.gain_values[None] + (D[:, 42:] * _gain_scale(geometry, s) if gains else 0.0)
+        target = l0[:, None, :] + k[:, None, :] * s[None]
+    if gains:
+        D = D.copy()
+        D[:, 42:] *= _gain_scale(geometry, s)
     R = np.broadcast_to(rpy_to_matrix(poses[:, 3:]), (2 * P, n, 3, 3)).copy()
     t = np.broadcast_to(poses[:, :3], (2 * P, n, 3)).copy()
     aa, bb = a[:, None], b[:, None]  # (2P, 1, 6, 3)
-    for _ in range(6):
+    for _ in range(8):
         aR = np.einsum("knij,kmj->knmi", R, a)
         v = aR + t[..., None, :] - bb
         lengths = np.linalg.norm(v, axis=-1)
@@ -106,9 +162,16 @@ def physical_hessians(geometry: HexapodGeometry, readings: Array, poses: Array,
         stp = -np.linalg.solve(J_leg, f[..., None])[..., 0]
         t += stp[..., :3]
         R = so3_exp(stp[..., 3:]) @ R
-    J = _physical_jacobian(aa, bb, R, t)  # (2P, N, 6, 42)
-    H = (J[:P] - J[P:]) / (2 * step)  # (42 [k], N, 6, 42 [j])
+    J = _physical_jacobian(aa, bb, R, t, np.broadcast_to(s, (2 * P, n, 6)) if gains else None)
+    steps = np.abs(np.diagonal(D[:P]))  # per parameter
+    H = (J[:P] - J[P:]) / (2 * steps[:, None, None, None])  # (P [k], N, 6, P [j])
     return np.transpose(H, (1, 2, 3, 0))
+
+
+def _gain_scale(geometry: HexapodGeometry, readings: Array) -> float:
+    """Gain step per unit step: one that moves a leg by about one step."""
+    smax = float(np.max(np.abs(readings))) if np.size(readings) else 1.0
+    return 1.0 / max(smax, 1e-12)
 
 
 def instrument_model(kind: str, geometry: HexapodGeometry, *,
@@ -121,6 +184,361 @@ def instrument_model(kind: str, geometry: HexapodGeometry, *,
                            angle_per_length=angle_per_length)
 
 
+# --------------------------------------------------------------------------- the gauge
+def gauge_equations(nominal: HexapodGeometry, n_params: int,
+                    identified_frames: Sequence[str]) -> Array:
+    """(k, P) rows ``E`` with ``E z = 0`` for every deviation between two geometries in
+    calibrate's gauge (module docstring): 6 on the base joints when the instrument frame
+    was identified, 6 on the platform joints when the target frame was."""
+    rows: list[Array] = []
+    for frame, points, offset in (("instrument", nominal.b_base, 4),
+                                  ("target", nominal.a_platform, 1)):
+        if frame not in identified_frames:
+            continue
+        centred = points - points.mean(axis=0)
+        E = np.zeros((6, n_params))
+        for i in range(N_LEGS):
+            cols = slice(7 * i + offset, 7 * i + offset + 3)
+            E[:3, cols] = np.eye(3)  # sum of the deviations
+            p = centred[i]
+            E[3:, cols] = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+        rows.append(E)
+    return np.vstack(rows) if rows else np.zeros((0, n_params))
+
+
+def gauge_basis(E: Array) -> tuple[Array, NDArray[np.int64]]:
+    """``N`` (P, P − k) with ``E N = 0`` that keeps ``P − k`` of the parameters as they are
+    (the others, chosen by a pivoted QR, follow from the equations); their indices."""
+    import scipy.linalg
+
+    P = E.shape[1]
+    if E.shape[0] == 0:
+        return np.eye(P), np.arange(P)
+    _, _, piv = scipy.linalg.qr(E, pivoting=True)
+    k = E.shape[0]
+    dep = np.sort(piv[:k])
+    keep = np.setdiff1d(np.arange(P), dep)
+    N = np.zeros((P, P - k))
+    N[keep, np.arange(P - k)] = 1.0
+    # E_dep z_dep + E_keep z_keep = 0
+    N[dep] = -np.linalg.solve(E[:, dep], E[:, keep])
+    return N, keep
+
+
+def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
+                identified_frames: Sequence[str]) -> HexapodGeometry:
+    """``actual`` re-expressed in calibrate's gauge (its base and/or platform frame moved so
+    that its joints best match the nominal ones; frames moved with them): the robot whose
+    pose errors a certificate of a calibration with identified frames bounds."""
+    from pincal.mechanisms.hexapod.calibration import fix_gauge
+
+    frames = set(identified_frames)
+    if not frames:
+        return actual
+    g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
+                        base="instrument" in frames, platform="target" in frames)
+    return g.replace(instrument_T_base=I, output_T_target=T)
+
+
+# --------------------------------------------------------------------------- the problem
+class _Layout:
+    """Where the parameters sit in ``z`` (full) and how the problem's ``y`` maps to it."""
+
+    def __init__(self, gains: bool, instrument: bool, target: bool, N: Array) -> None:
+        self.gains = gains
+        self.P_robot = 48 if gains else 42
+        k = self.P_robot
+        self.inst = slice(k, k + 6) if instrument else None
+        k += 6 if instrument else 0
+        self.targ = slice(k, k + 6) if target else None
+        k += 6 if target else 0
+        self.P_full = k
+        self.N = N  # (P_full, P)
+
+    def l0(self, i: int) -> int:
+        return 7 * i
+
+    def a(self, i: int) -> slice:
+        return slice(7 * i + 1, 7 * i + 4)
+
+    def b(self, i: int) -> slice:
+        return slice(7 * i + 4, 7 * i + 7)
+
+    def k(self, i: int) -> int:
+        return 42 + i
+
+
+class _Remainder:
+    """Rigorous bounds of the linearisation remainder (module docstring)."""
+
+    def __init__(self, calibrated: HexapodGeometry, layout: _Layout,
+                 measurements: Measurements, base_poses: Array, weights: Array,
+                 comp: NDArray[np.int64], frames: tuple[Array | None, Array | None]) -> None:
+        from pincal.rotations import rpy_to_matrix
+
+        self.g = calibrated
+        self.L = layout
+        self.s = np.asarray(measurements.readings, dtype=float)
+        self.x = np.asarray(base_poses, dtype=float)
+        self.weights = weights
+        self.comp = comp
+        I, T = frames
+        self.I = None if I is None else np.asarray(I, float)
+        self.T = None if T is None else np.asarray(T, float)
+        self.t_T = 0.0 if self.T is None else float(np.linalg.norm(self.T[:3]))
+        self.a_norm = np.linalg.norm(calibrated.a_platform, axis=1)  # (6,)
+        R = rpy_to_matrix(self.x[:, 3:])
+        self.R = R
+        aR = np.einsum("nij,kj->nki", R, calibrated.a_platform)
+        v = aR + self.x[:, None, :3] - calibrated.b_base
+        self.lengths = np.linalg.norm(v, axis=-1)
+        self.u = v / self.lengths[..., None]
+        J_leg = np.concatenate([self.u, np.cross(aR, self.u)], axis=-1)
+        self.Gabs = np.abs(np.linalg.inv(J_leg)) * (1 + 1e-12)
+        self.J_rows = _physical_jacobian(calibrated.a_platform, calibrated.b_base, R, self.x[:, :3],
+                                         self.s if layout.gains else None)  # (n, 6, P_robot)
+        # |p_observed - t_I| = |R t_T + t| (the instrument rotation keeps lengths)
+        tT = np.zeros(3) if self.T is None else self.T[:3]
+        self.lever = np.linalg.norm(np.einsum("nij,j->ni", R, tT) + self.x[:, :3], axis=1)
+
+    # -- functionals of z (full), mapped to the problem's coordinates
+    def _to_y(self, F: Array) -> Array:
+        return F @ self.L.N
+
+    def _perp_functionals(self, R: Array, u: Array) -> Array:
+        """(n, 6 legs, 2, P) rows ``e_j·(R δa_i − δb_i)`` for two unit vectors ``e_j`` across
+        each leg (``|P⊥ x|² = Σ_j (e_j·x)²``), in the problem's coordinates."""
+        n = R.shape[0]
+        Lz = self.L
+        F = np.zeros((n, N_LEGS, 2, Lz.P_full))
+        e1, e2 = self._perp_vectors(u)
+        for i in range(N_LEGS):
+            for j, e in enumerate((e1[:, i], e2[:, i])):
+                F[:, i, j, Lz.a(i)] = np.einsum("nc,ncd->nd", e, R)
+                F[:, i, j, Lz.b(i)] = -e
+        return self._to_y(F)
+
+    @staticmethod
+    def _perp_vectors(u: Array) -> tuple[Array, Array]:
+        """Two unit vectors perpendicular to each leg direction (..., 3)."""
+        ref = np.where(np.abs(u[..., 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0, 0]))
+        e1 = np.cross(u, ref)
+        e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+        return e1, np.cross(u, e1)
+
+    def _coordinates(self, bounds: Any) -> dict[str, Array]:
+        """LP bounds (cached per consistent set) of |δa_i|, |δb_i|, |δl0_i|, |δk_i| and of
+        the frame parameters' rotation / translation norms."""
+        cache = bounds.__dict__.setdefault("_hexapod", {})
+        if "coords" in cache:
+            return cache["coords"]
+        Lz = self.L
+        rows, tags = [], []
+        for i in range(N_LEGS):
+            for c in range(3):
+                rows.append(Lz.a(i).start + c)
+                tags.append(("a", i))
+            for c in range(3):
+                rows.append(Lz.b(i).start + c)
+                tags.append(("b", i))
+            rows.append(Lz.l0(i))
+            tags.append(("l0", i))
+            if Lz.gains:
+                rows.append(Lz.k(i))
+                tags.append(("k", i))
+        for name, sl in (("inst", Lz.inst), ("targ", Lz.targ)):
+            if sl is not None:
+                for c in range(6):
+                    rows.append(sl.start + c)
+                    tags.append((name + ("_t" if c < 3 else "_r"), 0))
+        F = np.zeros((len(rows), Lz.P_full))
+        F[np.arange(len(rows)), rows] = 1.0
+        v = bounds.lp(self._to_y(F))
+        out: dict[str, Array] = {k: np.zeros(N_LEGS) for k in ("a", "b", "l0", "k")}
+        sq: dict[tuple[str, int], float] = {}
+        for (t, i), x in zip(tags, v, strict=True):
+            sq[(t, i)] = sq.get((t, i), 0.0) + float(x) ** 2 if t in ("a", "b") or "_" in t \
+                else float(x)
+        for i in range(N_LEGS):
+            out["a"][i] = np.sqrt(sq[("a", i)])
+            out["b"][i] = np.sqrt(sq[("b", i)])
+            out["l0"][i] = sq[("l0", i)]
+            if Lz.gains:
+                out["k"][i] = sq[("k", i)]
+        for t in ("inst_r", "targ_t", "targ_r"):
+            out[t] = np.array(np.sqrt(sq.get((t, 0), 0.0)))
+        cache["coords"] = out
+        return out
+
+    def _anchors(self, bounds: Any) -> tuple[Array, Array, Array, Array]:
+        """Anchor poses of the workspace (corners, face centres, centre) with LP bounds of
+        each leg's ``|P⊥(R δa − δb)|`` there, their leg directions and rotations."""
+        cache = bounds.__dict__.setdefault("_hexapod", {})
+        if "anchors" in cache:
+            return cache["anchors"]
+        import itertools
+
+        from pincal.rotations import rpy_to_matrix
+
+        box = self.g.workspace_absolute()
+        centre = box.mean(axis=1)
+        pts = [centre] + [np.array(c) for c in itertools.product(*box)]
+        for k in range(6):
+            for side in (0, 1):
+                p = centre.copy()
+                p[k] = box[k, side]
+                pts.append(p)
+        Q = np.array(pts)
+        R = rpy_to_matrix(Q[:, 3:])
+        aR = np.einsum("nij,kj->nki", R, self.g.a_platform)
+        v = aR + Q[:, None, :3] - self.g.b_base
+        u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+        F = self._perp_functionals(R, u)
+        N = np.linalg.norm(bounds.lp(F), axis=-1)  # (n, 6)
+        cache["anchors"] = (Q, N, u, R)
+        return cache["anchors"]
+
+    def _frame_norms(self, bounds: Any) -> tuple[float, float, float]:
+        """Bounds of ``|ρ_I|`` (instrument rotation), ``|τ_T|``, ``|ρ_T|`` (target)."""
+        c = self._coordinates(bounds)
+        return float(c["inst_r"]), float(c["targ_t"]), float(c["targ_r"])
+
+    @staticmethod
+    def _legs(Gabs: Array, lam_lo: Array, a_norm: Array, Nperp: Array, Na: Array, Npar: Array,
+              L: Array, joint: bool = False) -> tuple[Array, Array, Array]:
+        """Per pose (n, 6) bounds of the remainder of each pose component, and the bounds of
+        |δt|, |δω| used: the remainder ``ρ(s)`` for bounds ``s = (|δt|, |δω|)`` grows with
+        ``s``, and ``s >= |L + ρ(s)|``; iterated from the linear bound, then checked at
+        ``s*`` slightly above the iterate: ``|L + ρ(s*)| <= s*`` means, by continuity along
+        ``t z`` (``t`` from 0, where the error is 0), the error never reaches ``s*``.
+        ``joint``: ``Nperp`` bounds the leg vectors' whole linear change across the leg
+        (pose change and joint changes together, so that they may cancel), and only the
+        remainder's own pose change is added; else it bounds the joints' part alone."""
+        lam1 = lam_lo - Npar  # lower bound of |v + Δ| = λ + δl0 + s δk
+        state = {"rho": np.zeros_like(L)}
+
+        def rho_of(tau: Array, omega: Array) -> Array:
+            rot2 = 0.5 * omega[:, None] ** 2 * a_norm[None] + omega[:, None] * Na
+            if joint:
+                r = state["rho"]
+                rt = np.linalg.norm(r[:, :3], axis=1)[:, None]
+                rw = np.linalg.norm(r[:, 3:], axis=1)[:, None]
+                B = Nperp + rt + rw * a_norm[None] + rot2
+            else:
+                B = tau[:, None] + omega[:, None] * a_norm[None] + Nperp + rot2
+            disc = lam1 ** 2 - 2.0 * B ** 2
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                g = np.where((lam1 > 0) & (disc > 0),
+                             B ** 2 / (lam1 + np.sqrt(np.maximum(disc, 0.0))), np.inf)
+                return np.einsum("npl,nl->np", Gabs, g + rot2) * (1 + 1e-12)
+
+        def norms(rho: Array) -> tuple[Array, Array]:
+            e = np.abs(L) + rho
+            return np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+
+        rho = np.zeros_like(L)
+        for _ in range(5):
+            state["rho"] = rho
+            rho = rho_of(*norms(rho))
+        # The bound at s* (and rho* for the joint form) slightly above the iterate must
+        # reproduce itself.
+        tau, omega = norms(rho)
+        tau_s, om_s = 1.001 * tau + 1e-300, 1.001 * omega + 1e-300
+        rho_star = 1.001 * rho + 1e-300
+        state["rho"] = rho_star
+        rho_s = rho_of(tau_s, om_s)
+        t2, o2 = norms(rho_s)
+        ok = (t2 <= tau_s) & (o2 <= om_s) & np.all(np.isfinite(rho_s), axis=1)
+        if joint:
+            ok &= np.all(rho_s <= rho_star, axis=1)
+        return np.where(ok[:, None], rho_s, np.inf), tau_s, om_s
+
+    # -- measured rows
+    def rows(self, bounds: Any, eta_rot: Array) -> Array:
+        """(m,) bounds of the weighted measured rows' remainders (``eta_rot`` (n,) [rad]:
+        the instrument's rotation error per measurement)."""
+        from pincal.certificate.remainder import rotation_composition_error
+
+        n = self.x.shape[0]
+        co = self._coordinates(bounds)
+        pad = np.zeros(self.J_rows.shape[:2] + (self.L.P_full - self.L.P_robot,))
+        Jy = self._to_y(np.concatenate([self.J_rows, pad], axis=2))  # (n, 6, P)
+        L = bounds.lp(Jy)  # (n, 6)
+        # Leg vectors' linear change across each leg, pose and joints together:
+        # e_j . ([I, -[R a_i]x] J z + R δa_i - δb_i).
+        F = self._perp_functionals(self.R, self.u)  # (n, 6, 2, P): joints' part
+        e1, e2 = self._perp_vectors(self.u)
+        aR = np.einsum("nij,kj->nki", self.R, self.g.a_platform)
+        for j, e in enumerate((e1, e2)):
+            # e . (δt + δω x R a) = e . δt + (R a x e) . δω
+            w = np.concatenate([e, np.cross(aR, e)], axis=-1)  # (n, 6 legs, 6)
+            F[:, :, j] += np.einsum("nlc,ncp->nlp", w, Jy)
+        Nperp = np.linalg.norm(bounds.lp(F), axis=-1)
+        Na = np.broadcast_to(co["a"], (n, N_LEGS))
+        Npar = co["l0"][None] + (np.abs(self.s) * co["k"][None] if self.L.gains else 0.0)
+        rho, tau, omega = self._legs(self.Gabs, self.lengths, self.a_norm, Nperp, Na, Npar, L,
+                                     joint=True)
+        aI, tT, aT = self._frame_norms(bounds)
+        tT0 = self.t_T
+        if self.I is None and self.T is None and aI == 0 and aT == 0:
+            pos = rho[:, :3]
+            rot = rho[:, 3:] + rotation_composition_error(eta_rot, omega)[:, None]
+        else:
+            rt = np.linalg.norm(rho[:, :3], axis=1)
+            rw = np.linalg.norm(rho[:, 3:], axis=1)
+            p = (0.5 * aI ** 2 * self.lever + aI * (omega * tT0 + tT + tau)
+                 + 0.5 * omega ** 2 * tT0 + omega * tT + rt + rw * tT0)
+            ang = omega + aI + aT
+            r = (rw + rotation_composition_error(aI, omega)
+                 + rotation_composition_error(aI + omega, aT)
+                 + rotation_composition_error(eta_rot, ang))
+            pos = np.repeat(p[:, None], 3, axis=1)
+            rot = np.repeat(r[:, None], 3, axis=1)
+        out = np.concatenate([pos, rot], axis=1) * self.weights[None]
+        return out[:, self.comp].reshape(-1)
+
+    # -- boxes of commanded poses
+    def enclosures(self, centres: Array, halfwidths: Array) -> Any:
+        """:func:`~pincal.mechanisms.hexapod.cell_bounds.cell_enclosures`, the last batch
+        cached (the branch and bound asks for the curvature and the remainder of the same
+        boxes in turn)."""
+        from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures
+
+        key = (np.asarray(centres).tobytes(), np.asarray(halfwidths).tobytes())
+        if getattr(self, "_enc_key", None) != key:
+            self._enc = cell_enclosures(self.g, centres, halfwidths, gains=self.L.gains)
+            self._enc_key = key
+        return self._enc
+
+    def cells(self, centres: Array, halfwidths: Array, linear: Array, bounds: Any) -> Array:
+        """(N, 6) bounds of the remainder of the pose error over each box (``linear``: the
+        box's bounds of the linear part); a zero half-width gives the bound at a pose."""
+        c0 = np.atleast_2d(centres)
+        h = np.atleast_2d(halfwidths)
+        E = self.enclosures(c0, h)
+        out = np.full((len(c0), 6), np.inf)
+        ok = E.ok & np.all(np.isfinite(np.asarray(linear)), axis=1)
+        if not np.any(ok):
+            return out
+        c0, lin = c0[ok], np.asarray(linear)[ok]
+        n = len(c0)
+        co = self._coordinates(bounds)
+        AQ, AN, Au, AR = self._anchors(bounds)
+        box = self.g.workspace_absolute()
+        span = np.where(box[:, 1] > box[:, 0], box[:, 1] - box[:, 0], 1.0)
+        d2 = (((c0[:, None, :] - AQ[None]) / span) ** 2).sum(axis=2)
+        k = np.argmin(d2, axis=1)  # nearest anchor
+        # Over the box, P⊥(q) R(q) differs from the anchor's by <= 2|u - u_a| + |R - R_a|.
+        du = np.linalg.norm(np.abs(E.u.m[ok] - Au[k]) + E.u.r[ok], axis=-1)  # (n, 6)
+        dR = np.linalg.norm((np.abs(E.R.m[ok] - AR[k]) + E.R.r[ok]).reshape(n, -1), axis=1)
+        Nperp = AN[k] + (2 * du + dR[:, None]) * co["a"][None] + 2 * du * co["b"][None]
+        Na = np.broadcast_to(co["a"], (n, N_LEGS))
+        Npar = co["l0"][None] + (E.readings.mag[ok] * co["k"][None] if self.L.gains else 0.0)
+        rho, _, _ = self._legs(E.G.mag[ok], E.lengths.lo[ok], self.a_norm, Nperp, Na, Npar, lin)
+        out[ok] = rho
+        return out
+
+
 def certification_problem(
     calibrated: HexapodGeometry,
     measurements: Measurements,
@@ -128,6 +546,8 @@ def certification_problem(
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
     identified_frames: Sequence[str] = (),
+    gains: bool = False,
+    nominal: HexapodGeometry | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> CertificationProblem:
     """The linearised rows of ``measurements`` at ``calibrated`` and its workspace.
@@ -137,44 +557,63 @@ def certification_problem(
     The rows are predicted through the geometry's own measurement frames
     (``instrument_T_base``, ``output_T_target``, the gauge-fixed frames of a
     calibration); those named in ``identified_frames`` (``"instrument"``,
-    ``"target"``) were calibration parameters, and their deviations join ``z``
-    as nuisance parameters (they move the measured poses, not the robot).
+    ``"target"``) were calibration parameters: their deviations join ``z`` as
+    nuisance parameters and the gauge of ``nominal`` (the geometry calibrate
+    started from; required then) fixes the base / platform frame (module
+    docstring). ``gains``: the calibration identified the actuator gains.
     """
     if calibrated.workspace is None:
         raise InputError(f"geometry {calibrated.name!r} has no workspace: a certificate over the "
                          "workspace needs a 'workspace:' block")
+    frames = tuple(identified_frames)
+    if frames and nominal is None:
+        raise InputError("a certificate of a calibration with identified frames needs the nominal "
+                         "geometry it started from (the gauge of its base frame)")
     L = calibrated.characteristic_length() if rot_weight is None else float(rot_weight)
     weights = row_weights(L, axis_weights)
     inner = PhysicalModel(calibrated)
-    em: ErrorModel = inner
+    robot: ErrorModel = inner
+    if gains:
+        from pincal.mechanisms.hexapod.actuators import WithGains
+
+        robot = WithGains(inner)
+    em: ErrorModel = robot
     I, T = calibrated.instrument_T_base, calibrated.output_T_target
-    if I is not None or T is not None or identified_frames:
+    if I is not None or T is not None or frames:
         em = WithMeasurementFrames(
-            inner, instrument="instrument" in identified_frames,
-            target="target" in identified_frames,
+            robot, instrument="instrument" in frames, target="target" in frames,
             instrument_T_base=None if I is None else np.asarray(I, float),
             output_T_target=None if T is None else np.asarray(T, float))
-    P, P_in = em.n_params, inner.n_params
+    P_full, P_robot = em.n_params, robot.n_params
+    E = gauge_equations(nominal if nominal is not None else calibrated, P_full, frames)
+    Ng, keep = gauge_basis(E)
+    names_full = em.parameter_names
     zero = em.zero()
     s_meas = measurements.readings
     r, pred = em.residuals(zero, s_meas, measurements.poses)
-    J = em.jacobian(zero, s_meas, pred)
+    J_full = em.jacobian(zero, s_meas, pred)
     comps = measurements.components
-    prob = build_problem(r, J, components=comps, weights=weights,
-                         parameter_names=em.parameter_names)
+    prob_full = build_problem(r, J_full, components=comps, weights=weights,
+                              parameter_names=names_full)
+    from pincal.identify.identifiability import analyse_identifiability
+
+    ident = analyse_identifiability(prob_full.A, list(names_full))
+    A = prob_full.A @ Ng
     comp = np.nonzero(np.asarray(comps, dtype=bool) & (weights > 0))[0]
     space = hexapod_design_space(calibrated, max_condition=max_condition)
+    identity = E.shape[0] == 0
 
     def directions(Q: Array) -> Array:
         Q = np.atleast_2d(Q)
-        Jd = inner.jacobian(inner.zero(), inverse_kinematics(calibrated, Q), Q)
-        if P == P_in:
-            return Jd
-        out = np.zeros((Q.shape[0], 6, P))
-        out[..., :P_in] = Jd
-        return out
+        Jd = robot.jacobian(robot.zero(), inverse_kinematics(calibrated, Q), Q)
+        out = np.zeros((Q.shape[0], 6, P_full))
+        out[..., :P_robot] = Jd
+        return out if identity else out @ Ng
 
     cache: dict[Any, Array] = {}
+
+    def _reduce_hessians(H: Array) -> Array:
+        return H if identity else np.einsum("...jk,ja,kb->...ab", H, Ng, Ng)
 
     def row_hessians() -> Array:
         if "rows" in cache:
@@ -182,16 +621,16 @@ def certification_problem(
         n = s_meas.shape[0]
         if em is inner:
             H = physical_hessians(calibrated, s_meas, pred)[:, comp] * weights[comp][None, :, None, None]
-            cache["rows"] = H.reshape(n * len(comp), P, P)
+            cache["rows"] = H.reshape(n * len(comp), P_full, P_full)
             return cache["rows"]
-        H = np.zeros((n, len(comp), P, P))
-        for k in range(P):
-            d = np.zeros(P)
+        H = np.zeros((n, len(comp), P_full, P_full))
+        for k in range(P_full):
+            d = np.zeros(P_full)
             d[k] = HESSIAN_STEP
             Jp = em.jacobian(d, s_meas, em.predict(d, s_meas, initial=pred))
             Jm = em.jacobian(-d, s_meas, em.predict(-d, s_meas, initial=pred))
             H[:, :, :, k] = ((Jp - Jm)[:, comp, :] * weights[comp][None, :, None]) / (2 * HESSIAN_STEP)
-        cache["rows"] = H.reshape(n * len(comp), P, P)
+        cache["rows"] = _reduce_hessians(H.reshape(n * len(comp), P_full, P_full))
         return cache["rows"]
 
     def direction_hessians(Q: Array) -> Array:
@@ -202,20 +641,45 @@ def certification_problem(
         todo = [i for i, k in enumerate(keys) if k not in cache]
         if todo:
             Qn = Q[todo]
-            H = np.zeros((len(todo), 6, P, P))
-            H[:, :, :P_in, :P_in] = physical_hessians(calibrated,
-                                                      inverse_kinematics(calibrated, Qn), Qn)
+            H = np.zeros((len(todo), 6, P_full, P_full))
+            H[:, :, :P_robot, :P_robot] = physical_hessians(
+                calibrated, inverse_kinematics(calibrated, Qn), Qn, gains=gains)
+            H = _reduce_hessians(H)
             for j, i in enumerate(todo):
                 cache[keys[i]] = H[j]
         return np.stack([cache[k] for k in keys])
 
+    # Rigorous remainders and the branch and bound's curvature.
+    from pincal.certificate.branch_bound import CellCurvature
+    from pincal.mechanisms.hexapod.cell_bounds import tight_basis
+    from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+    layout = _Layout(gains, "instrument" in frames, "target" in frames, Ng)
+    base_poses = forward_kinematics(calibrated, s_meas, initial_poses=None).poses
+    rem = _Remainder(calibrated, layout, measurements, base_poses, weights, comp,
+                     (None if I is None else np.asarray(I, float),
+                      None if T is None else np.asarray(T, float)))
+    Tb = tight_basis(calibrated, gains)
+    basis = np.linalg.solve(Tb, Ng[:P_robot])  # ζ = T⁻¹ z_robot, z = N_g y
+
+    def cell_curvature(centres: Array, halfwidths: Array) -> CellCurvature:
+        Ec = rem.enclosures(np.atleast_2d(centres), np.atleast_2d(halfwidths))
+        infeasible = None
+        if calibrated.stroke is not None:
+            lo, hi = calibrated.stroke
+            s_iv = Ec.readings
+            infeasible = np.any((s_iv.hi < lo) | (s_iv.lo > hi), axis=1) & Ec.ok
+        return CellCurvature(Ec.d2.m, Ec.d2.r, Ec.ok, infeasible)
+
     return CertificationProblem(
-        A=prob.A, b=prob.b, row_pose=prob.row_pose, row_component=prob.row_component,
+        A=A, b=prob_full.b, row_pose=prob_full.row_pose, row_component=prob_full.row_component,
         pose_ids=measurements.ids, measured_poses=np.asarray(measurements.poses),
         components=tuple(comps), weights=weights, rot_weight=L,
-        parameter_names=em.parameter_names, bounds=calibrated.workspace_absolute(),
+        parameter_names=[names_full[i] for i in keep], bounds=calibrated.workspace_absolute(),
         feasible=space.feasible, directions=directions, row_hessians=row_hessians,
-        direction_hessians=direction_hessians)
+        direction_hessians=direction_hessians, cell_curvature=cell_curvature,
+        curvature_basis=basis, cell_remainder=rem.cells, row_remainder=rem.rows,
+        identifiable=(int(ident.rank), len(names_full), int(E.shape[0])))
 
 
 def certify_hexapod(
@@ -230,6 +694,8 @@ def certify_hexapod(
     rot_weight: float | None = None,
     axis_weights: Array | None = None,
     identified_frames: Sequence[str] = (),
+    gains: bool = False,
+    nominal: HexapodGeometry | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
     options: SearchOptions | None = None,
 ) -> Certificate:
@@ -250,14 +716,16 @@ def certify_hexapod(
         instrument = instrument_model(instrument, calibrated, angle_per_length=kappa)
     problem = certification_problem(calibrated, measurements, rot_weight=L,
                                     axis_weights=axis_weights,
-                                    identified_frames=identified_frames,
-                                    max_condition=max_condition)
+                                    identified_frames=identified_frames, gains=gains,
+                                    nominal=nominal, max_condition=max_condition)
     return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
-                   options=options)
+                           options=options)
 
 
-def certify_calibration(result: Any, measurements: Measurements, **kwargs: Any) -> Certificate:
-    """:func:`certify_hexapod` for a :class:`~pincal.identify.calibrate.CalibrationResult`."""
+def certify_calibration(result: Any, measurements: Measurements, *,
+                        nominal: HexapodGeometry | None = None, **kwargs: Any) -> Certificate:
+    """:func:`certify_hexapod` for a :class:`~pincal.identify.calibrate.CalibrationResult`
+    (``nominal``: the geometry it started from, needed when it identified frames)."""
     w = np.asarray(result.weights, dtype=float)
     L = float(w[3]) if w[3] > 0 else None
     base = row_weights(L if L else 1.0)
@@ -265,9 +733,10 @@ def certify_calibration(result: Any, measurements: Measurements, **kwargs: Any) 
     frames = result.notes.get("measurement_frames") or {}
     identified = [name for name, key in (("instrument", "instrument_T_base"),
                                          ("target", "output_T_target")) if frames.get(key) is not None]
+    gains = any(p.name == "k_1" for p in result.parameters)
     return certify_hexapod(result.calibrated, measurements, rot_weight=L,
                            axis_weights=None if np.allclose(axis, 1.0) else axis,
-                           identified_frames=identified, **kwargs)
+                           identified_frames=identified, gains=gains, nominal=nominal, **kwargs)
 
 
 def true_pose_errors(calibrated: HexapodGeometry, actual: HexapodGeometry, poses: Array) -> Array:

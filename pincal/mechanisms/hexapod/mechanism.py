@@ -150,7 +150,8 @@ class HexapodMechanism(Mechanism):
                 angle_bound: float | None = None, confidence: float | None = 0.95,
                 sigma: float | None = None, targets: np.ndarray | None = None,
                 samples: int = 600, map_resolution: int = 11,
-                max_condition: float | None = None, seed: int = 0) -> Certificate:
+                max_condition: float | None = None, seed: int = 0, prove: bool = True,
+                proof_time: float = 100.0, proof_tolerance: float = 0.15) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
         from pincal.mechanisms.hexapod.certification import certification_problem, instrument_model
         from pincal.mechanisms.hexapod.design import DEFAULT_MAX_CONDITION
@@ -165,11 +166,15 @@ class HexapodMechanism(Mechanism):
             kappa = float(angle_bound) / float(bound)
         model = instrument_model(instrument, calibration.calibrated, targets_platform=targets,
                                  angle_per_length=kappa)
+        gains = bool(calibration.options.get("gains")) or any(
+            p.name == "k_1" for p in calibration.parameters)
         problem = certification_problem(
             calibration.calibrated, measurements, rot_weight=L, axis_weights=axis,
-            identified_frames=calibration.frames.identified,
+            identified_frames=calibration.frames.identified, gains=gains,
+            nominal=calibration.nominal,
             max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
-        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
+        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed,
+                                prove=prove, prove_time=proof_time, tolerance=proof_tolerance)
         return certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
 
