@@ -35,13 +35,20 @@ def test_certify_writes_certificate_record_and_maps(calibrated_dir, run_cli):
     cal = d / "cal"
     code, out, err = run_cli("certify", cal, "--instrument-bound-mm", "0.01",
                              "--measurements", d / "meas.csv", "--samples", "150",
-                             "--map-resolution", "5", "--force")
+                             "--map-resolution", "5", "--proof-time", "8", "--force")
     assert code == 0, err
     assert "guaranteed" in out and "statistical (95 %" in out and "points (4 targets" in out
+    # The branch and bound ran (its budget here is short: the gap is reported, whatever it is).
+    assert "proven over the whole workspace box" in out and "gap proven/attained" in out
+    assert "42 of 42 parameters identifiable" in out and "calibrate: 42 of 42" in out
     cert = json.loads((cal / "certificate.json").read_text())
     assert cert["schema"] == "pincal.certificate/1"
     g, s = cert["guaranteed"], cert["statistical"]
     assert g["status"] == "certified" and s["status"] == "certified"
+    assert g["position"]["proven_over_workspace"] and g["search"]["proof"]["cells_evaluated"] > 0
+    assert g["position"]["attained"] <= g["position"]["bound"]
+    assert g["identifiable"]["rank"] == 42 and "rank of the column-scaled" in \
+        g["identifiable"]["definition"]
     assert g["position"]["unit"] == "mm" and g["orientation"]["unit"] == "deg"
     assert g["position"]["bound"] > 0 and g["assumptions"] and s["confidence"] == 0.95
     assert len(g["maps"]["xy"]["position_bound"]) == 5
@@ -81,7 +88,7 @@ def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, 
     d = calibrated_dir
     code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.001",
                              "--measurements", d / "meas.csv", "--map-resolution", "0",
-                             "--force")
+                             "--no-proof", "--force")
     assert code == 3
     assert "inconsistent" in err and "smallest consistent bound" in err
     assert "conflicting" in err and "P0" in err  # names the measurement ids
@@ -99,6 +106,8 @@ def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     assert code == 2 and "positive" in err
     code, _, err = run_cli("certify", d / "cal", "--confidence", "1.5")
     assert code == 2 and "probability" in err
+    code, _, err = run_cli("certify", d / "cal", "--proof-time", "0")
+    assert code == 2 and "--proof-time" in err
     code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
                            "--instrument-bound-deg", "0.001")
     assert code == 2 and "--instrument pose" in err

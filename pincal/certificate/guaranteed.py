@@ -165,12 +165,13 @@ def _refusal_advice(poly: Polytope, problem: CertificationProblem, rho: Array,
     if np.isfinite(worst):
         advice.append(
             f"the remainder reaches {worst:.2g} times the instrument bound (measurement {pid}, "
-            f"{COMPONENT_LABELS[int(problem.row_component[k])]}); it grows with the square of "
-            f"the consistent parameters' spread, so an instrument about {max(2.0, 2 * worst):.2g} "
-            "times more accurate would make it certifiable")
+            f"{COMPONENT_LABELS[int(problem.row_component[k])]}); relative to the bound it grows "
+            f"with the consistent parameters' spread, so an instrument about "
+            f"{max(2.0, 6 * worst):.2g} times more accurate would make it certifiable")
     else:
         advice.append("the consistent parameters reach so far that a leg could fold over its "
-                      "base joint: the linear model is meaningless there")
+                      "base joint: the linear model is meaningless there; only a much more "
+                      "accurate instrument, or many more and more varied poses, can help")
     if poly.rank:
         W, _ = poly.box()
         j = int(np.argmax(W))
@@ -268,9 +269,12 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
     iterations = 0
     t_hat = 0.0  # the rows are widened by t_hat times their bounds
     rho = np.zeros_like(base_rows)
+    rho0 = None  # over the set consistent with the bound alone: what the advice quotes
     while iterations < 12:
         iterations += 1
         rho = row_rem(poly)
+        if rho0 is None:
+            rho0 = rho
         ratio = float(np.max(rho / base_rows)) if np.all(np.isfinite(rho)) else float("inf")
         if ratio <= t_hat * (1 + 1e-12) and np.isfinite(ratio):
             settled = True
@@ -285,13 +289,15 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         poly = Polytope(problem.A, problem.b, base_rows * (1.0 + t_hat))
     if not settled:
         cert.status = "nonlinear"
-        cert.advice = _refusal_advice(poly, problem, rho, base_rows)
+        r0 = rho if rho0 is None else rho0
+        cert.advice = _refusal_advice(poly, problem, r0, base_rows)
+        q0 = float(np.max(r0 / base_rows)) if np.all(np.isfinite(r0)) else float("inf")
         cert.message = (
             "the parameters consistent with the measurements spread so far that the linearised "
             "model's remainder reaches "
-            + (f"{ratio:.2g} times" if np.isfinite(ratio) else "beyond")
-            + " the instrument bound on some measured row: a linear certificate cannot be "
-            "trusted. " + "; ".join(cert.advice))
+            + (f"{q0:.2g} times" if np.isfinite(q0) else "beyond")
+            + " the instrument bound on some measured row (a fixed point needs well below 1/4): "
+            "a linear certificate cannot be trusted. " + "; ".join(cert.advice))
         cert.search = {"time_s": time.perf_counter() - t0}
         return cert
     cert.row_remainder_max = float(np.max(poly.eps - base_rows))

@@ -209,8 +209,8 @@ def run(args: argparse.Namespace) -> int:
                    for k, gb in (("position", gp), ("orientation", go)) if not gb.unbounded]
             print(f"  linearisation remainder at the worst pose {' / '.join(rem)}; search: "
                   f"{g.search['structured_poses']} corner/face poses + "
-                  f"{g.search['random_samples']} random poses, {g.search['lps_total']} LPs, "
-                  f"{g.search['time_s']:.2f} s")
+                  f"{g.search['random_samples']} random poses, "
+                  f"{g.search['time_polytope_s'] + g.search['time_search_s']:.2f} s")
             pf = g.search.get("proof")
             if pf:
                 gaps = ", ".join(f"{k} {gb.gap:.3f}" for k, gb in (("position", gp),

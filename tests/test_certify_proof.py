@@ -1,0 +1,341 @@
+"""The proof of the guaranteed certificate: interval and affine arithmetic, the hexapod's
+curvature enclosures, the rigorous linearisation remainder, the branch and bound over the
+workspace box; certificates of real calibrations (gains in revolutions, identified frames);
+the consistency margin and what a refusal says.
+
+Every enclosure is checked against the function it encloses, sampled densely; every bound
+against the true pose errors of the simulated robot.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from threadpoolctl import threadpool_limits
+
+from pincal.certificate import InstrumentModel, Polytope, SearchOptions, structured_poses
+from pincal.certificate.intervals import Affine, Interval, Jet, affine_inverse, inverse
+from pincal.certificate.remainder import ParameterBounds, rotation_composition_error
+from pincal.design import make_design
+from pincal.instruments import PoseInstrument
+from pincal.mechanisms.hexapod.actuators import WithGains
+from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
+from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures, tight_basis
+from pincal.mechanisms.hexapod.certification import (
+    certification_problem,
+    certify_calibration,
+    certify_hexapod,
+    physical_hessians,
+    true_pose_errors,
+)
+from pincal.mechanisms.hexapod.design import hexapod_design_space
+from pincal.mechanisms.hexapod.error_models import PhysicalModel
+from pincal.mechanisms.hexapod.error_tables import random_error_set
+from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
+from pincal.mechanisms.hexapod.simulate import simulate_measurements
+from pincal.rotations import pose_error, so3_exp, so3_log
+
+EPS = 1e-5
+SEARCH = SearchOptions(samples=150, stat_samples=2000, refine=2, map_resolution=0,
+                       hessian_poses=8, prove=False)
+
+
+@pytest.fixture(autouse=True)
+def single_threaded_blas():
+    with threadpool_limits(limits=1):
+        yield
+
+
+def _f(x):
+    return np.sqrt(1 + np.sin(x) ** 2) / (2 + np.cos(x))
+
+
+def test_interval_jets_enclose_a_function_and_its_derivatives_over_boxes():
+    rng = np.random.default_rng(0)
+    h = 1e-4
+    for _ in range(100):
+        m, r = rng.uniform(-3, 3), rng.uniform(0, 0.5)
+        J = Jet.variable(Interval(m, r), 1.0)
+        f = ((J.sin() * J.sin() + 1.0).sqrt()) / (J.cos() + 2.0)
+        xs = np.linspace(m - r, m + r, 101)
+        d2 = (_f(xs + h) - 2 * _f(xs) + _f(xs - h)) / h**2
+        assert np.all((f.v.lo <= _f(xs)) & (_f(xs) <= f.v.hi))
+        assert np.all((f.d2.lo - 1e-4 <= d2) & (d2 <= f.d2.hi + 1e-4))
+    # The enclosure of a point is the point (to rounding).
+    J = Jet.variable(Interval(0.7, 0.0), 1.0)
+    f = ((J.sin() * J.sin() + 1.0).sqrt()) / (J.cos() + 2.0)
+    assert f.v.r < 1e-14 and f.v.m == pytest.approx(_f(0.7), rel=1e-14)
+
+
+def test_affine_jets_keep_dependencies_and_stay_valid():
+    rng = np.random.default_rng(1)
+    hh = 1e-4
+
+    def F(x, y):
+        return np.sqrt(1 + np.sin(x) ** 2 * y**2) / (2 + np.cos(x * y))
+
+    for _ in range(60):
+        c, h = rng.uniform(-2, 2, 2), rng.uniform(0, 0.3, 2)
+        X, Y = Affine.variable(c[0], h[0], 0, 2), Affine.variable(c[1], h[1], 1, 2)
+        jx = Jet(X, X.constant_like(1.0), X.constant_like(0.0))
+        jy = Jet(Y, Y.constant_like(0.0), Y.constant_like(0.0))
+        f = ((jx.sin() * jx.sin() * jy * jy + 1.0).sqrt()) * ((jx * jy).cos() + 2.0).recip()
+        xs, ys = c[0] + h[0] * rng.uniform(-1, 1, 200), c[1] + h[1] * rng.uniform(-1, 1, 200)
+        d2 = (F(xs + hh, ys) - 2 * F(xs, ys) + F(xs - hh, ys)) / hh**2
+        v, e2 = f.v.to_interval(), f.d2.to_interval()
+        assert np.all((v.lo <= F(xs, ys)) & (F(xs, ys) <= v.hi))
+        assert np.all((e2.lo - 1e-4 <= d2) & (d2 <= e2.hi + 1e-4))
+    # x - x is exactly 0 in affine arithmetic (intervals would give [-2h, 2h]).
+    X = Affine.variable(1.0, 0.5, 0, 1)
+    assert (X - X).to_interval().r < 1e-12
+    assert (Interval(1.0, 0.5) - Interval(1.0, 0.5)).r >= 1.0
+
+
+def test_inverse_enclosures_contain_every_inverse():
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        A0 = rng.normal(size=(5, 5)) + 5 * np.eye(5)
+        Ar = np.abs(rng.normal(size=(5, 5))) * 0.05
+        G, ok = inverse(Interval(A0, Ar))
+        A1, A2 = rng.normal(size=(2, 5, 5)) * 0.05
+        Ga, oka = affine_inverse(Affine(A0, np.stack([A1, A2]), Ar * 0.2))
+        Gai = Ga.to_interval()
+        assert ok and oka
+        for _ in range(30):
+            M = A0 + rng.uniform(-1, 1, (5, 5)) * Ar
+            assert np.all((G.lo <= np.linalg.inv(M)) & (np.linalg.inv(M) <= G.hi))
+            e = rng.uniform(-1, 1, 2)
+            M = A0 + e[0] * A1 + e[1] * A2 + rng.uniform(-1, 1, (5, 5)) * Ar * 0.2
+            assert np.all((Gai.lo <= np.linalg.inv(M)) & (np.linalg.inv(M) <= Gai.hi))
+    # A singular box is reported, not guessed.
+    _, ok = inverse(Interval(np.eye(3), np.full((3, 3), 0.5)))
+    assert not ok
+
+
+def test_rotation_composition_bound_holds_and_is_tight():
+    rng = np.random.default_rng(3)
+    ratios = []
+    for _ in range(5000):
+        a, b = rng.normal(size=(2, 3))
+        a *= rng.uniform(0, 0.6) / np.linalg.norm(a)
+        b *= rng.uniform(0, 0.6) / np.linalg.norm(b)
+        err = np.linalg.norm(so3_log(so3_exp(a) @ so3_exp(b)) - a - b)
+        ratios.append(err / rotation_composition_error(np.linalg.norm(a), np.linalg.norm(b)))
+    assert max(ratios) <= 1.0 and max(ratios) > 0.8
+
+
+@pytest.mark.parametrize("gains", [False, True])
+def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, gains):
+    g = seed_geometry
+    if gains:
+        g = g.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    em = WithGains(PhysicalModel(g)) if gains else PhysicalModel(g)
+    T = tight_basis(g, gains)
+    lim = g.workspace_absolute()
+    span = lim[:, 1] - lim[:, 0]
+    rng = np.random.default_rng(4)
+    X = rng.uniform(lim[:, 0], lim[:, 1], size=(6, 6))
+    H = np.tile(span * 0.03, (6, 1))
+    E = cell_enclosures(g, X, H, gains=gains)
+    assert E.ok.all()
+
+    def c_tight(Q):
+        return em.jacobian(em.zero(), inverse_kinematics(g, Q), Q) @ T
+
+    for n in range(len(X)):
+        S = X[n] + rng.uniform(-1, 1, size=(20, 6)) * H[n]
+        for k in range(6):
+            hs = 1e-4 * span[k]
+            e = np.zeros(6)
+            e[k] = hs
+            d2 = (c_tight(S + e) - 2 * c_tight(S) + c_tight(S - e)) / hs**2
+            tol = 1e-5 * (np.abs(d2).max() + 1)
+            assert np.all(d2 >= E.d2.lo[n, k] - tol) and np.all(d2 <= E.d2.hi[n, k] + tol)
+        # ... and the leg quantities over the box.
+        s = inverse_kinematics(g, S)
+        assert np.all((s >= E.readings.lo[n] - 1e-12) & (s <= E.readings.hi[n] + 1e-12))
+    # Small boxes give tight enclosures: the radius is a fraction of the size.
+    E0 = cell_enclosures(g, X, H * 0.1, gains=gains)
+    assert np.median(E0.d2.r) < 0.1 * np.median(np.abs(E0.d2.m))
+
+
+def test_physical_hessians_with_gains_match_finite_differences(seed_geometry):
+    g = seed_geometry.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    rng = np.random.default_rng(5)
+    lim = g.workspace_absolute()
+    Q = rng.uniform(lim[:, 0], lim[:, 1], size=(4, 6))
+    s = inverse_kinematics(g, Q)
+    H = physical_hessians(g, s, Q, gains=True)
+    em = WithGains(PhysicalModel(g))
+    for k, h in ((0, 1e-5), (17, 1e-5), (44, 1e-5 / np.max(np.abs(s)))):
+        d = np.zeros(48)
+        d[k] = h
+        dJ = (em.jacobian(d, s, em.predict(d, s, initial=Q))
+              - em.jacobian(-d, s, em.predict(-d, s, initial=Q))) / (2 * h)
+        np.testing.assert_allclose(H[..., k], dJ, rtol=1e-4, atol=1e-6 * np.abs(dJ).max())
+
+
+@pytest.fixture(scope="module")
+def small_case(seed_geometry):
+    """The seed robot calibrated from 48 poses over its workspace with bounded noise, and
+    certified over a quarter of it (a fast proof)."""
+    g = seed_geometry
+    rng = np.random.default_rng(7)
+    L = g.characteristic_length()
+    with threadpool_limits(limits=1):
+        poses = make_design(hexapod_design_space(g), "random", 48, rng).poses
+        actual = random_error_set(1e-3, rng).actual(g)
+        sim = simulate_measurements(g, actual, poses, PoseInstrument(EPS / np.sqrt(3), L, "uniform"),
+                                    rng)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = calibrate_hexapod(g, sim.measurements, method="linf")
+    small = res.calibrated.replace(workspace=g.workspace * 0.25)
+    return small, actual, sim, res
+
+
+def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
+    """The proven bound is above the pointwise certificate at every pose (random, corners,
+    edges) and above the true error; it is within the tolerance of the attained one."""
+    g, actual, sim, res = small_case
+    opts = SearchOptions(samples=100, map_resolution=0, tolerance=0.15, prove_time=60)
+    cert = certify_hexapod(g, sim.measurements, instrument="pose", bound=EPS, confidence=None,
+                           options=opts)
+    G = cert.guaranteed
+    assert G.status == "certified", G.message
+    assert "whole workspace box" in G.search["guarantee"]
+    lim = g.workspace_absolute()
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(lim[:, 0], lim[:, 1], size=(600, 6))
+    edges = np.repeat(lim.mean(axis=1)[None], 60, axis=0)
+    for k in range(60):  # points on edges of the box: all coordinates but one at a bound
+        edges[k] = lim[np.arange(6), rng.integers(0, 2, 6)]
+        j = k % 6
+        edges[k, j] = rng.uniform(*lim[j])
+    Q = np.vstack([structured_poses(lim, hexapod_design_space(g).feasible), Q, edges])
+    pw = G.pointwise(Q)
+    for group, idx in (("position", slice(0, 3)), ("orientation", slice(3, 6))):
+        gb = G.groups[group]
+        assert gb.proven and gb.proof_complete
+        assert np.max(pw[:, idx]) <= gb.bound
+        assert gb.attained <= gb.bound <= 1.2 * gb.attained
+    e = np.abs(true_pose_errors(g, actual, Q))
+    assert np.all(e <= pw)
+    assert np.max(e[:, :3]) <= G.bound("position") and np.max(e[:, 3:]) <= G.bound("orientation")
+    pf = G.search["proof"]
+    assert pf["cells_evaluated"] > 1 and pf["stopped_by"] == "target reached"
+
+
+def test_rigorous_remainder_covers_the_exact_errors_at_the_polytopes_vertices(small_case):
+    """At vertices of the consistent set, the exact (forward kinematics) pose error and
+    measured rows differ from the linear model by less than the remainder bounds."""
+    g, actual, sim, res = small_case
+    pr = certification_problem(g, sim.measurements)
+    inst = InstrumentModel("pose")
+    rows = inst.row_bounds(EPS, pr.measured_poses, pr.components, pr.weights, pr.rot_weight)
+    poly = Polytope(pr.A, pr.b, rows)
+    pb = ParameterBounds(poly)
+    rho_rows = pr.row_remainder(pb, np.zeros(len(sim.measurements)))
+    em = PhysicalModel(g)
+    s = sim.measurements.readings
+    x0 = forward_kinematics(g, s).poses
+    J = em.jacobian(em.zero(), s, x0)
+    lim = g.workspace_absolute()
+    rng = np.random.default_rng(9)
+    Q = rng.uniform(lim[:, 0], lim[:, 1], size=(20, 6))
+    lin = np.max(np.abs(np.einsum("nip,kp->nik", pr.directions(Q), poly.support(
+        rng.normal(size=(30, 42))).vertex)), axis=2)
+    rho_q = pr.cell_remainder(Q, np.zeros_like(Q), lin * 1.5 + 1e-9, pb)
+    worst_rows = worst_q = 0.0
+    for z in poly.support(rng.normal(size=(30, 42))).vertex:
+        truth = em.geometry(z)
+        nl_rows = ((pose_error(forward_kinematics(truth, s, initial_poses=x0).poses, x0) - J @ z)
+                   * pr.weights)[:, np.asarray(pr.components)].reshape(-1)
+        worst_rows = max(worst_rows, float(np.max(np.abs(nl_rows) / rho_rows)))
+        exact = true_pose_errors(g, truth, Q)
+        nl_q = exact - np.einsum("nip,p->ni", pr.directions(Q), z)
+        worst_q = max(worst_q, float(np.max(np.abs(nl_q) / rho_q)))
+    assert worst_rows <= 1.0 and worst_q <= 1.0
+    assert np.max(rho_rows / rows) < 0.1  # and small: the certificate stays informative
+
+
+def test_a_bound_near_the_smallest_consistent_one_warns_with_both_numbers(small_case):
+    g, actual, sim, res = small_case
+    pr = certification_problem(g, sim.measurements)
+    probe = Polytope(pr.A, pr.b, InstrumentModel("pose").row_bounds(
+        EPS, pr.measured_poses, pr.components, pr.weights, pr.rot_weight))
+    smallest = EPS * probe.consistency.scale
+    from pincal.certificate import certify_problem
+
+    for eps, warned in ((1.5 * smallest, True), (2.5 * smallest, False)):
+        G = certify_problem(pr, InstrumentModel("pose"), bound=eps, confidence=None,
+                            options=SearchOptions(samples=50, map_resolution=0, prove=False)
+                            ).guaranteed
+        assert G.min_consistent_bound == pytest.approx(smallest, rel=1e-6)
+        text = " ".join(G.warnings)
+        assert bool(G.warnings) == warned, text
+        if warned:
+            assert f"{eps * 1e3:.4g} mm" in text and f"{smallest * 1e3:.4g} mm" in text
+            assert "factor 2" in text
+
+
+def test_a_refusal_says_what_would_make_it_certifiable(seed_geometry):
+    """A small robot measured coarsely: the consistent parameters spread too far for a
+    linear certificate; it says by how much the instrument falls short and which
+    combination of parameters the poses do not separate."""
+    g = seed_geometry.replace(a_platform=seed_geometry.a_platform * 0.05,
+                              b_base=seed_geometry.b_base * 0.05,
+                              home_pose=seed_geometry.home_pose * np.array([1, 1, 0.05, 1, 1, 1]),
+                              leg_offsets=seed_geometry.leg_offsets * 0.05,
+                              stroke=(-0.045, 0.045),
+                              workspace=seed_geometry.workspace * np.array([[0.05], [0.05], [0.05],
+                                                                           [1], [1], [1]]))
+    rng = np.random.default_rng(10)
+    L = g.characteristic_length()
+    eps = 3e-5
+    poses = make_design(hexapod_design_space(g), "random", 48, rng).poses
+    actual = random_error_set(1e-3, rng).actual(g)
+    sim = simulate_measurements(g, actual, poses, PoseInstrument(eps / np.sqrt(3), L, "uniform"), rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate_hexapod(g, sim.measurements, method="ls")
+    G = certify_calibration(res, sim.measurements, instrument="pose", bound=eps, confidence=None,
+                            options=SEARCH).guaranteed
+    assert G.status == "nonlinear"
+    assert any("times more accurate" in a for a in G.advice)
+    assert any("least determined parameter combination" in a for a in G.advice)
+    assert "times more accurate" in G.message
+
+
+def test_gains_in_revolutions_give_finite_bounds_that_hold(seed_geometry):
+    """Issue 13: readings in motor revolutions, 5 mm/rev gains identified by calibrate: the
+    certificate re-linearises with the gains (48 parameters), is finite, and the true
+    errors at fresh poses stay below it under bounded noise."""
+    nominal = seed_geometry.replace(reading_unit="rev", gains=np.full(6, 0.005),
+                                    stroke=(-180.0, 180.0))
+    rng = np.random.default_rng(11)
+    actual = random_error_set(1e-3, rng).actual(nominal)
+    actual = actual.replace(gains=nominal.gain_values * (1 + 0.02 * rng.uniform(-1, 1, 6)))
+    L = nominal.characteristic_length()
+    poses = make_design(hexapod_design_space(nominal), "random", 48, rng).poses
+    sim = simulate_measurements(nominal, actual, poses, PoseInstrument(EPS / np.sqrt(3), L, "uniform"),
+                                rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate_hexapod(nominal, sim.measurements, method="linf", gains=True)
+    cert = certify_calibration(res, sim.measurements, instrument="pose", bound=EPS,
+                               confidence=0.95, options=SEARCH)
+    G, S = cert.guaranteed, cert.statistical
+    assert G.status == "certified" and S.status == "certified", G.message
+    assert G.n_parameters == 48 and G.identifiable == (48, 48, 0)
+    assert 0 < G.bound("position") < 1e-3 and np.isfinite(S.bound("position"))
+    lim = nominal.workspace_absolute()
+    Q = rng.uniform(lim[:, 0], lim[:, 1], size=(2000, 6))
+    Q = np.vstack([structured_poses(lim, hexapod_design_space(nominal).feasible),
+                   Q[hexapod_design_space(nominal).feasible(Q)]])
+    e = np.abs(true_pose_errors(res.calibrated, actual, Q))
+    assert np.max(e[:, :3]) <= G.bound("position") and np.max(e[:, 3:]) <= G.bound("orientation")
+    # Without the gains in the model the identified gain errors would be ignored: the
+    # certificate of the same calibration re-linearised without them is a different (and
+    # here invalid) statement -- the 42-parameter problem has different rows.
+    assert certification_problem(res.calibrated, sim.measurements, gains=True).A.shape[1] == 48
