@@ -211,9 +211,13 @@ def test_the_certificate_sees_each_session_through_its_own_frame(robots):
                                                    np.nonzero(meas.session_index == k)[0])]))
                    for k in range(2)]
     assert max(per_session) < 1e-7
+    # The certificate fixes calibrate's gauge (six equations on the base joints, six on the
+    # platform's): what remains is exactly the identifiable set, every direction of it.
+    rank_all, n_all, n_gauge = problem.identifiable
+    assert (rank_all, n_all, n_gauge) == (cal.rank, len(cal.parameters), 12)
+    assert len(problem.parameter_names) == len(cal.parameters) - n_gauge
     rank = analyse_identifiability(problem.A, list(problem.parameter_names)).rank
-    assert len(problem.parameter_names) == len(cal.parameters)
-    assert rank == cal.rank
+    assert rank == cal.rank == len(problem.parameter_names)
 
 
 # ---------------------------------------------------------------------- ids and sessions

@@ -192,7 +192,9 @@ class HexapodMechanism(Mechanism):
                 angle_bound: float | None = None, confidence: float | None = 0.95,
                 sigma: float | None = None, targets: np.ndarray | None = None,
                 samples: int = 600, map_resolution: int = 11,
-                max_condition: float | None = None, seed: int = 0) -> Certificate:
+                max_condition: float | None = None, seed: int = 0, prove: bool = True,
+                proof_time: float = 100.0, proof_tolerance: float = 0.15,
+                proof_cells: int = 40000) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
         from pincal.mechanisms.hexapod.certification import instrument_model
 
@@ -205,7 +207,9 @@ class HexapodMechanism(Mechanism):
                                  angle_per_length=kappa)
         problem = self.certification_problem(calibration, measurements,
                                              max_condition=max_condition)
-        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed)
+        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed,
+                                prove=prove, prove_time=proof_time, tolerance=proof_tolerance,
+                                prove_cells=proof_cells)
         return certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
 
@@ -223,6 +227,9 @@ class HexapodMechanism(Mechanism):
             axis_weights=None if aw is None else np.asarray(aw, dtype=float),
             identified_frames=calibration.frames.identified,
             instrument_by_session=calibration.frames.by_session,
+            gains=bool(calibration.options.get("gains")) or any(
+                p.name == "k_1" for p in calibration.parameters),
+            nominal=calibration.nominal,
             max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
 
     def design_space(self, robot: HexapodGeometry, *, model: str = "physical",
