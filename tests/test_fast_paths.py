@@ -412,7 +412,7 @@ def loop_jacobian_at(model, chain, q):
                 v = oMi[j1 if side == 1 else j2].rotation[:, ax]
                 dx[:, k] = v if side == 2 else -v
                 continue
-            in1, in2 = j in model._ancestors[j1], j in model._ancestors[j2]
+            in1, in2 = j in set(pin_model.supports[j1]), j in set(pin_model.supports[j2])
             if in1 == in2:
                 continue
             parent = pin_model.parents[j]
@@ -437,7 +437,7 @@ def test_vectorised_placement_jacobian_equals_the_loop(seed_geometry, rng):
 
     hp = HexapodPlacementModel(seed_geometry)
     s = inverse_kinematics(seed_geometry, random_poses(seed_geometry, 5, rng))
-    for sel in (hp.select, all_placement_parameters(hp.chain)):  # incl. joint rotations
+    for sel in (hp.select, all_placement_parameters(hp.chain, offsets=False)):  # incl. rotations
         m = PlacementModel(hp.chain, sel)
         delta = rng.normal(0, 1e-4, m.n_params)
         chain = m.perturbed_chain(delta)

@@ -1,30 +1,39 @@
-"""The generic ``placement`` error model of any closed chain on Pinocchio.
+"""The generic ``placement`` error model of any mechanism on Pinocchio (closed chain or serial).
 
 Parameters are perturbations of the model's geometry where Pinocchio keeps it:
 
 * ``joint`` parameters perturb a joint placement ``jMi`` (the joint frame in
   its parent joint's frame): ``tx, ty, tz`` translate it along the *parent*
   frame's axes [m]; ``rx, ry, rz`` rotate it about its own axes,
-  ``jMi <- jMi exp([r]x)`` [rad].
-* ``anchor`` parameters translate a closure anchor (side 1 or 2) along the
-  axes of the joint frame that carries it [m].
+  ``jMi <- jMi exp([r]x)`` [rad];
+* ``anchor`` parameters move a closure anchor (side 1 or 2): ``x, y, z``
+  translate it along the axes of the joint frame that carries it [m]; for a
+  ``weld`` closure ``rx, ry, rz`` also rotate it about its own axes [rad];
+* ``offset`` parameters are the zero offsets of the actuated joints (joint
+  value = gain x reading + offset) [rad or m];
+* optionally the actuated joints' transmissions (gains, ``estimate_gains``).
 
-The pose sensitivity comes from the implicit function theorem on the closure
-constraints ``c(q, p) = 0`` with the actuated joints held: ``dq_passive =
--J_passive^-1 dc/dp``; the output (floating) joint's part of ``dq_passive`` is
-the pose error. ``dc/dp`` follows from how each perturbation moves the two
-anchor points: a joint translation moves every point of the joint's subtree by
-``R_parent e``, a joint rotation by ``(R_F e) x (x - o_F)`` with ``F`` the
-joint frame at zero motion, an anchor translation moves its point by
-``R_joint e``. Nothing here is specific to a mechanism.
+The pose of the measured frame moves directly when a parameter is upstream of
+it, and through the passive joints when it disturbs a closure: by the implicit
+function theorem on the closure equations ``c(q, p) = 0`` with the actuated
+joints held, ``dq_passive = -J_passive^+ (dc/dp + J_actuated dq_actuated/dp)``
+(a least-squares, minimum-norm solve when the closures are redundant). ``dc/dp``
+follows from how each perturbation moves the two closure frames: a joint
+translation moves every point of the joint's subtree by ``R_parent e``, a joint
+rotation by ``w x (x - o_F)`` with ``w = R_F e`` and ``F`` the joint frame at
+zero motion, an anchor translation its point by ``R_joint e``. Nothing here is
+specific to a mechanism.
 
-Which parameters to use is the caller's choice (``select``); the closure
-sidecar may list them under ``calibration_parameters``, e.g.::
+Which parameters to use is the caller's choice (``select``; by default
+:func:`all_placement_parameters`: every joint placement, offset and anchor, most
+of them redundant -- :mod:`pincal.identify.identifiability` reduces them to a
+base set). The closure sidecar may list them under ``calibration_parameters``::
 
     calibration_parameters:
       - {joint: leg1_u1, components: [tx, ty, tz]}
       - {joint: leg1_prismatic, components: [tz]}
       - {anchor: leg1_spherical, side: 2, components: [x, y, z]}
+      - {offset: motor_a}
 """
 
 from __future__ import annotations
@@ -42,41 +51,62 @@ from pincal.error_models.base import ErrorModel, Parameter
 from pincal.exceptions import ConvergenceError, InputError
 from pincal.model.closed_chain import ClosedChainModel
 
-__all__ = ["PlacementParameter", "PlacementModel", "parameters_from_spec", "all_placement_parameters"]
+__all__ = ["PlacementParameter", "PlacementModel", "parameters_from_spec",
+           "all_placement_parameters", "parameter_entries"]
 
 Array = NDArray[np.float64]
 _JOINT_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
-_ANCHOR_COMPONENTS = ("x", "y", "z")
+_ANCHOR_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
+#: Parameter kind codes of the Jacobian's structure.
+_JT, _JR, _AT, _AR, _OFF = 0, 1, 2, 3, 4
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 @dataclass(frozen=True)
 class PlacementParameter:
     """One scalar placement perturbation."""
 
-    kind: str  # "joint" or "anchor"
+    kind: str  # "joint", "anchor" or "offset"
     element: str  # joint name, or closure name
-    component: str  # tx..rz for joints, x/y/z for anchors
+    component: str  # tx..rz for joints, x..rz for anchors, "offset"
     side: int = 0  # anchors: 1 or 2
+    joint_unit: str = "rad"  # offsets: the joint's unit
 
     @property
     def name(self) -> str:
         if self.kind == "joint":
             return f"{self.element}.{self.component}"
+        if self.kind == "offset":
+            return f"{self.element}.offset"
         return f"{self.element}.anchor{self.side}.{self.component}"
 
     @property
     def unit(self) -> str:
-        return "rad" if self.kind == "joint" and self.component.startswith("r") else "m"
+        if self.kind == "offset":
+            return self.joint_unit
+        return "rad" if self.component.startswith("r") else "m"
 
 
-def parameters_from_spec(entries: Any, *, source: str = "calibration_parameters") -> list[PlacementParameter]:
+def parameters_from_spec(entries: Any, *, source: str = "calibration_parameters",
+                         chain: ClosedChainModel | None = None) -> list[PlacementParameter]:
     """Parse a ``calibration_parameters`` list (see module docstring)."""
     if not isinstance(entries, Sequence) or isinstance(entries, str):
-        raise InputError(f"{source}: expected a list of {{joint|anchor: ..., components: [...]}}")
+        raise InputError(f"{source}: expected a list of {{joint|anchor|offset: ..., "
+                         "components: [...]}}")
     out: list[PlacementParameter] = []
     for k, e in enumerate(entries):
         if not isinstance(e, Mapping):
             raise InputError(f"{source}[{k}]: expected a mapping")
+        if "offset" in e:
+            name = str(e["offset"])
+            unit = "rad"
+            if chain is not None:
+                if name not in chain.spec.actuated_joints:
+                    raise InputError(f"{source}[{k}].offset: {name!r} is not an actuated joint")
+                kind = chain.actuated_kinds[chain.spec.actuated_joints.index(name)]
+                unit = "m" if kind == "prismatic" else "rad"
+            out.append(PlacementParameter("offset", name, "offset", 0, unit))
+            continue
         comps = e.get("components")
         if "joint" in e:
             valid = _JOINT_COMPONENTS
@@ -87,23 +117,48 @@ def parameters_from_spec(entries: Any, *, source: str = "calibration_parameters"
             if side not in (1, 2):
                 raise InputError(f"{source}[{k}].side: expected 1 or 2, got {e.get('side')!r}")
         else:
-            raise InputError(f"{source}[{k}]: expected a 'joint' or an 'anchor' key")
+            raise InputError(f"{source}[{k}]: expected a 'joint', 'anchor' or 'offset' key")
         if not isinstance(comps, Sequence) or not comps or any(c not in valid for c in comps):
             raise InputError(f"{source}[{k}].components: expected a list from {', '.join(valid)}")
         out += [PlacementParameter(kind, element, c, side) for c in comps]
     return out
 
 
-def all_placement_parameters(chain: ClosedChainModel) -> list[PlacementParameter]:
-    """Every joint-placement component (except the output joint's) and every anchor translation."""
+def parameter_entries(params: Sequence[PlacementParameter]) -> list[dict[str, Any]]:
+    """The ``calibration_parameters`` entries of a parameter list (inverse of
+    :func:`parameters_from_spec`)."""
+    out: list[dict[str, Any]] = []
+    for p in params:
+        if p.kind == "offset":
+            out.append({"offset": p.element})
+            continue
+        key = {"joint": p.element} if p.kind == "joint" else {"anchor": p.element, "side": p.side}
+        if out and all(out[-1].get(k) == v for k, v in key.items()) and \
+                len(out[-1]) == len(key) + 1:
+            out[-1]["components"].append(p.component)
+        else:
+            out.append({**key, "components": [p.component]})
+    return out
+
+
+def all_placement_parameters(chain: ClosedChainModel, *, offsets: bool = True
+                             ) -> list[PlacementParameter]:
+    """Every joint-placement component (except the floating output joint's, which is the
+    pose itself, and a held joint's child-side duplicates), every anchor component (3
+    translations; 3 rotations more for a weld) and every actuated joint's offset."""
     out: list[PlacementParameter] = []
     for j in range(1, chain.model.njoints):
         if j == chain.output_joint_id:
             continue
         out += [PlacementParameter("joint", chain.model.names[j], c) for c in _JOINT_COMPONENTS]
     for c in chain.spec.closures:
+        comps = _ANCHOR_COMPONENTS if c.type == "weld" else _ANCHOR_COMPONENTS[:3]
         for side in (1, 2):
-            out += [PlacementParameter("anchor", c.name, a, side) for a in _ANCHOR_COMPONENTS]
+            out += [PlacementParameter("anchor", c.name, a, side) for a in comps]
+    if offsets:
+        for name, kind in zip(chain.spec.actuated_joints, chain.actuated_kinds):
+            out.append(PlacementParameter("offset", name, "offset", 0,
+                                          "m" if kind == "prismatic" else "rad"))
     return out
 
 
@@ -113,30 +168,53 @@ def _key(delta: Array, readings: Array) -> bytes:
     return d.tobytes() + str(r.shape).encode() + r.tobytes()
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """Row-wise cross products of (n, 3) arrays (faster than np.cross for small n)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
 class PlacementModel(ErrorModel):
-    """Generic error model over joint placements and closure anchors."""
+    """Generic error model over joint placements, joint offsets, closure anchors and gains.
+
+    Parameters
+    ----------
+    chain:
+        The nominal mechanism.
+    select:
+        The parameters (default :func:`all_placement_parameters`).
+    gains, offsets:
+        The nominal transmissions (joint value = gain x reading + offset), one per actuated
+        joint (default 1 and 0).
+    estimate_gains:
+        Add the gains as parameters (``gain_unit`` their unit).
+    """
 
     name = "placement"
 
     def __init__(self, chain: ClosedChainModel, select: Sequence[PlacementParameter] | None = None,
                  *, fk_tol: float = 1e-12, gains: Array | None = None,
-                 estimate_gains: bool = False, gain_unit: str = "1") -> None:
+                 offsets: Array | None = None, estimate_gains: bool = False,
+                 gain_unit: str = "1") -> None:
         self.chain = chain
         self.fk_tol = fk_tol
-        n_act = len(chain.idx_q_actuated)
-        # Actuator transmission: actuated joint value = gain * reading.
+        n_act = chain.n_actuated
         self.gains = np.ones(n_act) if gains is None else np.asarray(gains, dtype=float).copy()
-        if self.gains.shape != (n_act,):
-            raise InputError(f"gains: expected {n_act} values, one per actuated joint")
+        self.offsets = np.zeros(n_act) if offsets is None else np.asarray(offsets,
+                                                                          dtype=float).copy()
+        if self.gains.shape != (n_act,) or self.offsets.shape != (n_act,):
+            raise InputError(f"gains / offsets: expected {n_act} values, one per actuated joint")
         self.estimate_gains = estimate_gains
         sel = list(select) if select is not None else all_placement_parameters(chain)
         names = list(chain.model.names)
         closures = [c.name for c in chain.spec.closures]
         self.select = sel
-        self._kind = np.zeros(len(sel), dtype=int)  # 0 joint-t, 1 joint-r, 2 anchor
-        self._elem = np.zeros(len(sel), dtype=int)  # joint id or closure index
-        self._axis = np.zeros(len(sel), dtype=int)
-        self._side = np.zeros(len(sel), dtype=int)
+        P = len(sel)
+        self._kind = np.zeros(P, dtype=np.int64)
+        self._elem = np.zeros(P, dtype=np.int64)  # joint id, closure index or actuated index
+        self._axis = np.zeros(P, dtype=np.int64)
+        self._side = np.zeros(P, dtype=np.int64)
         for k, p in enumerate(sel):
             if p.kind == "joint":
                 if p.element not in names:
@@ -145,36 +223,42 @@ class PlacementModel(ErrorModel):
                 if j == chain.output_joint_id:
                     raise InputError(f"placement parameter {p.name}: the output joint's placement "
                                      "is the pose itself, not a parameter")
-                self._kind[k] = 0 if p.component.startswith("t") else 1
+                self._kind[k] = _JT if p.component.startswith("t") else _JR
                 self._elem[k] = j
                 self._axis[k] = "xyz".index(p.component[1])
+            elif p.kind == "offset":
+                if p.element not in chain.spec.actuated_joints:
+                    raise InputError(f"placement parameter {p.name}: {p.element!r} is not an "
+                                     f"actuated joint ({', '.join(chain.spec.actuated_joints)})")
+                self._kind[k] = _OFF
+                self._elem[k] = chain.spec.actuated_joints.index(p.element)
             else:
                 if p.element not in closures:
                     raise InputError(f"placement parameter {p.name}: no closure {p.element!r}; "
                                      f"closures: {', '.join(closures)}")
-                self._kind[k] = 2
-                self._elem[k] = closures.index(p.element)
-                self._axis[k] = "xyz".index(p.component)
+                c = closures.index(p.element)
+                rot = p.component.startswith("r")
+                if rot and chain.spec.closures[c].type != "weld":
+                    raise InputError(f"placement parameter {p.name}: a point closure's anchor "
+                                     "has no orientation (only a weld's has)")
+                self._kind[k] = _AR if rot else _AT
+                self._elem[k] = c
+                self._axis[k] = "xyz".index(p.component[-1])
                 self._side[k] = p.side
-        if len({p.name for p in sel}) != len(sel):
+        if len({p.name for p in sel}) != P:
             raise InputError("placement parameters: the same component is selected twice")
         self._params = tuple(
-            Parameter(p.name, p.unit, p.kind, f"{p.kind} placement perturbation {p.name}")
-            for p in sel
-        )
-        self._n_place = len(sel)
+            Parameter(p.name, p.unit, p.kind, f"{p.kind} perturbation {p.name}") for p in sel)
+        self._n_place = P
         if estimate_gains:
             self._params += tuple(
                 Parameter(f"{name}.gain", gain_unit, "gain",
                           f"transmission of actuated joint {name} (joint value per reading)")
                 for name in chain.spec.actuated_joints)
-        # supports[j] = ancestors of joint j (itself included).
-        self._ancestors = [set(chain.model.supports[j]) for j in range(chain.model.njoints)]
         self._cache: tuple[bytes, ClosedChainModel] | None = None
-        self._entry_arrays: dict[str, NDArray[Any]] | None = None
-        self._jp_cache: tuple[Any, ...] | None = None
-        self._rows_out: NDArray[np.int64] | None = None
+        self._structure: dict[str, Any] | None = None
         self._last_configurations: tuple[bytes, Array, list[Array]] | None = None
+        self._warm: tuple[bytes, list[Array]] | None = None
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
@@ -187,35 +271,45 @@ class PlacementModel(ErrorModel):
             return self.gains
         return self.gains + np.asarray(delta, dtype=float)[self._n_place:]
 
+    def offset_values(self, delta: Array) -> Array:
+        """Actuated joint zero offsets for ``delta`` [rad, m]."""
+        out = self.offsets.copy()
+        d = np.asarray(delta, dtype=float)[: self._n_place]
+        off = self._kind == _OFF
+        np.add.at(out, self._elem[off], d[off])
+        return out
+
+    def joint_values(self, delta: Array, readings: Array) -> Array:
+        """Actuated joint values (N, k) for readings (N, k) under ``delta``."""
+        return np.atleast_2d(readings) * self.gain_values(delta) + self.offset_values(delta)
+
     def perturbed_chain(self, delta: Array) -> ClosedChainModel:
-        """The closed-chain model with ``delta`` applied to its placements."""
+        """The mechanism with ``delta`` applied to its placements and anchors."""
         delta = np.asarray(delta, dtype=float)[: self._n_place]
         key = delta.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        if not np.any(delta):
+        geometric = delta * (self._kind != _OFF)
+        if not np.any(geometric):
             chain = self.chain
         else:
             joints: dict[int, pin.SE3] = {}
             anchors: dict[tuple[int, int], pin.SE3] = {}
-            for k, d in enumerate(delta):
+            for k, d in enumerate(geometric):
                 if d == 0.0:
                     continue
                 kind, e, ax = self._kind[k], int(self._elem[k]), self._axis[k]
-                if kind < 2:
+                vec = np.zeros(3)
+                vec[ax] = d
+                if kind in (_JT, _JR):
                     M = joints.setdefault(e, pin.SE3(self.chain.model.jointPlacements[e]))
-                    vec = np.zeros(3)
-                    vec[ax] = d
-                    if kind == 0:
-                        M.translation = M.translation + vec
-                    else:
-                        M.rotation = M.rotation @ pin.exp3(vec)
                 else:
                     side = int(self._side[k])
                     M = anchors.setdefault((e, side), self.chain.anchor_placement(e, side))
-                    t = M.translation.copy()
-                    t[ax] += d
-                    M.translation = t
+                if kind in (_JT, _AT):
+                    M.translation = M.translation + vec
+                else:
+                    M.rotation = M.rotation @ pin.exp3(vec)
             chain = self.chain.with_placements(joints, anchors)
         self._cache = (key, chain)
         return chain
@@ -230,17 +324,27 @@ class PlacementModel(ErrorModel):
         chain = self.perturbed_chain(delta)
         qs = []
         bad = []
-        guesses = None if initial is None else np.asarray(initial)  # once, not per row
-        joint_values = np.atleast_2d(readings) * self.gain_values(delta)
+        joint_values = self.joint_values(delta, readings)
+        rkey = np.ascontiguousarray(joint_values.shape).tobytes() + np.ascontiguousarray(
+            readings, dtype=float).tobytes()
+        guesses: Any = initial
+        warm = self._warm[1] if self._warm is not None and self._warm[0] == rkey else None
         for n, s in enumerate(joint_values):
             guess = None if guesses is None else guesses[n]
             sol = chain.forward(s, guess, tol=self.fk_tol)
+            if not sol.converged and guess is not None:
+                sol = chain.forward(s, None, tol=self.fk_tol)
+            if not sol.converged and warm is not None:
+                # Far from home: the last solution at these readings is a closer start
+                # (only then: a start that depends on history would make results do so too).
+                sol = chain.forward(s, warm[n], tol=self.fk_tol)
             if not sol.converged:
                 bad.append(n + 1)
             qs.append(sol.q)
         if bad:
             raise ConvergenceError(f"placement model: closed-chain forward kinematics did not "
                                    f"converge for rows {bad[:10]}", rows=bad)
+        self._warm = (rkey, qs)
         return qs
 
     @staticmethod
@@ -251,7 +355,7 @@ class PlacementModel(ErrorModel):
     def predict(self, delta: Array, readings: Array, *, initial: Array | None = None) -> Array:
         chain = self.perturbed_chain(delta)
         init_q = None
-        if initial is not None:
+        if initial is not None and chain.has_floating_output:
             # Initial guesses as poses: start from home with the output joint moved there.
             init_q = []
             for pose in np.atleast_2d(initial):
@@ -259,7 +363,7 @@ class PlacementModel(ErrorModel):
                 oM = pin.SE3(pin.rpy.rpyToMatrix(pose[3:]), pose[:3].copy())
                 init_q.append(chain.set_output(q0, oM))
         qs = self.configurations(delta, readings, initial=init_q)
-        out = np.array([self.output_pose(chain, q) for q in qs])
+        out = np.array([self.output_pose(chain, q) for q in qs]).reshape(-1, 6)
         # An identification asks for the Jacobian at exactly these poses next: keep the
         # assembled configurations so that it need not solve the closures again.
         self._last_configurations = (_key(delta, readings), out.copy(), qs)
@@ -267,140 +371,170 @@ class PlacementModel(ErrorModel):
 
     def jacobian(self, delta: Array, readings: Array, poses: Array) -> Array:
         chain = self.perturbed_chain(delta)
+        readings = np.atleast_2d(np.asarray(readings, dtype=float))
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         last = self._last_configurations
         if last is not None and last[0] == _key(delta, readings) and np.array_equal(last[1], poses):
             qs = last[2]  # the configurations predict() assembled at these very poses
         else:
-            qs = self.configurations(delta, readings, initial=[
-                chain.set_output(chain.home_configuration(),
-                                 pin.SE3(pin.rpy.rpyToMatrix(p[3:]), p[:3].copy()))
-                for p in poses
-            ])
-        J = np.array([self.jacobian_at(chain, q) for q in qs])
-        if self.estimate_gains:
-            # d(pose)/d(gain_k) = d(pose)/d(joint_k) * reading_k
-            Jg = np.array([self.actuation_sensitivity(chain, q) for q in qs])  # (N, 6, n_act)
-            J = np.concatenate([J, Jg * np.atleast_2d(readings)[:, None, :]], axis=2)
-        return J
+            self.predict(delta, readings, initial=poses)
+            qs = self._last_configurations[2]  # type: ignore[index]
+        gains = readings if self.estimate_gains else None
+        return np.array([self.jacobian_at(chain, q, None if gains is None else gains[n])
+                         for n, q in enumerate(qs)]).reshape(len(qs), 6, self.n_params)
 
     def actuation_sensitivity(self, chain: ClosedChainModel, q: Array) -> Array:
-        """(6, n_act) output pose change per unit actuated-joint value, by the implicit
-        function theorem on the closures: ``dq_passive = -J_passive^-1 J_actuated``."""
-        _, Jc = chain.closure_jacobian(q)
-        passive = chain.passive_v_forward
-        dv = -np.linalg.lstsq(Jc[:, passive], Jc[:, chain.idx_v_actuated], rcond=None)[0]
-        twist = dv[self._output_rows(chain)]
-        R_out = chain.data.oMi[chain.output_joint_id].rotation
-        return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])
+        """(6, n_act) measured-frame pose change per unit actuated-joint value, by the
+        implicit function theorem on the closures."""
+        J, Jf = self._kinematic_jacobians(chain, q)
+        act, pas = chain.idx_v_actuated, chain.passive_v_forward
+        out = Jf[:, act].copy()
+        if J.shape[0] and len(pas):
+            dv = -np.linalg.lstsq(J[:, pas], J[:, act], rcond=1e-10)[0]
+            out += Jf[:, pas] @ dv
+        return out
 
-    def _entries(self) -> dict[str, NDArray[Any]]:
-        """Which (parameter, closure) pairs are coupled, and how: structure only, computed once.
+    def _kinematic_jacobians(self, chain: ClosedChainModel, q: Array) -> tuple[Array, Array]:
+        """Closure Jacobian (m, nv) and the measured frame's Jacobian (6, nv), world axes."""
+        _, Jc = chain.closure_jacobian(q)  # runs forward kinematics, calc of every closure
+        f = chain.measured_frame_id
+        pin.updateFramePlacement(chain.model, chain.data, f)
+        Jf = pin.getFrameJacobian(chain.model, chain.data, f, _LWA)
+        return Jc, Jf
 
-        A joint parameter moves a closure's anchor point when the joint supports exactly
-        one of the closure's two joints (``sign`` +1: the side-2 point moves, -1: side 1);
-        an anchor parameter moves its own anchor.
-        """
-        if self._entry_arrays is not None:
-            return self._entry_arrays
-        model = self.chain.model
-        cms = self.chain.constraint_models
-        rows: list[tuple[int, int, int, int, int, int, int]] = []  # k, c, sign, kind, axis, joint, ref
-        for k in range(len(self.select)):
-            kind, e, ax = int(self._kind[k]), int(self._elem[k]), int(self._axis[k])
-            if kind == 2:
-                side = int(self._side[k])
-                cm = cms[e]
-                ref = cm.joint1_id if side == 1 else cm.joint2_id
-                rows.append((k, e, 1 if side == 2 else -1, 2, ax, e, ref))
+    # --------------------------------------------------------------- structure
+    def structure(self) -> dict[str, Any]:
+        """Which parameters move which closure frames and the measured frame (structure
+        only, computed once from the tree's supports)."""
+        if self._structure is not None:
+            return self._structure
+        chain = self.chain
+        model = chain.model
+        supports = [set(model.supports[j]) for j in range(model.njoints)]
+        cms = chain.constraint_models
+        f_joint = model.frames[chain.measured_frame_id].parentJoint
+        # Closure entries: (param, closure, side, sign).
+        ck, cc, cs = [], [], []
+        mk = []
+        for k in range(self._n_place):
+            kind, e = int(self._kind[k]), int(self._elem[k])
+            if kind == _OFF:
+                continue
+            if kind in (_AT, _AR):
+                ck.append(k)
+                cc.append(e)
+                cs.append(int(self._side[k]))
                 continue
             for c, cm in enumerate(cms):
-                in1, in2 = e in self._ancestors[cm.joint1_id], e in self._ancestors[cm.joint2_id]
+                in1, in2 = e in supports[cm.joint1_id], e in supports[cm.joint2_id]
                 if in1 == in2:
-                    continue  # moves both points alike (or neither)
-                rows.append((k, c, 1 if in2 else -1, kind, ax, e, int(model.parents[e])))
-        arr = np.array(rows, dtype=np.int64).reshape(-1, 7)
-        ref = arr[:, 6]
-        needed = np.unique(ref)
-        self._entry_arrays = {
-            "k": arr[:, 0], "c": arr[:, 1], "sign": arr[:, 2].astype(float), "kind": arr[:, 3],
-            "axis": arr[:, 4], "joint": arr[:, 5], "needed": needed,
-            "slot": np.searchsorted(needed, ref),  # position of each entry's frame in `needed`
-            "rot": np.nonzero(arr[:, 3] == 1)[0],
+                    continue  # moves both frames alike (or neither): the closure holds
+                ck.append(k)
+                cc.append(c)
+                cs.append(2 if in2 else 1)
+            if e in supports[f_joint]:
+                mk.append(k)
+        ck_a, cc_a, cs_a = (np.array(x, dtype=np.int64) for x in (ck, cc, cs))
+        mk_a = np.array(mk, dtype=np.int64)
+        # Rows of each closure among the kept equations.
+        row_c, row_comp = [], []
+        for c, rows in enumerate(chain.closure_rows):
+            row_c += [c] * len(rows)
+            row_comp += list(rows)
+        ref_joint = np.zeros(self._n_place, dtype=np.int64)
+        for k in range(self._n_place):
+            kind, e = int(self._kind[k]), int(self._elem[k])
+            if kind in (_JT, _JR):
+                ref_joint[k] = int(model.parents[e])
+            elif kind in (_AT, _AR):
+                cm = cms[e]
+                ref_joint[k] = cm.joint1_id if self._side[k] == 1 else cm.joint2_id
+        weld = np.array([c.type == "weld" for c in chain.spec.closures], dtype=bool)
+        off = np.nonzero(self._kind == _OFF)[0]
+        self._structure = {
+            "ck": ck_a, "cc": cc_a, "cs": cs_a, "sign": np.where(cs_a == 2, 1.0, -1.0),
+            "mk": mk_a, "row_c": np.array(row_c, dtype=np.int64),
+            "row_comp": np.array(row_comp, dtype=np.int64), "ref": ref_joint,
+            "needed": np.unique(ref_joint), "weld": weld, "off": off,
+            "off_act": self._elem[off],
         }
-        return self._entry_arrays
+        return self._structure
 
-    def _joint_placements(self, chain: ClosedChainModel, joints: NDArray[np.int64]) -> tuple[Array, Array]:
-        """Rotations and translations of ``jointPlacements`` of ``joints`` (cached per chain)."""
-        cache = self._jp_cache
-        if cache is not None and cache[0] is chain and np.array_equal(cache[1], joints):
-            return cache[2], cache[3]
-        R = np.empty((len(joints), 3, 3))
-        p = np.empty((len(joints), 3))
-        for i, j in enumerate(joints):
-            M = chain.model.jointPlacements[int(j)]
-            R[i], p[i] = M.rotation, M.translation
-        self._jp_cache = (chain, joints, R, p)
-        return R, p
-
-    def jacobian_at(self, chain: ClosedChainModel, q: Array) -> Array:
-        """(6, P) output pose error per parameter at an assembled configuration ``q``.
-
-        ``dc/dp`` is assembled for all coupled (parameter, closure) pairs at once:
-        a joint translation moves a point by ``R_parent e``, a joint rotation by
-        ``(R_F e) x (x - o_F)`` (``F`` the joint frame at zero motion), an anchor
-        translation by ``R_joint e``; then ``dq_passive = -J_passive^-1 dc/dp``.
-        """
-        _, Jc = chain.closure_jacobian(q)  # runs forward kinematics, calc of every closure
+    def _twists(self, chain: ClosedChainModel, ks: NDArray[np.int64], sides: NDArray[np.int64] | None,
+                closures: NDArray[np.int64] | None) -> tuple[Array, Array, Array]:
+        """``(w, u, o)`` per parameter ``ks``: a point ``x`` moves by ``u + w x (x - o)``."""
+        S = self.structure()
         oMi = chain.data.oMi
-        P = len(self.select)
-        n_c = len(chain.constraint_models)
-        E = self._entries()
-        needed = E["needed"]
-        Rn = np.empty((len(needed), 3, 3))
-        tn = np.empty((len(needed), 3))
-        for i, j in enumerate(needed):
-            M = oMi[int(j)]
-            Rn[i], tn[i] = M.rotation, M.translation
-        X = np.empty((n_c, 2, 3))  # anchor points x1, x2 (world)
-        R1 = np.empty((n_c, 3, 3))
-        for c, cd in enumerate(chain.constraint_datas):
-            X[c, 0] = cd.oMc1.translation
-            X[c, 1] = cd.oMc2.translation
-            R1[c] = cd.oMc1.rotation
-        slot, axis, sign, cc = E["slot"], E["axis"], E["sign"], E["c"]
-        Rref = Rn[slot]  # parent joint frame (joint parameters) or anchor joint frame
-        disp = Rref[np.arange(len(slot)), :, axis]  # R e_axis: translations and anchors
-        rot = E["rot"]
-        if rot.size:
-            Rjp, pjp = self._joint_placements(chain, E["joint"][rot])
-            RF = Rref[rot] @ Rjp
-            oF = np.einsum("eij,ej->ei", Rref[rot], pjp) + tn[slot[rot]]
-            w = RF[np.arange(rot.size), :, axis[rot]]
-            x = X[cc[rot], np.where(sign[rot] > 0, 1, 0)]
-            disp[rot] = np.cross(w, x - oF)
-        dx = sign[:, None] * disp
-        dc = np.zeros((n_c, 3, P))
-        dc[cc, :, E["k"]] = np.einsum("eji,ej->ei", R1[cc], dx)  # in frame 1: R1^T dx
-        dc = dc.reshape(3 * n_c, P)
-        passive = chain.passive_v_forward
-        Jp = Jc[:, passive]
-        dv = None
-        if len(passive) == Jc.shape[0]:
-            _, _, sol, info = _dgesv(Jp, dc)  # LAPACK LU directly: no numpy.linalg overhead
-            if info == 0 and np.all(np.isfinite(sol)):
-                dv = -sol
-        if dv is None:
-            dv = -np.linalg.lstsq(Jp, dc, rcond=None)[0]
-        # Output joint part, as a body twist of the output joint; to base frame.
-        rows = self._output_rows(chain)
-        twist = dv[rows]
-        R_out = oMi[chain.output_joint_id].rotation
-        return np.vstack([R_out @ twist[:3], R_out @ twist[3:]])
+        kinds, axes = self._kind[ks], self._axis[ks]
+        n = len(ks)
+        w = np.zeros((n, 3))
+        u = np.zeros((n, 3))
+        o = np.zeros((n, 3))
+        for i, k in enumerate(ks):
+            kind, ax = kinds[i], axes[i]
+            ref = oMi[int(S["ref"][k])]
+            if kind == _JT:
+                u[i] = ref.rotation[:, ax]
+            elif kind == _JR:
+                jp = chain.model.jointPlacements[int(self._elem[k])]
+                w[i] = ref.rotation @ jp.rotation[:, ax]
+                o[i] = ref.rotation @ jp.translation + ref.translation
+            elif kind == _AT:
+                u[i] = ref.rotation[:, ax]
+            else:  # anchor rotation: about the anchor frame's own axes, at its origin
+                cd = chain.constraint_datas[int(self._elem[k])]
+                M = cd.oMc1 if self._side[k] == 1 else cd.oMc2
+                w[i] = M.rotation[:, ax]
+                o[i] = M.translation
+        return w, u, o
 
-    def _output_rows(self, chain: ClosedChainModel) -> NDArray[np.int64]:
-        """Rows of the output joint's velocity among the passive velocities (structure only)."""
-        if self._rows_out is None:
-            pos = {int(v): i for i, v in enumerate(chain.passive_v_forward)}
-            self._rows_out = np.array([pos[int(v)] for v in chain.idx_v_output])
-        return self._rows_out
+    def jacobian_at(self, chain: ClosedChainModel, q: Array, readings: Array | None = None) -> Array:
+        """(6, P) measured-frame pose error per parameter at an assembled configuration ``q``
+        (``readings``: this pose's readings, for the gain columns)."""
+        Jc, Jf = self._kinematic_jacobians(chain, q)
+        S = self.structure()
+        P = self.n_params
+        n_c = len(chain.constraint_models)
+        act, pas = chain.idx_v_actuated, chain.passive_v_forward
+        # How each parameter moves the actuated joints (offsets, gains).
+        dact = np.zeros((chain.n_actuated, P))
+        dact[S["off_act"], S["off"]] = 1.0
+        if self.estimate_gains:
+            r = np.zeros(chain.n_actuated) if readings is None else np.asarray(readings, float)
+            dact[np.arange(chain.n_actuated), self._n_place + np.arange(chain.n_actuated)] = r
+        J = Jf[:, act] @ dact
+        mk = S["mk"]
+        if mk.size:
+            w, u, o = self._twists(chain, mk, None, None)
+            xf = chain.data.oMf[chain.measured_frame_id].translation
+            J[:3, mk] += (u + _cross(w, xf[None] - o)).T
+            J[3:, mk] += w.T
+        if n_c and len(pas):
+            dc = np.zeros((n_c, 6, P))
+            ck = S["ck"]
+            if ck.size:
+                cc, cs = S["cc"], S["cs"]
+                w, u, o = self._twists(chain, ck, cs, cc)
+                X = np.empty((n_c, 2, 3))
+                R1 = np.empty((n_c, 3, 3))
+                for c, cd in enumerate(chain.constraint_datas):
+                    X[c, 0] = cd.oMc1.translation
+                    X[c, 1] = cd.oMc2.translation
+                    R1[c] = cd.oMc1.rotation
+                x = X[cc, cs - 1]
+                dx = S["sign"][:, None] * (u + _cross(w, x - o))
+                dw = S["sign"][:, None] * w
+                R1t = np.swapaxes(R1[cc], 1, 2)
+                dc[cc, :3, ck] = np.einsum("eij,ej->ei", R1t, dx)
+                dc[cc, 3:, ck] = np.einsum("eij,ej->ei", R1t, dw)
+            rhs = dc[S["row_c"], S["row_comp"]] + Jc[:, act] @ dact
+            Jp = Jc[:, pas]
+            dv = None
+            if Jp.shape[0] == Jp.shape[1]:
+                _, _, sol, info = _dgesv(Jp, rhs)  # LAPACK LU directly: no numpy.linalg overhead
+                if info == 0 and np.all(np.isfinite(sol)):
+                    dv = -sol
+            if dv is None:
+                dv = -np.linalg.lstsq(Jp, rhs, rcond=1e-10)[0]
+            J += Jf[:, pas] @ dv
+        return J
