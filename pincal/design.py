@@ -63,7 +63,8 @@ class DesignSpace:
     Attributes
     ----------
     bounds:
-        (6, 2) absolute limits of each pose coordinate [m, rad].
+        (d, 2) absolute limits of each coordinate: the six pose coordinates [m, rad], or
+        (``coordinates="joints"``) each actuated joint's reading [rad, m].
     feasible:
         Poses (N, 6) -> mask (N,): inside the workspace, readings in the
         stroke, far enough from singularities.
@@ -85,6 +86,8 @@ class DesignSpace:
     column_scale: Array | None = None
     names: list[str] = field(default_factory=list)
     reference: Array | None = None
+    #: ``"pose"``: points are output poses (N, 6); ``"joints"``: actuated joint readings (N, k).
+    coordinates: str = "pose"
 
     def calibrate_scaling(self, rng: np.random.Generator, n: int = 400) -> None:
         """Fix the identifiable columns and their reference scaling from a random design."""
@@ -99,8 +102,9 @@ class DesignSpace:
         # Where the certified bound is evaluated a priori (criterion "bound").
         centre = self.bounds.mean(axis=1)
         corners = np.array(list(itertools.product(*self.bounds)), dtype=float)
-        faces = np.repeat(centre[None], 12, axis=0)
-        for k in range(6):
+        d = len(self.bounds)
+        faces = np.repeat(centre[None], 2 * d, axis=0)
+        for k in range(d):
             faces[2 * k, k], faces[2 * k + 1, k] = self.bounds[k]
         ref = _shrink_to_feasible(self, np.vstack([corners, faces, centre[None]]), centre)
         Jr = self.jacobian(ref)
@@ -119,6 +123,9 @@ class Design:
     passes: int = 0
     evaluations: int = 0
     bound_value: float = float("nan")
+    #: For a joint-space design: the actuated joints' readings (n, k); ``poses`` are then
+    #: the nominal robot's output poses there.
+    readings: Array | None = None
 
     def value(self, criterion: str | None = None) -> float:
         c = criterion or self.criterion
@@ -201,13 +208,14 @@ def sample_feasible(space: DesignSpace, n: int, rng: np.random.Generator,
     out = []
     have = 0
     for _ in range(max_tries):
-        cand = rng.uniform(space.bounds[:, 0], space.bounds[:, 1], size=(max(2 * n, 64), 6))
+        cand = rng.uniform(space.bounds[:, 0], space.bounds[:, 1],
+                           size=(max(2 * n, 64), len(space.bounds)))
         ok = cand[space.feasible(cand)]
         out.append(ok)
         have += len(ok)
         if have >= n:
             break
-    poses = np.vstack(out)[:n] if out else np.zeros((0, 6))
+    poses = np.vstack(out)[:n] if out else np.zeros((0, len(space.bounds)))
     if len(poses) < n:
         raise InputError(f"could not find {n} feasible poses in the workspace (found {len(poses)}); "
                          "check the workspace, stroke and singularity limits")
@@ -317,7 +325,7 @@ def coordinate_exchange(
     for passes in range(1, max_passes + 1):  # noqa: B007 - the count is returned
         changed = False
         for k in range(n):
-            for c in range(6):
+            for c in range(len(space.bounds)):
                 cand = np.repeat(poses[k][None], levels, axis=0)
                 cand[:, c] = grid[c]
                 ok = space.feasible(cand)

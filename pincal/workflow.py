@@ -50,13 +50,20 @@ CERTIFICATE_FILE = "certificate.json"
 
 
 def load_geometry(spec: str | os.PathLike[str]) -> Any:
-    """A robot from a geometry file or a preset name (``"seed-hexapod"``, the paper's robot).
+    """A robot from a file or a preset name.
 
-    The file is checked as the command line checks it: impossible geometries
-    (coincident or collinear joints, legs that cannot reach home, a singular
-    home pose) are refused with the key that is wrong.
+    A hexapod geometry file or preset (``"seed-hexapod"``, the paper's robot); or any
+    mechanism from its URDF and closure sidecar (``robot.urdf`` with
+    ``robot.closures.yaml`` beside it, or the sidecar itself), a Gepetto
+    example-parallel-robots model (its folder or ``robot.yaml``), a robot file a
+    calibration wrote, or a shipped URDF preset (``"delta"``, ``"five-bar"``, ``"6-rus"``,
+    ``"6-pus"``, ``"ur5"``, ``"panda"``, ``"seed-hexapod.urdf"``). The file is checked as
+    the command line checks it: impossible geometries are refused with the key that is
+    wrong, and a mechanism must assemble at its home.
     """
-    return mechanism("hexapod").load(spec)
+    from pincal.mechanisms import mechanism_for_spec
+
+    return mechanism_for_spec(spec).load(spec)
 
 
 def read_measurements(path: str | os.PathLike[str], robot: Any) -> Measurements:
@@ -71,9 +78,12 @@ def write_measurements(path: str | os.PathLike[str], measurements: Measurements,
     (length, angle), readings in the robot's actuator unit (lengths in ``units[0]``)."""
     from pincal.io.measurement_file import write_measurements as write
 
+    joints = None
+    if hasattr(robot, "joint_units"):  # one column per actuated joint, with its unit
+        joints = list(zip(robot.actuated_joints, robot.joint_units))
     return write(path, measurements, length_unit=units[0], angle_unit=units[1],
                  reading_unit=getattr(robot, "reading_unit_si", None), force=force,
-                 comments=tuple(comments))
+                 comments=tuple(comments), joints=joints)
 
 
 def forward_kinematics(robot: Any, readings: ArrayLike) -> np.ndarray:
@@ -114,21 +124,32 @@ def plan(robot: Any, n: int, *, design: str = "coordinate-exchange", criterion: 
          max_condition: float | None = None, position_only: bool = False) -> Design:
     """``n`` measurement poses inside the robot's workspace, within the stroke and away from
     singularities: ``design`` ``random``, ``factorial`` or ``coordinate-exchange`` (on the
-    criterion ``d``, ``cond`` or ``bound``); ``design.poses`` is (n, 6) [m, rad]."""
+    criterion ``d``, ``cond`` or ``bound``); ``design.poses`` is (n, 6) [m, rad]. A robot
+    whose workspace is in joint space (a URDF robot) is planned there: ``design.readings``
+    (n, k) are the joint readings to command, ``design.poses`` the nominal poses there."""
     from pincal.design import make_design
 
+    from dataclasses import replace
+
     comps = (True, True, True, False, False, False) if position_only else (True,) * 6
-    space = mechanism_of(robot).design_space(robot, model=model, components=comps,
-                                             max_condition=max_condition)
+    mech = mechanism_of(robot)
+    space = mech.design_space(robot, model=model, components=comps,
+                              max_condition=max_condition)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    return make_design(space, design, n, rng, criterion)
+    out = make_design(space, design, n, rng, criterion)
+    if space.coordinates == "joints":
+        # A joint-space design: the readings to command, and where the nominal robot goes.
+        out = replace(out, readings=out.poses, poses=mech.forward_kinematics(robot, out.poses))
+    return out
 
 
-def simulate(nominal: Any, actual: Any, poses: ArrayLike, *, instrument: str = "points",
+def simulate(nominal: Any, actual: Any, poses: ArrayLike | None = None, *,
+             readings: ArrayLike | None = None, instrument: str = "points",
              noise: float = 0.0, distribution: str = "gaussian", targets: ArrayLike | None = None,
              seed: int | np.random.Generator = 0, ids: Sequence[str] = ()) -> Measurements:
     """Measurements of the robot ``actual`` commanded at ``poses`` [m, rad] by a controller
-    that believes ``nominal``, seen by ``instrument`` (``points``: a CMM or tracker fitting
+    that believes ``nominal`` -- or at joint ``readings`` (N, k) [rad, m], as a joint-space
+    design gives them -- seen by ``instrument`` (``points``: a CMM or tracker fitting
     targets; ``pose``; ``position``; ``distances``) with ``noise`` [m] per coordinate."""
     if not (np.isfinite(noise) and noise >= 0):
         raise UsageError(f"simulate: noise {noise}: expected a non-negative length [m]")
@@ -136,6 +157,12 @@ def simulate(nominal: Any, actual: Any, poses: ArrayLike, *, instrument: str = "
     inst = mech.instrument(instrument, nominal, sigma=float(noise), distribution=distribution,
                            targets=None if targets is None else np.asarray(targets, float))
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if (poses is None) == (readings is None):
+        raise UsageError("simulate: give either poses (commanded through the nominal inverse "
+                         "kinematics) or readings (joint space)")
+    if readings is not None:
+        r = np.atleast_2d(np.asarray(readings, float))
+        return mech.simulate(nominal, actual, None, inst, rng, ids=tuple(ids), readings=r)
     return mech.simulate(nominal, actual, np.atleast_2d(np.asarray(poses, float)), inst, rng,
                          ids=tuple(ids))
 

@@ -122,6 +122,11 @@ class ErrorModel(ABC):
         """Model-specific notes for reports (what a calibrated model leaves out, ...)."""
         return {}
 
+    def identification_priority(self) -> Array:
+        """Per parameter, how strongly it is preferred in the identifiable (base) set when
+        parameters trade off: higher first (default: 1 for the geometric ones, 0 else)."""
+        return np.array([1.0 if p.geometric else 0.0 for p in self.parameters])
+
     def for_rows(self, rows: Any) -> ErrorModel:
         """The model for a subset of the measurement rows it was built for (index or mask):
         itself, unless it holds per-row data such as each row's measurement session."""

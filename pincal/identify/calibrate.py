@@ -380,7 +380,7 @@ class _IteratedFit:
     def first_analysis(self, prob: LinearProblem) -> None:
         """At the first linearisation: what is identifiable, enough rows, the penalty."""
         names, units, m = self.names, self.units, self.measurements
-        prefer = np.array([p.geometric for p in self.model.parameters])
+        prefer = self.model.identification_priority()
         ident = analyse_identifiability(prob.A, names, units, rcond=self.rcond, prefer=prefer)
         self.ident, self.base = ident, ident.identifiable_index
         rows = prob.A.shape[0]

@@ -28,6 +28,8 @@ __all__ = ["Identifiability", "analyse_identifiability", "DEFAULT_RCOND"]
 Array = NDArray[np.float64]
 #: Singular values below this fraction of the largest count as zero.
 DEFAULT_RCOND = 1e-7
+#: Columns whose norm is below this fraction of the largest column's have no effect.
+ZERO_COLUMN = 1e-10
 
 
 def _format_combo(coefs: dict[str, float], digits: int = 4) -> str:
@@ -138,9 +140,15 @@ def _infinite_if_none(v: float | None) -> float:
 
 
 def _pivot_columns(As: Array, rank: int, tol: float, prefer: NDArray[np.bool_] | None) -> NDArray[np.int64]:
-    """``rank`` well-conditioned columns by QR with column pivoting (preferred ones first)."""
+    """``rank`` well-conditioned columns by QR with column pivoting (preferred ones first;
+    ``prefer`` may also be priority levels, higher first)."""
     if rank == 0:
         return np.zeros(0, dtype=np.int64)
+    if prefer is not None and np.asarray(prefer).dtype != bool:
+        levels = np.unique(np.asarray(prefer, dtype=float))[::-1]
+        if len(levels) > 2:
+            return _pivot_levels(As, rank, tol, np.asarray(prefer, dtype=float), levels)
+        prefer = np.asarray(prefer, dtype=float) == levels[0]
     if prefer is None or not np.any(prefer) or np.all(prefer):
         _, _, piv = scipy.linalg.qr(As, mode="economic", pivoting=True)
         return np.sort(piv[:rank])
@@ -159,6 +167,29 @@ def _pivot_columns(As: Array, rank: int, tol: float, prefer: NDArray[np.bool_] |
     return np.sort(np.concatenate([base1, base2])).astype(np.int64)
 
 
+def _pivot_levels(As: Array, rank: int, tol: float, priority: Array, levels: Array
+                  ) -> NDArray[np.int64]:
+    """:func:`_pivot_columns` over several priority levels: each level's columns, with the
+    span of those already chosen projected out, add what they can to the base set."""
+    chosen: list[int] = []
+    Q = np.zeros((As.shape[0], 0))
+    for level in levels:
+        cols = np.nonzero(priority == level)[0]
+        if not cols.size:
+            continue
+        B = As[:, cols] - Q @ (Q.T @ As[:, cols])
+        sv = np.linalg.svd(B, compute_uv=False)
+        r = min(int(np.sum(sv > tol)), rank - len(chosen))
+        if r <= 0:
+            continue
+        _, _, piv = scipy.linalg.qr(B, mode="economic", pivoting=True)
+        chosen += [int(c) for c in cols[piv[:r]]]
+        Q, _ = np.linalg.qr(As[:, chosen])
+        if len(chosen) == rank:
+            break
+    return np.sort(np.array(chosen, dtype=np.int64))
+
+
 def analyse_identifiability(
     A: Array,
     parameter_names: list[str],
@@ -167,7 +198,7 @@ def analyse_identifiability(
     rcond: float = DEFAULT_RCOND,
     keep_terms: float = 1e-6,
     max_terms: int = 8,
-    prefer: NDArray[np.bool_] | None = None,
+    prefer: NDArray[np.bool_] | NDArray[np.float64] | None = None,
 ) -> Identifiability:
     """Analyse the (weighted) identification Jacobian ``A`` (m x P).
 
@@ -179,7 +210,10 @@ def analyse_identifiability(
     m, P = A.shape
     units = list(parameter_units or ["?"] * P)
     col = np.linalg.norm(A, axis=0)
-    zero_cols = col <= 0
+    # A column this much smaller than the largest is rounding (an exact redundancy solved
+    # through a factorisation leaves ~1e-16 of the others); scaled to unit norm it would
+    # look like an independent, perfectly identifiable direction and take absurd steps.
+    zero_cols = col <= ZERO_COLUMN * (float(col.max()) if col.size else 0.0)
     safe = np.where(zero_cols, 1.0, col)
     As = A / safe
     As[:, zero_cols] = 0.0

@@ -28,6 +28,7 @@ Quaternions must have unit norm to 1e-6 and matrices must be rotations to
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ import numpy as np
 from pincal.exceptions import InputError
 from pincal.io.tables import (
     ORIENTATION,
+    ColumnGroup,
     POSITION,
     QUATERNION,
     ROTATION_MATRIX,
@@ -87,19 +89,33 @@ def _orientation_from_matrices(m: np.ndarray, source: str) -> np.ndarray:
     return matrix_to_rpy(R)
 
 
+def joint_groups(joints: Sequence[tuple[str, str]]) -> list[ColumnGroup]:
+    """One column group per actuated joint ``(name, SI unit)``: ``<name>_<unit>`` with an
+    angle unit for a revolute joint (``rad``), a length unit for a prismatic one (``m``)."""
+    return [ColumnGroup(f"joint:{name}", (name,), "length" if unit == "m" else "angle")
+            for name, unit in joints]
+
+
 def read_measurements(path: str | os.PathLike[str], *, reading_unit: str = "m",
-                      geometry: Any = None) -> Measurements:
+                      geometry: Any = None,
+                      joints: Sequence[tuple[str, str]] | None = None) -> Measurements:
     """Read a measurement CSV (see module docstring).
 
     ``reading_unit`` (or ``geometry.reading_unit``) says what the readings are:
     a length (any length-unit suffix is accepted) or an actuator unit such as
-    ``rev``, which the columns must then carry.
+    ``rev``, which the columns must then carry. ``joints`` instead names one reading
+    column per actuated joint, ``(name, "rad" | "m")``: ``shoulder_pan_joint_deg``,
+    ``leg1_prismatic_mm`` (each column its own unit).
     """
     if geometry is not None:
         reading_unit = geometry.reading_unit_si
     src = str(path)
-    t = read_table(path, required=[readings_group(reading_unit), POSITION],
+    reading_groups = [readings_group(reading_unit)] if joints is None else joint_groups(joints)
+    t = read_table(path, required=[*reading_groups, POSITION],
                    optional=[ORIENTATION, QUATERNION, ROTATION_MATRIX, ROTATION_VECTOR])
+    if joints is not None:
+        t.values["readings"] = np.column_stack([t.values[g.name][:, 0] for g in reading_groups])
+        t.units["readings"] = ",".join(t.units[g.name] for g in reading_groups)
     angled = [c for c in t.passthrough if "_" in c and c.rsplit("_", 1)[1] in ANGLE_UNITS]
     if angled:
         raise InputError(
@@ -157,11 +173,14 @@ def write_measurements(
     reading_unit: str | None = None,
     force: bool = True,
     comments: tuple[str, ...] = (),
+    joints: Sequence[tuple[str, str]] | None = None,
 ) -> Path:
     """Write measurements in the format :func:`read_measurements` reads.
 
     Readings are written in ``length_unit`` unless ``reading_unit`` names an
-    actuator unit (``rev``), in which case they are written as they are.
+    actuator unit (``rev``), in which case they are written as they are; with
+    ``joints`` (``(name, "rad" | "m")`` per actuated joint), one column per joint,
+    angles in ``angle_unit`` and lengths in ``length_unit``.
     """
     cols: list[tuple[str, object]] = []
     if "id" not in m.passthrough:
@@ -169,7 +188,11 @@ def write_measurements(
     if "session" not in m.passthrough and m.session_names != ("",):
         cols.append(("session", list(m.sessions)))
     cols += list(m.passthrough.items())
-    if reading_unit is None or reading_unit in LENGTH_UNITS or reading_unit == "m":
+    if joints is not None:
+        for k, (name, unit) in enumerate(joints):
+            u = length_unit if unit == "m" else angle_unit
+            cols.append((f"{name}_{u}", from_si(m.readings[:, k], u)))
+    elif reading_unit is None or reading_unit in LENGTH_UNITS or reading_unit == "m":
         ru = length_unit if reading_unit is None or reading_unit == "m" else reading_unit
         cols += [(f"s{k + 1}_{ru}", from_si(m.readings[:, k], ru)) for k in range(6)]
     else:

@@ -30,11 +30,12 @@ if TYPE_CHECKING:
     from pincal.instruments import Instrument
     from pincal.measurements import Measurements
 
-__all__ = ["Mechanism", "REGISTRY", "mechanism", "mechanism_of"]
+__all__ = ["Mechanism", "REGISTRY", "mechanism", "mechanism_of", "mechanism_for_spec"]
 
 #: Mechanism name -> ``module:Class`` implementing :class:`Mechanism`.
 REGISTRY: dict[str, str] = {
     "hexapod": "pincal.mechanisms.hexapod.mechanism:HexapodMechanism",
+    "urdf": "pincal.mechanisms.urdf.mechanism:UrdfMechanism",
 }
 
 
@@ -144,9 +145,11 @@ class Mechanism(ABC):
         """A simulated instrument sized for the robot."""
 
     @abstractmethod
-    def simulate(self, nominal: Any, actual: Any, poses: np.ndarray, instrument: Instrument,
-                 rng: np.random.Generator, *, ids: Sequence[str], source: str) -> Measurements:
-        """Measurements of ``actual`` commanded at ``poses`` with ``nominal``."""
+    def simulate(self, nominal: Any, actual: Any, poses: np.ndarray | None,
+                 instrument: Instrument, rng: np.random.Generator, *, ids: Sequence[str],
+                 source: str, readings: np.ndarray | None = None) -> Measurements:
+        """Measurements of ``actual`` commanded at ``poses`` with ``nominal`` (or at the
+        actuated joints' ``readings`` (N, k), when given instead of poses)."""
 
     @abstractmethod
     def perturb(self, nominal: Any, *, errors: str | None, sigma: float | None,
@@ -174,3 +177,22 @@ def mechanism_of(robot: Any) -> Mechanism:
         raise UsageError(f"{type(robot).__name__} is not a robot pincal knows: load one with "
                          "pincal.load_geometry(...)")
     return mechanism(name)
+
+
+def mechanism_for_spec(spec: str | os.PathLike[str]) -> Mechanism:
+    """The mechanism that reads a robot file or preset name: a URDF, a closure sidecar, a
+    robot file (``pincal.robot/1``), a Gepetto model's folder or ``robot.yaml`` or a URDF
+    preset (``delta``, ``ur5``) is a ``urdf`` robot; anything else the hexapod's."""
+    from pincal.io.yaml_safe import load_yaml_file
+    from pincal.mechanisms.urdf.presets import preset_path
+
+    p = Path(spec)
+    if preset_path(str(spec)) is not None or p.is_dir() or p.suffix.lower() == ".urdf":
+        return mechanism("urdf")
+    if p.is_file() and p.suffix.lower() in (".yaml", ".yml"):
+        data = load_yaml_file(p)
+        if isinstance(data, Mapping) and (
+                str(data.get("schema", "")).startswith(("pincal.closures/", "pincal.robot/"))
+                or ("closed_loop" in data and "schema" not in data)):
+            return mechanism("urdf")
+    return mechanism("hexapod")

@@ -241,10 +241,15 @@ class HexapodMechanism(Mechanism):
             return inst
         raise UsageError(f"instrument {kind!r}: valid: {', '.join(SIMULATED_INSTRUMENTS)}")
 
-    def simulate(self, nominal: HexapodGeometry, actual: HexapodGeometry, poses: np.ndarray,
-                 instrument: Instrument, rng: np.random.Generator, *, ids: Sequence[str] = (),
-                 source: str = "<simulation>") -> Measurements:
+    def simulate(self, nominal: HexapodGeometry, actual: HexapodGeometry,
+                 poses: np.ndarray | None, instrument: Instrument, rng: np.random.Generator, *,
+                 ids: Sequence[str] = (), source: str = "<simulation>",
+                 readings: np.ndarray | None = None) -> Measurements:
+        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
         from pincal.mechanisms.hexapod.simulate import simulate_measurements
+
+        if readings is not None:  # commanded in joint space: the nominal poses there
+            poses = forward_kinematics(nominal, readings).poses
 
         return simulate_measurements(nominal, actual, poses, instrument, rng, ids=tuple(ids),
                                      source=source).measurements
