@@ -127,9 +127,9 @@ def plan(robot: Any, n: int, *, design: str = "coordinate-exchange", criterion: 
     criterion ``d``, ``cond`` or ``bound``); ``design.poses`` is (n, 6) [m, rad]. A robot
     whose workspace is in joint space (a URDF robot) is planned there: ``design.readings``
     (n, k) are the joint readings to command, ``design.poses`` the nominal poses there."""
-    from pincal.design import make_design
-
     from dataclasses import replace
+
+    from pincal.design import make_design
 
     comps = (True, True, True, False, False, False) if position_only else (True,) * 6
     mech = mechanism_of(robot)

@@ -37,11 +37,11 @@ import numpy as np
 from pincal.exceptions import InputError
 from pincal.io.tables import (
     ORIENTATION,
-    ColumnGroup,
     POSITION,
     QUATERNION,
     ROTATION_MATRIX,
     ROTATION_VECTOR,
+    ColumnGroup,
     read_table,
     readings_group,
     write_table,

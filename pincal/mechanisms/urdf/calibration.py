@@ -27,7 +27,7 @@ from pincal.error_models.placement import (
     all_placement_parameters,
     parameters_from_spec,
 )
-from pincal.exceptions import InputError, UsageError, warn
+from pincal.exceptions import ConvergenceError, InputError, UsageError, warn
 from pincal.mechanisms.urdf.robot import UrdfRobot
 
 if TYPE_CHECKING:
