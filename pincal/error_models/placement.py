@@ -327,17 +327,18 @@ class PlacementModel(ErrorModel):
         joint_values = self.joint_values(delta, readings)
         rkey = np.ascontiguousarray(joint_values.shape).tobytes() + np.ascontiguousarray(
             readings, dtype=float).tobytes()
-        guesses: Any = initial
         warm = self._warm[1] if self._warm is not None and self._warm[0] == rkey else None
         for n, s in enumerate(joint_values):
-            guess = None if guesses is None else guesses[n]
-            sol = chain.forward(s, guess, tol=self.fk_tol)
-            if not sol.converged and guess is not None:
-                sol = chain.forward(s, None, tol=self.fk_tol)
-            if not sol.converged and warm is not None:
-                # Far from home: the last solution at these readings is a closer start
-                # (only then: a start that depends on history would make results do so too).
-                sol = chain.forward(s, warm[n], tol=self.fk_tol)
+            # From home first: the forward kinematics is defined as the assembly reached
+            # from home (a start near a far pose can converge on another branch); the
+            # initial guess, then the last solution at these readings, only if that fails.
+            sol = chain.forward(s, None, tol=self.fk_tol)
+            for guess in (None if initial is None else initial[n], None if warm is None
+                          else warm[n]):
+                if sol.converged:
+                    break
+                if guess is not None:
+                    sol = chain.forward(s, guess, tol=self.fk_tol)
             if not sol.converged:
                 bad.append(n + 1)
             qs.append(sol.q)
