@@ -1,16 +1,17 @@
-schema: pincal.closures/1
+schema: pincal.closures/2
 robot: seed-hexapod
 urdf: seed-hexapod.urdf
 units: {length: m, angle: rad}
-output_joint: platform_joint
+measured_frame: platform_joint
 actuated_joints: [leg1_prismatic, leg2_prismatic, leg3_prismatic, leg4_prismatic, leg5_prismatic, leg6_prismatic]
 closures:
-- {name: leg1_spherical, type: spherical, frame1: leg1_tip, frame2: platform_anchor1}
-- {name: leg2_spherical, type: spherical, frame1: leg2_tip, frame2: platform_anchor2}
-- {name: leg3_spherical, type: spherical, frame1: leg3_tip, frame2: platform_anchor3}
-- {name: leg4_spherical, type: spherical, frame1: leg4_tip, frame2: platform_anchor4}
-- {name: leg5_spherical, type: spherical, frame1: leg5_tip, frame2: platform_anchor5}
-- {name: leg6_spherical, type: spherical, frame1: leg6_tip, frame2: platform_anchor6}
+- {name: leg1_spherical, type: point, frame1: leg1_tip, frame2: platform_anchor1}
+- {name: leg2_spherical, type: point, frame1: leg2_tip, frame2: platform_anchor2}
+- {name: leg3_spherical, type: point, frame1: leg3_tip, frame2: platform_anchor3}
+- {name: leg4_spherical, type: point, frame1: leg4_tip, frame2: platform_anchor4}
+- {name: leg5_spherical, type: point, frame1: leg5_tip, frame2: platform_anchor5}
+- {name: leg6_spherical, type: point, frame1: leg6_tip, frame2: platform_anchor6}
+output_joint: platform_joint
 home:
   output_xyz: [0.0, 0.0, 3.0911999999999997]
   output_rpy: [0.0, 0.0, 0.0]

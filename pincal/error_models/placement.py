@@ -293,23 +293,25 @@ class PlacementModel(ErrorModel):
         if not np.any(geometric):
             chain = self.chain
         else:
-            joints: dict[int, pin.SE3] = {}
-            anchors: dict[tuple[int, int], pin.SE3] = {}
+            # Per element: translation t and rotation vector r; jMi <- (R0 exp([r]x), t0 + t).
+            moves: dict[tuple[int, int, int], list[np.ndarray]] = {}
             for k, d in enumerate(geometric):
                 if d == 0.0:
                     continue
                 kind, e, ax = self._kind[k], int(self._elem[k]), self._axis[k]
-                vec = np.zeros(3)
-                vec[ax] = d
-                if kind in (_JT, _JR):
-                    M = joints.setdefault(e, pin.SE3(self.chain.model.jointPlacements[e]))
+                key = (0 if kind in (_JT, _JR) else 1, e, int(self._side[k]))
+                t, r = moves.setdefault(key, [np.zeros(3), np.zeros(3)])
+                (t if kind in (_JT, _AT) else r)[ax] += d
+            joints: dict[int, pin.SE3] = {}
+            anchors: dict[tuple[int, int], pin.SE3] = {}
+            for (which, e, side), (t, r) in moves.items():
+                M = pin.SE3(self.chain.model.jointPlacements[e]) if which == 0 else \
+                    self.chain.anchor_placement(e, side)
+                M = pin.SE3(M.rotation @ pin.exp3(r), M.translation + t)
+                if which == 0:
+                    joints[e] = M
                 else:
-                    side = int(self._side[k])
-                    M = anchors.setdefault((e, side), self.chain.anchor_placement(e, side))
-                if kind in (_JT, _AT):
-                    M.translation = M.translation + vec
-                else:
-                    M.rotation = M.rotation @ pin.exp3(vec)
+                    anchors[(e, side)] = M
             chain = self.chain.with_placements(joints, anchors)
         self._cache = (key, chain)
         return chain
@@ -381,7 +383,8 @@ class PlacementModel(ErrorModel):
             self.predict(delta, readings, initial=poses)
             qs = self._last_configurations[2]  # type: ignore[index]
         gains = readings if self.estimate_gains else None
-        return np.array([self.jacobian_at(chain, q, None if gains is None else gains[n])
+        axes = self.rotation_axes(delta)
+        return np.array([self.jacobian_at(chain, q, None if gains is None else gains[n], axes)
                          for n, q in enumerate(qs)]).reshape(len(qs), 6, self.n_params)
 
     def actuation_sensitivity(self, chain: ClosedChainModel, q: Array) -> Array:
@@ -461,8 +464,32 @@ class PlacementModel(ErrorModel):
         }
         return self._structure
 
+    def rotation_axes(self, delta: Array | None) -> Array:
+        """(P, 3): for each rotation parameter, the axis (in the rotated frame's own axes)
+        about which a change of it turns the frame: ``Jr(r) e`` with ``Jr`` the right Jacobian
+        of ``exp`` at the element's rotation vector ``r`` (``e`` at nominal)."""
+        P = self._n_place
+        axes = np.zeros((P, 3))
+        axes[np.arange(P), self._axis] = 1.0
+        if delta is None:
+            return axes
+        d = np.asarray(delta, dtype=float)[:P]
+        rot = np.nonzero(((self._kind == _JR) | (self._kind == _AR)) & (d != 0))[0]
+        if not rot.size:
+            return axes
+        vecs: dict[tuple[int, int, int], np.ndarray] = {}
+        for k in np.nonzero((self._kind == _JR) | (self._kind == _AR))[0]:
+            key = (int(self._kind[k]), int(self._elem[k]), int(self._side[k]))
+            vecs.setdefault(key, np.zeros(3))[self._axis[k]] += d[k]
+        for k in np.nonzero((self._kind == _JR) | (self._kind == _AR))[0]:
+            r = vecs[(int(self._kind[k]), int(self._elem[k]), int(self._side[k]))]
+            if np.any(r):
+                axes[k] = pin.Jexp3(r)[:, self._axis[k]]
+        return axes
+
     def _twists(self, chain: ClosedChainModel, ks: NDArray[np.int64], sides: NDArray[np.int64] | None,
-                closures: NDArray[np.int64] | None) -> tuple[Array, Array, Array]:
+                closures: NDArray[np.int64] | None, axes_local: Array | None = None
+                ) -> tuple[Array, Array, Array]:
         """``(w, u, o)`` per parameter ``ks``: a point ``x`` moves by ``u + w x (x - o)``."""
         S = self.structure()
         oMi = chain.data.oMi
@@ -478,20 +505,23 @@ class PlacementModel(ErrorModel):
                 u[i] = ref.rotation[:, ax]
             elif kind == _JR:
                 jp = chain.model.jointPlacements[int(self._elem[k])]
-                w[i] = ref.rotation @ jp.rotation[:, ax]
+                a = jp.rotation[:, ax] if axes_local is None else jp.rotation @ axes_local[k]
+                w[i] = ref.rotation @ a
                 o[i] = ref.rotation @ jp.translation + ref.translation
             elif kind == _AT:
                 u[i] = ref.rotation[:, ax]
             else:  # anchor rotation: about the anchor frame's own axes, at its origin
                 cd = chain.constraint_datas[int(self._elem[k])]
                 M = cd.oMc1 if self._side[k] == 1 else cd.oMc2
-                w[i] = M.rotation[:, ax]
+                w[i] = M.rotation[:, ax] if axes_local is None else M.rotation @ axes_local[k]
                 o[i] = M.translation
         return w, u, o
 
-    def jacobian_at(self, chain: ClosedChainModel, q: Array, readings: Array | None = None) -> Array:
+    def jacobian_at(self, chain: ClosedChainModel, q: Array, readings: Array | None = None,
+                    axes: Array | None = None) -> Array:
         """(6, P) measured-frame pose error per parameter at an assembled configuration ``q``
-        (``readings``: this pose's readings, for the gain columns)."""
+        (``readings``: this pose's readings, for the gain columns; ``axes``: the rotation
+        parameters' axes, :meth:`rotation_axes` of the current correction)."""
         Jc, Jf = self._kinematic_jacobians(chain, q)
         S = self.structure()
         P = self.n_params
@@ -506,7 +536,7 @@ class PlacementModel(ErrorModel):
         J = Jf[:, act] @ dact
         mk = S["mk"]
         if mk.size:
-            w, u, o = self._twists(chain, mk, None, None)
+            w, u, o = self._twists(chain, mk, None, None, axes)
             xf = chain.data.oMf[chain.measured_frame_id].translation
             J[:3, mk] += (u + _cross(w, xf[None] - o)).T
             J[3:, mk] += w.T
@@ -515,7 +545,7 @@ class PlacementModel(ErrorModel):
             ck = S["ck"]
             if ck.size:
                 cc, cs = S["cc"], S["cs"]
-                w, u, o = self._twists(chain, ck, cs, cc)
+                w, u, o = self._twists(chain, ck, cs, cc, axes)
                 X = np.empty((n_c, 2, 3))
                 R1 = np.empty((n_c, 3, 3))
                 for c, cd in enumerate(chain.constraint_datas):

@@ -52,8 +52,19 @@ def proposed_parameters(robot: UrdfRobot) -> list[PlacementParameter]:
     return all_placement_parameters(robot.chain)
 
 
+#: Which placement parameters the identifiable set keeps first, by kind (higher first).
+KIND_PRIORITY = {"offset": 4, "anchor": 3, "joint-t": 2, "joint-r": 1}
+
+
 class UrdfPlacementModel(PlacementModel):
-    """:class:`PlacementModel` of a :class:`UrdfRobot`, whose geometry is a robot again."""
+    """:class:`PlacementModel` of a :class:`UrdfRobot`, whose geometry is a robot again.
+
+    The identifiable (base) set is chosen in a fixed order -- joint offsets, then closure
+    anchors, joint translations, joint rotations, each in tree order -- keeping a
+    parameter when it adds a direction the ones before it do not span. The choice then
+    depends on the mechanism's structure, not on the pose set: parameters redundant only
+    to first order (two with the same effect at nominal, different further away) are
+    resolved the same way by every calibration of the robot."""
 
     def __init__(self, robot: UrdfRobot, select: Sequence[PlacementParameter] | None = None, *,
                  estimate_gains: bool = False) -> None:
@@ -88,6 +99,15 @@ class UrdfPlacementModel(PlacementModel):
             q = ev.forward(self.joint_values(delta, readings), tol=self.fk_tol)
         return ev.placement_jacobian(self, q, np.atleast_2d(readings))
 
+    def identification_priority(self) -> Array:
+        n = self.n_params
+        out = np.zeros(n)
+        for k, p in enumerate(self.select):
+            kind = p.kind if p.kind != "joint" else f"joint-{p.component[0]}"
+            out[k] = KIND_PRIORITY[kind] * 10 * n + (n - k)
+        out[self._n_place:] = 0.5 * (n - np.arange(self._n_place, n))  # gains last
+        return out
+
     def geometry(self, delta: Array) -> UrdfRobot:
         return self.robot.with_chain(self.perturbed_chain(delta), gains=self.gain_values(delta),
                                      offsets=self.offset_values(delta))
@@ -98,8 +118,9 @@ class UrdfFramesModel(WithMeasurementFrames):
 
     def identification_priority(self) -> Array:
         inner = np.asarray(self.inner.identification_priority(), dtype=float)
-        return np.concatenate([inner, np.full(self.n_params - inner.size, inner.max() + 1.0
-                                              if inner.size else 1.0)])
+        top = (inner.max() if inner.size else 0.0) + 1.0
+        n = self.n_params - inner.size
+        return np.concatenate([inner, top + (n - np.arange(n))])
 
 
 def make_model(robot: UrdfRobot, name: str = "placement", unknown_frames: Sequence[str] = (), *,
@@ -317,10 +338,14 @@ def joint_design_space(robot: UrdfRobot, *, model: str = "physical",
 
 
 def random_errors(nominal: UrdfRobot, sigma: float, rng: np.random.Generator, *,
-                  n_poses: int = 60) -> tuple[UrdfRobot, dict[str, float]]:
-    """``(actual robot, {parameter: error})``: random errors of the parameters a full-pose
-    calibration can identify (the base set at random configurations), N(0, sigma) [m] for
-    lengths and N(0, sigma / L) [rad] for angles (L the robot's length per radian)."""
+                  n_poses: int = 60, components: Sequence[bool] = (True,) * 6,
+                  uniform: tuple[float, float] | None = None
+                  ) -> tuple[UrdfRobot, dict[str, float]]:
+    """``(actual robot, {parameter: error})``: random errors of the parameters a calibration
+    measuring ``components`` can identify (the base set at random configurations), N(0,
+    sigma) [m] for lengths and N(0, sigma / L) [rad] for angles (L the robot's length per
+    radian); ``uniform=(lo, hi)``: magnitudes uniform in [lo, hi] (m, and rad for angles
+    scaled by 1/L) with random signs instead."""
     from pincal.design import sample_feasible
     from pincal.identify.identifiability import analyse_identifiability
     from pincal.identify.problem import row_weights
@@ -330,11 +355,16 @@ def random_errors(nominal: UrdfRobot, sigma: float, rng: np.random.Generator, *,
     r = sample_feasible(space, n_poses, np.random.default_rng(12345))
     J = em.jacobian(em.zero(), r, em.predict(em.zero(), r))
     L = nominal.characteristic_length()
-    A = (J * row_weights(L)[None, :, None]).reshape(-1, em.n_params)
+    comps = np.asarray(components, dtype=bool)
+    A = (J[:, comps] * row_weights(L)[comps][None, :, None]).reshape(-1, em.n_params)
     ident = analyse_identifiability(A, em.parameter_names, [p.unit for p in em.parameters],
                                     prefer=em.identification_priority())
     delta = np.zeros(em.n_params)
     units = np.array([p.unit for p in em.parameters])
     base = ident.identifiable_index
-    delta[base] = rng.normal(0.0, 1.0, base.size) * np.where(units[base] == "rad", sigma / L, sigma)
+    size = np.where(units[base] == "rad", 1.0 / L, 1.0)
+    if uniform is None:
+        delta[base] = rng.normal(0.0, sigma, base.size) * size
+    else:
+        delta[base] = rng.uniform(*uniform, base.size) * rng.choice([-1.0, 1.0], base.size) * size
     return em.geometry(delta), {em.parameter_names[k]: float(delta[k]) for k in base}

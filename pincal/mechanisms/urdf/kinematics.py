@@ -13,7 +13,8 @@ from pincal.exceptions import ConvergenceError
 from pincal.mechanisms.urdf.robot import UrdfRobot
 from pincal.model.closed_chain import ClosedChainModel
 
-__all__ = ["forward_poses", "assembles", "batched_evaluator", "pinocchio_forward_poses"]
+__all__ = ["forward_poses", "assembles", "batched_evaluator", "pinocchio_forward_poses",
+           "closure_rank"]
 
 Array = NDArray[np.float64]
 
@@ -63,11 +64,38 @@ def forward_poses(robot: UrdfRobot, readings: Array, *, tol: float = 1e-12) -> A
     return pinocchio_forward_poses(robot.chain, values, tol=tol)[0]
 
 
-def assembles(robot: UrdfRobot, readings: Array) -> NDArray[np.bool_]:
-    """Whether the mechanism assembles at each row of readings."""
+def assembles(robot: UrdfRobot, readings: Array, *, max_condition: float = 100.0
+              ) -> NDArray[np.bool_]:
+    """Whether the mechanism assembles at each row of readings, away from singularities:
+    the passive joints' closure Jacobian has a condition number of at most
+    ``max_condition`` (a configuration near a singularity is one where small errors move
+    the output far, or where the mechanism stops assembling)."""
     readings = np.atleast_2d(np.asarray(readings, dtype=float))
     values = robot.joint_values(readings)
-    ev = batched_evaluator(robot.chain)
+    chain = robot.chain
+    if chain.n_constraints == 0:
+        return np.ones(len(values), dtype=bool)
+    ev = batched_evaluator(chain)
     if ev is not None:
-        return ev.forward(values, tol=1e-12, raise_on_failure=False).converged
-    return np.array([robot.chain.forward(v).converged for v in values], dtype=bool)
+        return ev.assembles(values, max_condition=max_condition)
+    out = np.zeros(len(values), dtype=bool)
+    rank = closure_rank(chain)
+    for n, v in enumerate(values):
+        sol = chain.forward(v)
+        if sol.converged:
+            _, Jc = chain.closure_jacobian(sol.q)
+            sv = np.linalg.svd(Jc[:, chain.passive_v_forward], compute_uv=False)
+            out[n] = sv[rank - 1] > 0 and sv[0] / sv[rank - 1] <= max_condition
+    return out
+
+
+def closure_rank(chain: ClosedChainModel) -> int:
+    """The rank of the passive joints' closure Jacobian at home (closures of a planar loop
+    written as 3-D points are redundant: that is structure, not a singularity)."""
+    r = chain.__dict__.get("_closure_rank")
+    if r is None:
+        _, Jc = chain.closure_jacobian(chain.home_configuration())
+        r = int(np.linalg.matrix_rank(Jc[:, chain.passive_v_forward], tol=1e-9 * max(
+            np.abs(Jc).max(), 1e-300)))
+        chain.__dict__["_closure_rank"] = r
+    return r
