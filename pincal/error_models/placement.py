@@ -49,7 +49,7 @@ from scipy.linalg.lapack import dgesv as _dgesv
 
 from pincal.error_models.base import ErrorModel, Parameter
 from pincal.exceptions import ConvergenceError, InputError
-from pincal.model.closed_chain import ClosedChainModel
+from pincal.model.closed_chain import ClosedChainModel, weld_correction
 
 __all__ = ["PlacementParameter", "PlacementModel", "parameters_from_spec",
            "all_placement_parameters", "parameter_entries"]
@@ -552,12 +552,20 @@ class PlacementModel(ErrorModel):
                     X[c, 0] = cd.oMc1.translation
                     X[c, 1] = cd.oMc2.translation
                     R1[c] = cd.oMc1.rotation
-                x = X[cc, cs - 1]
-                dx = S["sign"][:, None] * (u + _cross(w, x - o))
-                dw = S["sign"][:, None] * w
+                sign = S["sign"][:, None]
+                x1, x2 = X[cc, 0], X[cc, 1]
+                weld = S["weld"][cc]
+                # Point: c = R1^T (x2 - x1); a side-k motion moves x_k by u + w x (x_k - o),
+                # and turning frame 1 adds (x2 - x1) x w. Weld: the relative twist in frame 1
+                # (its translation taken at x1), then d log6 (exact off the closure, too).
+                at = np.where(weld[:, None] | (sign < 0), x1, x2)
+                dx = sign * (u + _cross(w, at - o))
+                dx += np.where((~weld[:, None]) & (sign < 0), _cross(x2 - x1, w), 0.0)
                 R1t = np.swapaxes(R1[cc], 1, 2)
                 dc[cc, :3, ck] = np.einsum("eij,ej->ei", R1t, dx)
-                dc[cc, 3:, ck] = np.einsum("eij,ej->ei", R1t, dw)
+                dc[cc, 3:, ck] = np.einsum("eij,ej->ei", R1t, sign * w)
+                for c in np.nonzero(S["weld"])[0]:
+                    dc[c] = weld_correction(chain.constraint_datas[c].c1Mc2) @ dc[c]
             rhs = dc[S["row_c"], S["row_comp"]] + Jc[:, act] @ dact
             Jp = Jc[:, pas]
             dv = None

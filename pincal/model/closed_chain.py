@@ -41,7 +41,7 @@ from pincal.exceptions import ConvergenceError, InputError
 from pincal.model.closures import ClosureSpec
 
 __all__ = ["ClosedChainModel", "ClosureSolution", "frames_of", "replace_joints",
-           "joint_kind"]
+           "joint_kind", "weld_correction"]
 
 Array = NDArray[np.float64]
 _UJOINT = {"X": pin.JointModelRX, "Y": pin.JointModelRY, "Z": pin.JointModelRZ}
@@ -263,7 +263,13 @@ class ClosedChainModel:
             cm.calc(self.model, self.data, cd)
             n = len(rows)
             res[k:k + n] = cd.constraint_position_error[rows]
-            J[k:k + n] = cm.jacobian(self.model, self.data, cd)[rows]
+            Jc = cm.jacobian(self.model, self.data, cd)
+            if Jc.shape[0] == 6:
+                # Pinocchio's weld Jacobian is the relative twist in frame 1; the residual is
+                # log6(c1Mc2), whose derivative also needs Jlog6 away from the closure (a
+                # weld that keeps only some of its equations is not closed in the others).
+                Jc = weld_correction(cd.c1Mc2) @ Jc
+            J[k:k + n] = Jc[rows]
             k += n
         return res, J
 
@@ -517,6 +523,13 @@ class ClosedChainModel:
             "measured_frame": self.spec.output_frame,
             "passive_dof": len(self.passive_v_forward),
         }
+
+
+def weld_correction(c1Mc2: pin.SE3) -> Array:
+    """``d log6(c1Mc2) / d(relative twist in frame 1)``: ``Jlog6(M) Ad(M^-1)`` (the
+    identity when the weld is closed)."""
+    M = pin.SE3(c1Mc2)
+    return pin.Jlog6(M) @ M.toActionMatrixInverse()
 
 
 def frames_of(model: pin.Model, names: Sequence[str]) -> list[pin.Frame]:

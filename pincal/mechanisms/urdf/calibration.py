@@ -279,6 +279,20 @@ def check_plausibility(robot: UrdfRobot, m: Measurements) -> None:
     or angle units). Rigid frames do not change a spread, so unknown frames do not matter."""
     from pincal.mechanisms.urdf.kinematics import forward_poses
 
+    if m.readings.shape[1] != len(robot.actuated_joints):
+        raise InputError(f"{m.readings.shape[1]} reading columns for {len(robot.actuated_joints)} "
+                         f"actuated joints ({', '.join(robot.actuated_joints)})", source=m.source)
+    lim = robot.joint_limits(urdf=True)
+    span = lim[:, 1] - lim[:, 0]
+    out = (m.readings < lim[:, 0] - 0.1 * span) | (m.readings > lim[:, 1] + 0.1 * span)
+    if np.any(out):
+        row, k = (int(v) for v in np.argwhere(out)[0])
+        unit = robot.joint_units[k]
+        raise InputError(f"{robot.actuated_joints[k]}: reading {m.readings[row, k]:.6g} {unit} is "
+                         f"far outside the joint's limits [{lim[k, 0]:.4g}, {lim[k, 1]:.4g}] {unit} "
+                         f"({int(out[:, k].sum())} rows): is the column's unit right (deg read "
+                         "as rad, mm as m)?", source=m.source, row=row + 1,
+                         column=robot.actuated_joints[k])
     if len(m) < 3:
         return
     try:
@@ -339,13 +353,14 @@ def joint_design_space(robot: UrdfRobot, *, model: str = "physical",
 
 def random_errors(nominal: UrdfRobot, sigma: float, rng: np.random.Generator, *,
                   n_poses: int = 60, components: Sequence[bool] = (True,) * 6,
-                  uniform: tuple[float, float] | None = None
+                  uniform: tuple[float, float] | None = None,
+                  uniform_angles: tuple[float, float] | None = None
                   ) -> tuple[UrdfRobot, dict[str, float]]:
     """``(actual robot, {parameter: error})``: random errors of the parameters a calibration
     measuring ``components`` can identify (the base set at random configurations), N(0,
     sigma) [m] for lengths and N(0, sigma / L) [rad] for angles (L the robot's length per
-    radian); ``uniform=(lo, hi)``: magnitudes uniform in [lo, hi] (m, and rad for angles
-    scaled by 1/L) with random signs instead."""
+    radian); ``uniform=(lo, hi)`` [m] and ``uniform_angles=(lo, hi)`` [rad]: magnitudes
+    uniform in those ranges with random signs instead."""
     from pincal.design import sample_feasible
     from pincal.identify.identifiability import analyse_identifiability
     from pincal.identify.problem import row_weights
@@ -366,5 +381,8 @@ def random_errors(nominal: UrdfRobot, sigma: float, rng: np.random.Generator, *,
     if uniform is None:
         delta[base] = rng.normal(0.0, sigma, base.size) * size
     else:
-        delta[base] = rng.uniform(*uniform, base.size) * rng.choice([-1.0, 1.0], base.size) * size
+        ang = uniform_angles if uniform_angles is not None else (uniform[0] / L, uniform[1] / L)
+        lo = np.where(units[base] == "rad", ang[0], uniform[0])
+        hi = np.where(units[base] == "rad", ang[1], uniform[1])
+        delta[base] = rng.uniform(lo, hi) * rng.choice([-1.0, 1.0], base.size)
     return em.geometry(delta), {em.parameter_names[k]: float(delta[k]) for k in base}

@@ -164,14 +164,14 @@ class UrdfRobot:
         q = self.nominal_chain.home_configuration()
         return self.readings_of(self.nominal_chain.actuated(q)[None])[0]
 
-    def joint_limits(self) -> Array:
-        """(k, 2) limits of each actuated joint's reading: the sidecar's workspace, else the
-        URDF's limits (a continuous joint's: one turn about home)."""
+    def joint_limits(self, *, urdf: bool = False) -> Array:
+        """(k, 2) limits of each actuated joint's reading: the sidecar's workspace, else (or
+        with ``urdf``) the URDF's limits (a continuous joint's: one turn about home)."""
         chain = self.nominal_chain
         m = chain.model
         out = np.empty((chain.n_actuated, 2))
         for i, (name, j) in enumerate(zip(self.actuated_joints, chain.actuated_joint_ids)):
-            if name in self.spec.workspace_joints:
+            if name in self.spec.workspace_joints and not urdf:
                 lo, hi = self.spec.workspace_joints[name]
             else:
                 jm = m.joints[j]
