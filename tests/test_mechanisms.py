@@ -205,7 +205,7 @@ def test_parallel_identifiable_counts_equal_an_independent_model(name):
 
     robot = full_placement(pincal.load_geometry(name))
     dm = from_robot(robot)
-    q = configurations(robot, 20, 1)
+    q = configurations(robot, 30, 1)  # 90 position rows: more than the count
     L = robot.characteristic_length()
     A = dm.identification_jacobian(robot.joint_values(q), rot_weight=L, which="all")
     cols_phys = np.isin(dm.columns("all"), dm.columns("physical"))

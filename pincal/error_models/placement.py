@@ -577,3 +577,83 @@ class PlacementModel(ErrorModel):
                 dv = -np.linalg.lstsq(Jp, rhs, rcond=1e-10)[0]
             J += Jf[:, pas] @ dv
         return J
+
+    # --------------------------------------------------------------- batched
+    def batched_jacobian(self, ev: Any, q: Any, delta: Array, readings: Array) -> Array:
+        """:meth:`jacobian_at` for a whole batch (N, 6, P): ``ev`` is the
+        :class:`~pincal.model.batched.BatchedChain` of :meth:`perturbed_chain` (``delta``) and
+        ``q`` its assembled configurations at ``readings``."""
+        S = self.structure()
+        P = self.n_params
+        n = len(q)
+        R, t = q.R, q.t
+        axes = self.rotation_axes(delta)
+        act, pas = ev.act_v, ev.pas_v
+        dact = np.zeros((n, ev.chain.n_actuated, P))
+        dact[:, S["off_act"], S["off"]] = 1.0
+        if self.estimate_gains:
+            k = np.arange(ev.chain.n_actuated)
+            dact[:, k, self._n_place + k] = np.atleast_2d(readings)
+        Jf = ev.measured_jacobian(q)
+        J = np.einsum("nij,njp->nip", Jf[:, :, act], dact)
+
+        def twists(ks: NDArray[np.int64], closures: NDArray[np.int64] | None,
+                   sides: NDArray[np.int64] | None) -> tuple[Array, Array, Array]:
+            kinds, ax = self._kind[ks], self._axis[ks]
+            ref = S["ref"][ks]
+            Rr, tr = R[:, ref], t[:, ref]  # (N, K, 3, 3), (N, K, 3)
+            w = np.zeros((n, len(ks), 3))
+            u = np.zeros((n, len(ks), 3))
+            o = np.zeros((n, len(ks), 3))
+            jt = np.nonzero((kinds == _JT) | (kinds == _AT))[0]
+            u[:, jt] = np.einsum("nkij,kj->nki", Rr[:, jt], np.eye(3)[ax[jt]])
+            jr = np.nonzero(kinds == _JR)[0]
+            if jr.size:
+                e = self._elem[ks[jr]]
+                a_local = np.einsum("kij,kj->ki", ev.place_R[e], axes[ks[jr]])
+                w[:, jr] = np.einsum("nkij,kj->nki", Rr[:, jr], a_local)
+                o[:, jr] = np.einsum("nkij,kj->nki", Rr[:, jr], ev.place_t[e]) + tr[:, jr]
+            ar = np.nonzero(kinds == _AR)[0]
+            if ar.size:
+                c = self._elem[ks[ar]]
+                side = self._side[ks[ar]]
+                pR = np.where((side == 1)[:, None, None], np.array(ev.c_p1R)[c],
+                              np.array(ev.c_p2R)[c])
+                pt = np.where((side == 1)[:, None], np.array(ev.c_p1t)[c], np.array(ev.c_p2t)[c])
+                w[:, ar] = np.einsum("nkij,kj->nki", Rr[:, ar] @ pR, axes[ks[ar]])
+                o[:, ar] = np.einsum("nkij,kj->nki", Rr[:, ar], pt) + tr[:, ar]
+            return w, u, o
+
+        mk = S["mk"]
+        if mk.size:
+            w, u, o = twists(mk, None, None)
+            _, xf = ev.frame_placement(q)
+            J[:, :3, mk] += np.swapaxes(u + np.cross(w, xf[:, None] - o), 1, 2)
+            J[:, 3:, mk] += np.swapaxes(w, 1, 2)
+        n_c = len(ev.c_j1)
+        if n_c and len(pas):
+            ck = S["ck"]
+            dc = np.zeros((n_c, P, n, 6))  # advanced indices first: dc[c, k] is (N, 6)
+            if ck.size:
+                cc, cs = S["cc"], S["cs"]
+                sign = S["sign"][None, :, None]
+                w, u, o = twists(ck, cc, cs)
+                R1, x1, _, x2 = ev._anchors(R, t)
+                X1, X2 = x1[:, cc], x2[:, cc]
+                weld = S["weld"][cc][None, :, None]
+                at = np.where(weld | (sign < 0), X1, X2)
+                dx = sign * (u + np.cross(w, at - o))
+                dx = dx + np.where((~weld) & (sign < 0), np.cross(X2 - X1, w), 0.0)
+                R1t = np.swapaxes(R1[:, cc], 2, 3)
+                dc[cc, ck, :, :3] = np.einsum("neij,nej->eni", R1t, dx)
+                dc[cc, ck, :, 3:] = np.einsum("neij,nej->eni", R1t, sign * w)
+            rhs = np.transpose(dc[S["row_c"], :, :, S["row_comp"]], (2, 0, 1))  # (N, m, P)
+            _, Jc = ev.closure_equations(R, t)
+            rhs = rhs + np.einsum("nij,njp->nip", Jc[:, :, act], dact)
+            Jp = Jc[:, :, pas]
+            if Jp.shape[1] == Jp.shape[2]:
+                dv = -np.linalg.solve(Jp, rhs)
+            else:
+                dv = -np.linalg.pinv(Jp, rcond=1e-10) @ rhs
+            J = J + np.einsum("nij,njp->nip", Jf[:, :, pas], dv)
+        return J

@@ -498,7 +498,8 @@ class ClosedChainModel:
         for j, M in (joint_placements or {}).items():
             model.jointPlacements[j] = pin.SE3(M)
         new = ClosedChainModel.__new__(ClosedChainModel)
-        new.__dict__.update(self.__dict__)
+        # Copy the structure, not what was derived from the geometry (cached evaluators).
+        new.__dict__.update({k: v for k, v in self.__dict__.items() if not k.startswith("_")})
         new.model = model
         new.data = model.createData()
         new.constraint_models = []

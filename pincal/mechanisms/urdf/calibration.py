@@ -97,7 +97,7 @@ class UrdfPlacementModel(PlacementModel):
             q = cached[2]
         else:
             q = ev.forward(self.joint_values(delta, readings), tol=self.fk_tol)
-        return ev.placement_jacobian(self, q, np.atleast_2d(readings))
+        return self.batched_jacobian(ev, q, delta, np.atleast_2d(readings))
 
     def identification_priority(self) -> Array:
         n = self.n_params

@@ -132,7 +132,7 @@ def _joint_motion(jm: Any, value: float) -> pin.SE3:
         if name.endswith(tag) and ("JointModelR" in name or "JointModelP" in name):
             axis = np.eye(3)[a]
     if axis is None:
-        axis = np.asarray(jm.axis, dtype=float)
+        axis = np.asarray(jm.extract().axis, dtype=float)
     if "Prismatic" in name or name.startswith("JointModelP"):
         S[:3] = axis * value
     else:
