@@ -39,8 +39,8 @@ def test_placements_closures_and_jacobians_equal_pinocchio(name):
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         for j in range(model.njoints):
-            np.testing.assert_allclose(R[k, j], data.oMi[j].rotation, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(t[k, j], data.oMi[j].translation, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(R[j, k], data.oMi[j].rotation, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(t[j, k], data.oMi[j].translation, rtol=0, atol=1e-12)
         np.testing.assert_allclose(Jf[k], pin.getFrameJacobian(
             model, data, chain.measured_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED),
             rtol=0, atol=1e-12)

@@ -387,6 +387,68 @@ def case_jacobian_placement(sizes: list[int], repeats: int, n_base: int) -> list
     return rows
 
 
+def case_generic(sizes: list[int], repeats: int, n_base: int) -> list[Row]:
+    """The generic path on the hexapod: its URDF and sidecar as any mechanism is read
+    (pincal.load_geometry("seed-hexapod.urdf")), the vectorised evaluator of the tree
+    (pincal.model.batched) against Pinocchio's own per-pose path on the same model."""
+    import pincal
+    from pincal.error_models.placement import PlacementModel
+    from pincal.mechanisms.urdf.calibration import make_model
+    from pincal.mechanisms.urdf.kinematics import batched_evaluator, pinocchio_forward_poses
+
+    robot = pincal.load_geometry("seed-hexapod.urdf")
+    ev = batched_evaluator(robot.chain)
+    rng = np.random.default_rng(6)
+    rows = []
+    for n in sizes:
+        poses = random_poses(n, rng)
+        values = robot.joint_values(inverse_kinematics(GEOMETRY, poses))
+        sub = min(n, n_base)
+        (tp, tpm, q), (tb, tbm, out) = interleaved(
+            lambda values=values: ev.forward(values),
+            lambda values=values, sub=sub: pinocchio_forward_poses(robot.chain, values[:sub]),
+            repeats, repeats_b=1)
+        P = ev.poses(q)
+        err = float(np.max(np.abs(pose_error(P[:sub], out[0]))))
+        big = n == 10_000
+        r = Row("FK generic (URDF, batched) vs Pinocchio", f"{n} poses", tp / n,
+                "Pinocchio closed-chain FK/pose", tb / sub,
+                f"pose diff {err:.1e}; max closure residual {float(q.residual.max()):.1e}",
+                True, tpm / n, tbm / sub, target="≤30 µs/pose at 10k" if big else "")
+        if big:
+            r.met = "yes" if tp / n <= 30e-6 else "NO"
+        rows.append(r)
+    em = make_model(robot)  # the sidecar's 42 placement parameters (b, a, l0)
+    full = make_model(robot.replace(spec=robot.spec.with_changes(extra={
+        k: v for k, v in robot.spec.extra.items() if k != "calibration_parameters"})))
+    for label, model in (("42 parameters", em), ("150 parameters (every placement)", full)):
+        delta = rng.normal(0, 1e-4, model.n_params)
+        for n in sizes[:2]:
+            poses = random_poses(n, rng)
+            s = inverse_kinematics(GEOMETRY, poses)
+            sub = min(n, max(10, n_base // 4))
+
+            def batched(s: np.ndarray = s, model: Any = model, delta: np.ndarray = delta) -> Any:
+                model._batched = None  # cold: the closures are solved first
+                return model.jacobian(delta, s, None)
+
+            def per_pose(s: np.ndarray = s, model: Any = model, delta: np.ndarray = delta,
+                         sub: int = sub) -> Any:
+                model._last_configurations = None
+                return PlacementModel.jacobian(model, delta, s[:sub], np.zeros((sub, 6)))
+
+            (tp, tpm, J), (tb, tbm, Jp) = interleaved(batched, per_pose, repeats, repeats_b=1)
+            err = float(np.max(np.abs(J[:sub] - Jp)))
+            big = n == 10_000 and label.startswith("42")
+            r = Row(f"Jacobian placement generic, {label}", f"{n} poses", tp / n,
+                    "Pinocchio per pose (cold)", tb / sub, f"max abs difference {err:.1e}", True,
+                    tpm / n, tbm / sub, target="≤100 µs/pose" if big else "")
+            if big:
+                r.met = "yes" if tp / n <= 100e-6 else "NO"
+            rows.append(r)
+    return rows
+
+
 def case_calibration(sizes: list[int], repeats: int) -> list[Row]:
     rng = np.random.default_rng(5)
     from pincal.mechanisms.hexapod.error_tables import load_error_set
@@ -574,8 +636,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="BLAS threads (sets OPENBLAS/OMP/MKL_NUM_THREADS before numpy loads; "
                          "default: the library's own choice)")
     ap.add_argument("--only", default=None,
-                    help="comma-separated subset: fk,memory,linf,jacobian,placement,calibration,"
-                         "compensate,study")
+                    help="comma-separated subset: fk,memory,linf,jacobian,placement,generic,"
+                         "calibration,compensate,study")
     args = ap.parse_args(argv)
     quick = args.quick
     rep = args.repeats or (3 if quick else 5)
@@ -608,6 +670,8 @@ def main(argv: list[str] | None = None) -> int:
         ps = [10, 30, 100] if quick else [10, 100, 1000]
         steps.append(("placement", lambda: case_jacobian_placement(ps, max(1, rep // 2) if quick else 3,
                                                                   10 if quick else 25)))
+    if want("generic"):
+        steps.append(("generic", lambda: case_generic([1000, 10_000], rep, 40 if quick else 200)))
     if want("calibration"):
         steps.append(("calibration", lambda: case_calibration([32, 64, 128], rep)))
     if want("compensate"):

@@ -380,7 +380,7 @@ class PlacementModel(ErrorModel):
         if last is not None and last[0] == _key(delta, readings) and np.array_equal(last[1], poses):
             qs = last[2]  # the configurations predict() assembled at these very poses
         else:
-            self.predict(delta, readings, initial=poses)
+            PlacementModel.predict(self, delta, readings, initial=poses)  # the per-pose path
             qs = self._last_configurations[2]  # type: ignore[index]
         gains = readings if self.estimate_gains else None
         axes = self.rotation_axes(delta)
@@ -589,19 +589,18 @@ class PlacementModel(ErrorModel):
         R, t = q.R, q.t
         axes = self.rotation_axes(delta)
         act, pas = ev.act_v, ev.pas_v
-        dact = np.zeros((n, ev.chain.n_actuated, P))
-        dact[:, S["off_act"], S["off"]] = 1.0
-        if self.estimate_gains:
-            k = np.arange(ev.chain.n_actuated)
-            dact[:, k, self._n_place + k] = np.atleast_2d(readings)
+        k_act = np.arange(ev.chain.n_actuated)
         Jf = ev.measured_jacobian(q)
-        J = np.einsum("nij,njp->nip", Jf[:, :, act], dact)
+        J = np.zeros((n, 6, P))
+        # How a unit of an actuated joint moves the measured frame (closures solved): the
+        # offsets' columns, and the gains' (times the readings).
+        M_act = Jf[:, :, act]
 
         def twists(ks: NDArray[np.int64], closures: NDArray[np.int64] | None,
                    sides: NDArray[np.int64] | None) -> tuple[Array, Array, Array]:
             kinds, ax = self._kind[ks], self._axis[ks]
             ref = S["ref"][ks]
-            Rr, tr = R[:, ref], t[:, ref]  # (N, K, 3, 3), (N, K, 3)
+            Rr, tr = np.moveaxis(R[ref], 0, 1), np.moveaxis(t[ref], 0, 1)  # (N, K, ...)
             w = np.zeros((n, len(ks), 3))
             u = np.zeros((n, len(ks), 3))
             o = np.zeros((n, len(ks), 3))
@@ -632,28 +631,73 @@ class PlacementModel(ErrorModel):
             J[:, 3:, mk] += np.swapaxes(w, 1, 2)
         n_c = len(ev.c_j1)
         if n_c and len(pas):
+            if ev.all_full_points:
+                # World-frame closures x2 - x1 (the same solutions; no frame-1 rotation) and
+                # the adjoint: Y = Jf_pas Jc_pas^-1 (6 right-hand sides, not P), then each
+                # parameter's closure disturbance enters as -Y dc.
+                _, Jc = ev._world_equations(R, t, None)
+                R1 = x1 = None
+            else:
+                _, Jc = ev.closure_equations(R, t)
+            Jp = Jc[:, :, pas]
+            Jfp = Jf[:, :, pas]
+            if Jp.shape[1] == Jp.shape[2]:
+                Y = np.swapaxes(np.linalg.solve(np.swapaxes(Jp, 1, 2), np.swapaxes(Jfp, 1, 2)),
+                                1, 2)
+            else:
+                Y = Jfp @ np.linalg.pinv(Jp, rcond=1e-10)
+            M_act = M_act - Y @ Jc[:, :, act]
             ck = S["ck"]
-            dc = np.zeros((n_c, P, n, 6))  # advanced indices first: dc[c, k] is (N, 6)
             if ck.size:
                 cc, cs = S["cc"], S["cs"]
                 sign = S["sign"][None, :, None]
                 w, u, o = twists(ck, cc, cs)
                 R1, x1, _, x2 = ev._anchors(R, t)
-                X1, X2 = x1[:, cc], x2[:, cc]
-                weld = S["weld"][cc][None, :, None]
-                at = np.where(weld | (sign < 0), X1, X2)
-                dx = sign * (u + np.cross(w, at - o))
-                dx = dx + np.where((~weld) & (sign < 0), np.cross(X2 - X1, w), 0.0)
-                R1t = np.swapaxes(R1[:, cc], 2, 3)
-                dc[cc, ck, :, :3] = np.einsum("neij,nej->eni", R1t, dx)
-                dc[cc, ck, :, 3:] = np.einsum("neij,nej->eni", R1t, sign * w)
-            rhs = np.transpose(dc[S["row_c"], :, :, S["row_comp"]], (2, 0, 1))  # (N, m, P)
-            _, Jc = ev.closure_equations(R, t)
-            rhs = rhs + np.einsum("nij,njp->nip", Jc[:, :, act], dact)
-            Jp = Jc[:, :, pas]
-            if Jp.shape[1] == Jp.shape[2]:
-                dv = -np.linalg.solve(Jp, rhs)
-            else:
-                dv = -np.linalg.pinv(Jp, rcond=1e-10) @ rhs
-            J = J + np.einsum("nij,njp->nip", Jf[:, :, pas], dv)
+                X1, X2 = np.moveaxis(x1[cc], 0, 1), np.moveaxis(x2[cc], 0, 1)
+                if ev.all_full_points:
+                    # d(x2 - x1): the moved side's point, in world axes (x1 = x2 closed).
+                    dcv = sign * (u + np.cross(w, X2 - o))  # (N, E, 3)
+                    contrib = np.empty((n, 6, len(ck)))
+                    for c in range(n_c):
+                        e = np.nonzero(cc == c)[0]
+                        if e.size:
+                            Yc = Y[:, :, 3 * c:3 * c + 3]  # (N, 6, 3)
+                            contrib[:, :, e] = -np.matmul(Yc, np.swapaxes(dcv[:, e], 1, 2))
+                else:
+                    weld = S["weld"][cc][None, :, None]
+                    at = np.where(weld | (sign < 0), X1, X2)
+                    dx = sign * (u + np.cross(w, at - o))
+                    dx = dx + np.where((~weld) & (sign < 0), np.cross(X2 - X1, w), 0.0)
+                    R1t = np.swapaxes(np.moveaxis(R1[cc], 0, 1), 2, 3)
+                    full = np.concatenate([np.einsum("neij,nej->nei", R1t, dx),
+                                           np.einsum("neij,nej->nei", R1t, sign * w)], axis=2)
+                    for c in np.nonzero(S["weld"])[0]:
+                        e = np.nonzero(cc == c)[0]
+                        for k in range(n):
+                            full[k, e] = full[k, e] @ weld_correction(pin.SE3(
+                                (R1[c, k].T @ _anchor_R2(ev, R, t, c, k)),
+                                R1[c, k].T @ (x2[c, k] - x1[c, k]))).T
+                    pos = {(int(c), int(r)): i for i, (c, r) in
+                           enumerate(zip(S["row_c"], S["row_comp"]))}
+                    contrib = np.zeros((n, 6, len(ck)))
+                    for e, c in enumerate(cc):
+                        for r in range(6):
+                            i = pos.get((int(c), r))
+                            if i is not None:
+                                contrib[:, :, e] -= Y[:, :, i] * full[:, e, r, None]
+                # Entries to parameters (a parameter may disturb several closures): a 0/1
+                # matrix product, which BLAS does faster than a scatter-add.
+                sel = np.zeros((len(ck), P))
+                sel[np.arange(len(ck)), ck] = 1.0
+                J += (contrib.reshape(-1, len(ck)) @ sel).reshape(n, 6, P)
+        off = S["off"]
+        if off.size:
+            J[:, :, off] += M_act[:, :, S["off_act"]]
+        if self.estimate_gains:
+            J[:, :, self._n_place + k_act] += M_act * np.atleast_2d(readings)[:, None, :]
         return J
+
+
+def _anchor_R2(ev: Any, R: Array, t: Array, c: int, k: int) -> Array:
+    """World rotation of closure ``c``'s frame 2 at row ``k`` (for a weld's correction)."""
+    return R[ev.c_j2[c], k] @ np.array(ev.c_p2R)[c]
