@@ -347,3 +347,39 @@ def test_front_door_plans_in_joint_space_and_validates():
     assert v.after.position_max < 1e-9 < v.before.position_max
     with pytest.raises(UsageError, match="certif"):
         pincal.certify(cal, 1e-5)
+
+
+def test_the_same_commands_work_on_a_urdf_robot(tmp_path, capsys):
+    """plan (joint space) -> perturb -> simulate -> calibrate -> fk / ik -> export --urdf,
+    on the shipped Delta, by the command line; certify refuses with a clear message."""
+    import csv
+
+    from pincal.cli import main
+
+    def run(*argv):
+        assert main([str(a) for a in argv]) == 0
+
+    plan, actual = tmp_path / "plan.csv", tmp_path / "actual.yaml"
+    meas, cal = tmp_path / "meas.csv", tmp_path / "cal"
+    run("plan", "delta", "--poses", 30, "--design", "random", "-o", plan)
+    header = plan.read_text().splitlines()[2]
+    assert header.startswith("id,arm1_motor_deg,arm2_motor_deg,arm3_motor_deg,x_mm")
+    run("perturb", "delta", "--sigma-mm", 0.3, "--seed", 1, "-o", actual)
+    run("simulate", "delta", actual, plan, "--instrument", "points", "-o", meas)
+    run("calibrate", "delta", meas, "--method", "ls", "-o", cal)
+    assert "0.0000" in capsys.readouterr().out
+    run("fk", cal, plan, "-o", tmp_path / "fk.csv")
+    run("ik", cal, tmp_path / "fk.csv", "-o", tmp_path / "ik.csv")
+    rows = list(csv.DictReader(line for line in plan.read_text().splitlines()
+                               if not line.startswith("#")))
+    back = list(csv.DictReader((tmp_path / "ik.csv").read_text().splitlines()))
+    np.testing.assert_allclose([float(r["arm2_motor_deg"]) for r in back],
+                               [float(r["arm2_motor_deg"]) for r in rows], rtol=0, atol=1e-9)
+    run("export", cal, "--urdf", tmp_path / "cal.urdf")
+    exported = pincal.load_geometry(tmp_path / "cal.urdf")
+    q = configurations(exported, 5, 3)
+    np.testing.assert_allclose(pincal.forward_kinematics(exported, q),
+                               pincal.forward_kinematics(pincal.load_geometry(cal), q),
+                               rtol=0, atol=1e-12)
+    assert main(["certify", str(cal)]) == 2
+    assert "hexapod only" in capsys.readouterr().err

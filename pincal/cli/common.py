@@ -27,6 +27,7 @@ __all__ = [
     "read_readings",
     "pose_columns",
     "reading_columns",
+    "is_urdf_robot",
     "CALIBRATION_HELP",
 ]
 
@@ -125,10 +126,28 @@ def read_poses(path: str) -> Table:
     return read_table(path, required=[POSITION, ORIENTATION])
 
 
+def is_urdf_robot(robot: Any) -> bool:
+    """A robot read from a URDF and its sidecar (one reading column per actuated joint)."""
+    return getattr(robot, "mechanism", "") == "urdf"
+
+
 def read_readings(path: str, geometry: Any = None) -> Table:
-    """Readings in a length unit, or in the geometry's actuator unit (``s1_rev``)."""
+    """Readings in a length unit, or in the geometry's actuator unit (``s1_rev``); for a URDF
+    robot, one column per actuated joint with its unit (``elbow_joint_deg``). The table's
+    ``values["readings"]`` is (N, k) in SI."""
+    import numpy as np
+
     from pincal.io.tables import read_table, readings_group
 
+    if geometry is not None and is_urdf_robot(geometry):
+        from pincal.io.measurement_file import joint_groups
+        from pincal.io.tables import ORIENTATION, POSITION
+
+        groups = joint_groups(list(zip(geometry.actuated_joints, geometry.joint_units)))
+        # A plan's file also carries the nominal poses: allowed, not used.
+        t = read_table(path, required=groups, optional=[POSITION, ORIENTATION])
+        t.values["readings"] = np.column_stack([t.values[g.name][:, 0] for g in groups])
+        return t
     unit = "m" if geometry is None else geometry.reading_unit_si
     return read_table(path, required=[readings_group(unit)])
 
@@ -146,13 +165,18 @@ def pose_columns(poses: np.ndarray, length_unit: str, angle_unit: str) -> list[t
 
 
 def reading_columns(readings: np.ndarray, length_unit: str,
-                    geometry: Any = None) -> list[tuple[str, np.ndarray]]:
-    """Reading columns: in ``length_unit`` for length readings, else in the actuator unit."""
+                    geometry: Any = None, angle_unit: str = "deg") -> list[tuple[str, np.ndarray]]:
+    """Reading columns: in ``length_unit`` for length readings, else in the actuator unit;
+    a URDF robot's one per actuated joint (angles in ``angle_unit``)."""
     import numpy as np
 
     from pincal.io.tables import READINGS
     from pincal.units import from_si
 
+    if geometry is not None and is_urdf_robot(geometry):
+        return [(f"{n}_{length_unit if u == 'm' else angle_unit}",
+                 from_si(readings[:, k], length_unit if u == "m" else angle_unit))
+                for k, (n, u) in enumerate(zip(geometry.actuated_joints, geometry.joint_units))]
     if geometry is not None and not geometry.readings_are_lengths:
         u = geometry.reading_unit
         return [(f"{c}_{u}", np.asarray(readings[:, k], dtype=float))

@@ -11,6 +11,7 @@ from pincal.cli.common import (
     add_units,
     frames_or_error,
     geometry_arg,
+    is_urdf_robot,
     parse_units,
     pose_columns,
     read_readings,
@@ -52,6 +53,20 @@ def run(args: argparse.Namespace) -> int:
 
     length_unit, angle_unit = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
+    if is_urdf_robot(geometry):
+        from pincal.workflow import forward_kinematics as fk
+
+        table = read_readings(args.readings, geometry)
+        poses = fk(geometry, table.values["readings"])
+        if args.frame == "instrument":
+            from pincal.error_models.frames import observed_poses
+
+            poses = observed_poses(poses, *frames_or_error(geometry))
+        cols = table.passthrough_columns() + pose_columns(poses, length_unit or "mm",
+                                                          angle_unit or "deg")
+        write_table(args.output, cols, force=args.force)
+        print(f"wrote {table.n_rows} poses of {geometry.spec.output_frame} to {args.output}")
+        return 0
     table = read_readings(args.readings, geometry)
     readings = table.values["readings"]
     check_readings_in_stroke(geometry, readings, source=args.readings)

@@ -11,6 +11,7 @@ from pincal.cli.common import (
     add_units,
     frames_or_error,
     geometry_arg,
+    is_urdf_robot,
     parse_units,
     read_poses,
     reading_columns,
@@ -53,12 +54,27 @@ def run(args: argparse.Namespace) -> int:
         leg_jacobian,
     )
 
-    length_unit, _ = parse_units(args.units)
+    length_unit, angle_unit = parse_units(args.units)
     geometry = geometry_arg(args.geometry)
     table = read_poses(args.poses)
     poses = np.concatenate(
         [table.values["position"], table.values["orientation"]], axis=1
     )
+    if is_urdf_robot(geometry):
+        from pincal.workflow import inverse_kinematics as ik
+
+        if args.frame == "instrument":
+            from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
+
+            poses = base_poses_from_measured(poses, *frames_or_error(geometry))
+        readings = ik(geometry, poses)
+        cols = table.passthrough_columns() + reading_columns(
+            readings, length_unit or table.units["position"], geometry,
+            angle_unit=angle_unit or table.units["orientation"])
+        write_table(args.output, cols, force=args.force)
+        print(f"wrote {table.n_rows} joint readings to {args.output} (the solution Newton "
+              "reaches from home)")
+        return 0
     if args.frame == "instrument":
         from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
 

@@ -45,6 +45,22 @@ def run(args: argparse.Namespace) -> int:
 
     nominal = geometry_arg(args.nominal)
     check_writable(args.output, force=args.force)
+    if getattr(nominal, "mechanism", "") == "urdf":
+        from pincal.mechanisms import mechanism
+
+        if args.errors or args.errors_out:
+            raise UsageError("--errors / --errors-out: the paper's error tables are the "
+                             "hexapod's; give a URDF robot --sigma-mm")
+        if not (args.sigma_mm > 0 and np.isfinite(args.sigma_mm)):
+            raise UsageError(f"--sigma-mm {args.sigma_mm}: must be positive")
+        mech = mechanism("urdf")
+        actual, errs = mech.perturb(nominal, sigma=to_si(args.sigma_mm, "mm"),
+                                    rng=np.random.default_rng(args.seed))
+        mech.write_robot(args.output, actual, header=(
+            f"pincal perturb: {nominal.name} + random errors ({args.sigma_mm} mm, seed "
+            f"{args.seed}) in its {len(errs)} identifiable placement parameters"))
+        print(f"wrote {args.output} ({len(errs)} parameters perturbed)")
+        return 0
     if args.errors_out:
         check_writable(args.errors_out, force=args.force)
     if args.errors:

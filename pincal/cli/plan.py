@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from pincal.choices import CRITERIA, DEFAULT_MAX_CONDITION, DESIGNS, MODELS
-from pincal.cli.common import add_geometry, add_output, geometry_arg, pose_columns
+from pincal.cli.common import add_geometry, add_output, geometry_arg, is_urdf_robot, pose_columns
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,6 +50,24 @@ def run(args: argparse.Namespace) -> int:
     if args.poses < 1:
         raise UsageError(f"--poses {args.poses}: must be at least 1")
     geometry = geometry_arg(args.geometry)
+    if is_urdf_robot(geometry):
+        from pincal.cli.common import reading_columns
+        from pincal.workflow import plan
+
+        design = plan(geometry, args.poses, design=args.design, criterion=args.criterion,
+                      model=args.model, seed=args.seed, position_only=args.position_only)
+        cols = [("id", [f"P{k + 1:03d}" for k in range(len(design.poses))])]
+        cols += reading_columns(design.readings, "mm", geometry, angle_unit="deg")
+        cols += pose_columns(design.poses, "mm", "deg")
+        write_table(args.output, cols, force=args.force, comments=(
+            f"pincal plan: {args.design} in joint space, criterion {args.criterion}, seed "
+            f"{args.seed}, {len(design.poses)} configurations; poses: the nominal robot's there",
+            f"log det(M)/P = {design.d_value:.6g}; condition number = {design.cond_value:.6g}"))
+        print(f"pincal plan: {len(design.poses)} configurations in joint space, design "
+              f"{args.design}, criterion {args.criterion}: log det(M)/P {design.d_value:.5f}, "
+              f"condition {design.cond_value:.1f}")
+        print(f"wrote {args.output}")
+        return 0
     comps = (True, True, True, False, False, False) if args.position_only else (True,) * 6
     space = hexapod_design_space(geometry, model=args.model, components=comps,
                                  max_condition=args.max_condition)

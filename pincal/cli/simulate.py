@@ -6,7 +6,7 @@ import argparse
 from typing import TYPE_CHECKING
 
 from pincal.choices import NOISE_DISTRIBUTIONS, SIMULATED_INSTRUMENTS
-from pincal.cli.common import add_output, geometry_arg, read_poses
+from pincal.cli.common import add_output, geometry_arg, is_urdf_robot, read_poses
 from pincal.exceptions import UsageError
 
 if TYPE_CHECKING:
@@ -81,6 +81,23 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--noise-mm {args.noise_mm}: must be a non-negative number")
     nominal = geometry_arg(args.nominal)
     actual = geometry_arg(args.actual)
+    if is_urdf_robot(nominal):
+        from pincal.cli.common import read_readings
+        from pincal.workflow import simulate, write_measurements
+
+        table = read_readings(args.poses, nominal)
+        targets = _targets(args.targets_mm)
+        meas = simulate(nominal, actual, readings=table.values["readings"],
+                        instrument=args.instrument, noise=to_si(args.noise_mm, "mm"),
+                        distribution=args.noise_distribution, targets=targets, seed=args.seed,
+                        ids=tuple(table.passthrough.get("id", ())))
+        write_measurements(args.output, meas, nominal, force=args.force, comments=(
+            f"pincal simulate: nominal {nominal.name}, actual {actual.name}, instrument "
+            f"{args.instrument}, noise {args.noise_mm} mm, seed {args.seed}; commanded at the "
+            "joint readings of the input",))
+        print(f"wrote {len(meas)} simulated measurements ({args.instrument}, noise "
+              f"{args.noise_mm} mm) to {args.output}")
+        return 0
     table = read_poses(args.poses)
     poses = np.hstack([table.values["position"], table.values["orientation"]])
     sigma = to_si(args.noise_mm, "mm")

@@ -187,7 +187,9 @@ def mechanism_for_spec(spec: str | os.PathLike[str]) -> Mechanism:
     from pincal.mechanisms.urdf.presets import preset_path
 
     p = Path(spec)
-    if preset_path(str(spec)) is not None or p.is_dir() or p.suffix.lower() == ".urdf":
+    if p.is_dir() and (p / "calibrated.yaml").is_file():
+        p = p / "calibrated.yaml"  # a calibration folder: its calibrated robot
+    elif preset_path(str(spec)) is not None or p.is_dir() or p.suffix.lower() == ".urdf":
         return mechanism("urdf")
     if p.is_file() and p.suffix.lower() in (".yaml", ".yml"):
         data = load_yaml_file(p)

@@ -449,9 +449,13 @@ class ClosedChainModel:
         """Assemble the mechanism with the measured frame at ``oM_output`` (inverse kinematics;
         ``position_only``: only the frame's origin is held)."""
         q = self.home_configuration() if q_guess is None else np.array(q_guess, dtype=float)
-        if self.has_floating_output and not position_only:
+        if self.has_floating_output and not position_only and \
+                len(self.passive_v_inverse) == self.n_constraints:
+            # The output's pose fixes the legs' ends: the closures alone, square.
             q = self.set_output(q, oM_output)
             return self.solve_closure(q, self.passive_v_inverse, **kw)
+        # Fewer actuators than the output's 6 dof (a Delta), or no floating output: the
+        # closures and the pose together, every joint free, from an assembled start.
         rows = np.arange(3) if position_only else np.arange(6)
         return self.solve_closure(q, np.setdiff1d(np.arange(self.model.nv), self.held_v),
                                   equations=self._pose_equations(oM_output, rows), **kw)

@@ -354,20 +354,25 @@ def joint_design_space(robot: UrdfRobot, *, model: str = "physical",
 def random_errors(nominal: UrdfRobot, sigma: float, rng: np.random.Generator, *,
                   n_poses: int = 60, components: Sequence[bool] = (True,) * 6,
                   uniform: tuple[float, float] | None = None,
-                  uniform_angles: tuple[float, float] | None = None
+                  uniform_angles: tuple[float, float] | None = None,
+                  configurations: Array | None = None
                   ) -> tuple[UrdfRobot, dict[str, float]]:
     """``(actual robot, {parameter: error})``: random errors of the parameters a calibration
     measuring ``components`` can identify (the base set at random configurations), N(0,
     sigma) [m] for lengths and N(0, sigma / L) [rad] for angles (L the robot's length per
     radian); ``uniform=(lo, hi)`` [m] and ``uniform_angles=(lo, hi)`` [rad]: magnitudes
-    uniform in those ranges with random signs instead."""
+    uniform in those ranges with random signs instead. ``configurations``: the readings at
+    which the identifiable set is found (default: random ones in the joint-space
+    workspace)."""
     from pincal.design import sample_feasible
     from pincal.identify.identifiability import analyse_identifiability
     from pincal.identify.problem import row_weights
 
     em = UrdfPlacementModel(nominal)
-    space = joint_design_space(nominal)
-    r = sample_feasible(space, n_poses, np.random.default_rng(12345))
+    if configurations is None:
+        r = sample_feasible(joint_design_space(nominal), n_poses, np.random.default_rng(12345))
+    else:
+        r = np.atleast_2d(np.asarray(configurations, dtype=float))
     J = em.jacobian(em.zero(), r, em.predict(em.zero(), r))
     L = nominal.characteristic_length()
     comps = np.asarray(components, dtype=bool)

@@ -72,6 +72,8 @@ class UrdfMechanism(Mechanism):
         from pincal.mechanisms.urdf.robot_file import is_robot_file_dict, robot_from_dict
 
         p = preset_path(str(spec)) or Path(spec)
+        if p.is_dir() and (p / "calibrated.yaml").is_file():
+            p = p / "calibrated.yaml"  # a calibration folder: the calibrated robot
         if p.is_file() and p.suffix.lower() in (".yaml", ".yml"):
             data = load_yaml_file(p)
             if is_robot_file_dict(data):

@@ -176,7 +176,8 @@ class UrdfRobot:
             else:
                 jm = m.joints[j]
                 lo, hi = m.lowerPositionLimit[jm.idx_q], m.upperPositionLimit[jm.idx_q]
-                if jm.nq != 1 or not (np.isfinite(lo) and np.isfinite(hi)) or hi - lo > 1e6:
+                if jm.nq != 1 or not (np.isfinite(lo) and np.isfinite(hi)) or hi - lo > 1e6 \
+                        or hi <= lo:  # none, or unset (a URDF's limit 0..0): a turn about home
                     h = self.home_readings[i]
                     lo, hi = h - np.pi, h + np.pi
             g, o = self.gains[i], self.offsets[i]
