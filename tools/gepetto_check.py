@@ -14,7 +14,8 @@ For each model: does it load, does it assemble at its neutral configuration (the
 files give no home), the largest closure residual of the forward kinematics at random
 actuator values near there; then a noise-free round trip -- random errors of 0.1-1 mm
 and 0.1-1 deg in the parameters a full-pose calibration identifies, poses of the
-measured frame (the deepest link: the files name none) simulated at those
+measured frame (the deepest link the actuated joints determine: the files name none)
+simulated at those
 configurations, a least-squares and an L-infinity calibration with every joint
 placement, offset and closure anchor proposed -- and the calibrated model's error at
 fresh configurations.
@@ -32,6 +33,38 @@ from pathlib import Path
 import numpy as np
 
 
+def determined_frame(robot) -> str:  # noqa: ANN001
+    """The deepest link whose pose the actuated joints determine: the files name no
+    measured frame, and a link that a free passive dof (a spinning rod, an under-
+    constrained loop) moves would give poses the readings do not fix."""
+    import pinocchio as pin
+
+    chain = robot.chain
+    model, data = chain.model, chain.data
+    q = chain.home_configuration()
+    _, Jc = chain.closure_jacobian(q)
+    pas = chain.passive_v_forward
+    if Jc.shape[0] and len(pas):
+        _, sv, Vt = np.linalg.svd(Jc[:, pas])
+        rank = int(np.sum(sv > 1e-9 * sv[0]))
+        N = Vt[rank:].T  # free passive motions
+    else:
+        N = np.zeros((len(pas), 0))
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    best, depth = robot.spec.output_frame, -1
+    for fid, f in enumerate(model.frames):
+        if f.type != pin.FrameType.BODY:
+            continue
+        Jf = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        if N.shape[1] and np.abs(Jf[:, pas] @ N).max() > 1e-9:
+            continue
+        d = len(model.supports[f.parentJoint])
+        if d > depth:
+            best, depth = f.name, d
+    return best
+
+
 def check(folder: Path, n_fit: int, n_fresh: int, spread: float) -> dict:
     import pincal
     from pincal.error_models.frames import observed_poses
@@ -43,6 +76,9 @@ def check(folder: Path, n_fit: int, n_fresh: int, spread: float) -> dict:
     t0 = time.perf_counter()
     try:
         robot = pincal.load_geometry(folder)
+        frame = determined_frame(robot)
+        if frame != robot.spec.output_frame:
+            robot = robot.replace(spec=robot.spec.with_changes(measured_frame=frame))
     except pincal.PincalError as err:
         row["load"] = f"refused: {err.detail if hasattr(err, 'detail') else err}"[:140]
         return row

@@ -12,6 +12,7 @@ parameters stay at their nominal values, never at a meaningless estimate.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -430,13 +431,19 @@ class _IteratedFit:
         step[base] = sol.x
         return sol, step, used_tiebreak
 
-    def accept_step(self, it: int, step: Array, obj: float) -> bool:
+    def accept_step(self, it: int, step: Array, obj: float,
+                    fallback: Callable[[], Array] | None = None) -> bool:
         """The safeguard: take the step only if it lowers the (nonlinear) objective, halving
         it up to three times. Near a degenerate minimax optimum the linearised steps can jump
-        along a flat face; without this the iteration wandered instead of converging.
+        along a flat face; without this the iteration wandered instead of converging. An L∞
+        or L1 step that no halving makes useful is then replaced by ``fallback`` (the
+        least-squares step: with an ill-conditioned identifiable set the LP's vertex can
+        lean on a weak direction that the nonlinear model does not follow).
         Returns whether to continue iterating."""
         model = self.model
-        for _ in range(4):
+        for attempt in range(8 if fallback is not None else 4):
+            if attempt == 4 and fallback is not None:
+                step = fallback()
             cand = model.update(self.delta, step)
             t2 = time.perf_counter()
             try:
@@ -502,7 +509,13 @@ class _IteratedFit:
                 if max_iter == 1:
                     break
                 continue
-            if not self.accept_step(it, step, obj):
+            def least_squares_step(prob: LinearProblem = prob) -> Array:
+                full = np.zeros(len(self.names))
+                full[self.base] = solve(prob.A[:, self.base], prob.b, method="ls").x
+                return full
+
+            fallback = least_squares_step if self.method != "ls" else None
+            if not self.accept_step(it, step, obj, fallback):
                 break
 
     def final_tiebreak(self, r_after: Array, pred_after: Array) -> tuple[Array, float, float]:
