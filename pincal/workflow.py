@@ -116,7 +116,7 @@ def identifiability(robot: Any, poses: ArrayLike, *, model: str = "physical",
     prob = build_problem(np.zeros((len(q), 6)), J, components=tuple(components), weights=w,
                          parameter_names=em.parameter_names)
     return analyse_identifiability(prob.A, em.parameter_names, [p.unit for p in em.parameters],
-                                   prefer=np.array([p.geometric for p in em.parameters]))
+                                   prefer=em.identification_priority())
 
 
 def plan(robot: Any, n: int, *, design: str = "coordinate-exchange", criterion: str = "d",
