@@ -50,12 +50,17 @@ def run(args: argparse.Namespace) -> int:
 
         data = load_yaml_file(path)
         schema = data.get("schema") if isinstance(data, dict) else None
-        if schema == "pincal.closures/1":
-            from pincal.io.closures_file import read_closure_spec
+        if str(schema).startswith(("pincal.closures/", "pincal.robot/")) or (
+                isinstance(data, dict) and "closed_loop" in data and schema is None):
+            from pincal.workflow import load_geometry
 
-            spec = read_closure_spec(path)
-            print(f"{path}: closure sidecar for {spec.robot!r}: {len(spec.closures)} closures, "
-                  f"{len(spec.actuated_joints)} actuated joints, output joint {spec.output_joint}")
+            robot = load_geometry(path)  # the URDF it names too, assembled at home
+            spec = robot.spec
+            print(f"{path}: {'robot file' if str(schema).startswith('pincal.robot/') else 'sidecar'}"
+                  f" for {spec.robot!r} ({spec.source_format}): {len(spec.closures)} closures "
+                  f"({', '.join(c.type for c in spec.closures) or 'a serial arm'}), "
+                  f"{len(spec.actuated_joints)} actuated joints, measured frame "
+                  f"{spec.output_frame!r}; assembles at home")
             return 0
         from pincal.mechanisms.hexapod.geometry_file import load_geometry
 

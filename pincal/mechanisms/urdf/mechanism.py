@@ -128,12 +128,16 @@ class UrdfMechanism(Mechanism):
 
     # ------------------------------------------------------------ kinematics
     def inverse_kinematics(self, robot: UrdfRobot, poses: np.ndarray, *,
-                           position_only: bool = False) -> np.ndarray:
+                           position_only: bool | None = None) -> np.ndarray:
         """Readings for poses of the measured frame (numerical, from home; a serial arm's
-        solution is the one Newton reaches from home, a redundant arm's the nearest)."""
+        solution is the one Newton reaches from home, a redundant arm's the nearest). A
+        mechanism with fewer than 6 actuated joints (a Delta, a five-bar) is commanded by
+        the position only: its orientation follows (``position_only`` overrides)."""
         from pincal.rotations import rpy_to_matrix
 
         chain = robot.chain
+        if position_only is None:
+            position_only = chain.n_actuated < 6
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         out = np.empty((len(poses), chain.n_actuated))
         bad = []
