@@ -9,6 +9,8 @@
 3. ``io/`` is generic: it imports no mechanism, error model, identification
    step, certificate, report, CLI or front door.
 4. Nothing below the command line imports ``cli/``.
+5. A mechanism imports no other mechanism: the generic URDF mechanism knows no hexapod
+   (and the hexapod no URDF robot).
 
 Each rule is checked on the installed package and, to show that the check
 itself can fail, on a copy of the package with one forbidden module added.
@@ -93,6 +95,12 @@ def layering_violations(root: Path) -> list[str]:
                 found.setdefault((line, "io"), f"io/ imports {imp}")
             if sub not in ("cli", "__main__") and _under(imp, ("pincal.cli",)):
                 found.setdefault((line, "cli"), f"imports the command line ({imp})")
+            if sub == "mechanisms" and module.count(".") >= 2:
+                own = module.split(".")[2]
+                other = [m for m in ("hexapod", "urdf") if m != own]
+                if _under(imp, tuple(f"pincal.mechanisms.{m}" for m in other)):
+                    found.setdefault((line, "mechanism"),
+                                     f"mechanism {own} imports another mechanism ({imp})")
         out += [f"{rel}:{line}: {text}" for (line, _), text in found.items()]
         if generic:
             out += [f"{rel}:{line}: generic module opens files ({name}())"
@@ -114,10 +122,13 @@ def test_the_package_keeps_its_layers():
     ("identify/bad2.py", "import numpy as np\ndef f(p, a):\n    np.save(p, a)\n", "opens files (save())"),
     ("io/bad.py", "from pincal.mechanisms.hexapod import geometry\n", "io/ imports pincal.mechanisms"),
     ("report/bad.py", "import pincal.cli.common\n", "imports the command line"),
+    ("mechanisms/urdf/bad.py", "from pincal.mechanisms.hexapod import geometry\n",
+     "imports another mechanism"),
 ])
 def test_a_forbidden_module_is_caught(tmp_path, where, text, expected):
     copy = tmp_path / "pincal"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__", "urdf"))
+    (copy / where).parent.mkdir(parents=True, exist_ok=True)  # "urdf" folders are not copied
     (copy / where).write_text(text, encoding="utf-8")
     found = layering_violations(copy)
     assert len(found) == 1 and expected in found[0] and where.split("/")[-1] in found[0], found
