@@ -430,16 +430,20 @@ class BatchedChain:
         world-frame closures ``x2 - x1`` (``res``, (N, 3C))."""
         S = self._schur
         assert S is not None
-        _, _, _, x2 = self._anchors(R, t)
+        _, x1, _, x2 = self._anchors(R, t)
         w, v = self._spatial_twists(R, t)
         n, C = res.shape[0], len(self.c_j1)
-        x2 = np.swapaxes(x2, 0, 1)  # (N, C, 3)
+        x1, x2 = np.swapaxes(x1, 0, 1), np.swapaxes(x2, 0, 1)  # (N, C, 3)
         r = res.reshape(n, C, 3)
-        # Private columns: (N, C, 2, 3); shared: (N, C, s, 3), world axes.
+        # Private columns: (N, C, 2, 3); shared: (N, C, s, 3), world axes. A dof moves the
+        # point of its own side of the loop (x1 or x2): exact Newton off the closure too.
         dv_p, dv_s = S["priv_v"], S["shared_v"]
-        wp = np.moveaxis(w[dv_p], 2, 0) * S["sgn_priv"][None, :, :, None]
-        vp = np.moveaxis(v[dv_p], 2, 0) * S["sgn_priv"][None, :, :, None]
-        Pc = vp - _cross(x2[:, :, None], wp)
+        sp = S["sgn_priv"][None, :, :, None]
+        wp = np.moveaxis(w[dv_p], 2, 0) * sp
+        vp = np.moveaxis(v[dv_p], 2, 0) * sp
+        xp = np.where(sp < 0, x1[:, :, None], x2[:, :, None])
+        Pc = vp - _cross(xp, wp)
+        x2 = np.where(S["sgn_c"][None, :, None] < 0, x1, x2)  # the shared dofs' side
         ws, vs = np.swapaxes(w[dv_s], 0, 1), np.swapaxes(v[dv_s], 0, 1)  # (N, s, 3)
         sgn = S["sgn_c"][None, :, None]
         nrm = _cross(Pc[:, :, 0], Pc[:, :, 1])  # (N, C, 3): normal to each leg's own motions
@@ -489,7 +493,7 @@ class BatchedChain:
         ec, ed, sgn, flat, K = cache[key]
         w, v = self._spatial_twists(R, t)
         W = np.swapaxes(w[ed], 0, 1)  # (N, E, 3)
-        X = np.swapaxes(x2[ec], 0, 1)
+        X = np.swapaxes(np.where((sgn[0, :, 0] < 0)[:, None, None], x1[ec], x2[ec]), 0, 1)
         lin = sgn * (np.swapaxes(v[ed], 0, 1) - _cross(X, W))
         JT = np.zeros((n, K * 3 * C))
         JT[:, flat] = lin.reshape(n, -1)
