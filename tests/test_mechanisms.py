@@ -383,3 +383,5 @@ def test_the_same_commands_work_on_a_urdf_robot(tmp_path, capsys):
                                rtol=0, atol=1e-12)
     assert main(["certify", str(cal)]) == 2
     assert "hexapod only" in capsys.readouterr().err
+    run("report", cal)
+    assert "3-D view draws the hexapod only" in (cal / "report.html").read_text()

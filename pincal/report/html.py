@@ -191,7 +191,10 @@ def build_report(result_dir: str | os.PathLike[str], *, title: str | None = None
     title = title or f"pincal calibration report: {robot}"
 
     # ---------------------------------------------------------------- 3-D view
-    if scene and first_geom is not None:
+    if scene and first_geom is not None and getattr(first_geom, "mechanism", "") != "hexapod":
+        parts.append("<section><h2>3-D view</h2><p>The 3-D view draws the hexapod only so far "
+                     f"(this robot is a {_e(str(first_geom.mechanism))} robot).</p></section>")
+    elif scene and first_geom is not None:
         from pincal.report.scene import robot_scene_html
 
         page = robot_scene_html(first_geom, scene_poses)
