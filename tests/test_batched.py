@@ -77,3 +77,21 @@ def test_rows_newton_misses_are_solved_per_pose_and_reported():
     assert q.converged[0] and q.converged[1] and not q.converged[2]
     with pytest.raises(pincal.ConvergenceError, match="rows \\[3"):
         ev.forward(far)
+
+
+@pytest.mark.parametrize("name", ["6-rus", "6-pus", "delta", "seed-hexapod.urdf"])
+def test_the_batch_reaches_the_assembly_pinocchio_reaches(name):
+    """Far from home two assemblies can be near: the batch takes Pinocchio's own Newton
+    iterates (frame-1 closures, same step limit), so a perturbed robot assembles the same
+    way on both paths (a chord first step and world-frame closures did not, on the 6-RUS)."""
+    import math
+
+    from pincal.mechanisms.urdf.calibration import random_errors
+
+    robot = pincal.load_geometry(name)
+    actual, _ = random_errors(robot, 0.0, np.random.default_rng(0), uniform=(1e-4, 1e-3),
+                              uniform_angles=(math.radians(0.1), math.radians(1.0)))
+    readings = sample_feasible(joint_design_space(robot), 100, np.random.default_rng(1))
+    P, _ = pinocchio_forward_poses(actual.chain, actual.joint_values(readings))
+    np.testing.assert_allclose(pose_error(pincal.forward_kinematics(actual, readings), P), 0.0,
+                               rtol=0, atol=1e-9)

@@ -430,20 +430,20 @@ class BatchedChain:
         world-frame closures ``x2 - x1`` (``res``, (N, 3C))."""
         S = self._schur
         assert S is not None
-        _, x1, _, x2 = self._anchors(R, t)
+        _, _, _, x2 = self._anchors(R, t)
         w, v = self._spatial_twists(R, t)
         n, C = res.shape[0], len(self.c_j1)
-        x1, x2 = np.swapaxes(x1, 0, 1), np.swapaxes(x2, 0, 1)  # (N, C, 3)
+        x2 = np.swapaxes(x2, 0, 1)  # (N, C, 3)
         r = res.reshape(n, C, 3)
-        # Private columns: (N, C, 2, 3); shared: (N, C, s, 3), world axes. A dof moves the
-        # point of its own side of the loop (x1 or x2): exact Newton off the closure too.
+        # Private columns: (N, C, 2, 3); shared: (N, C, s, 3), world axes, all at x2: the
+        # Newton step of Pinocchio's frame-1 closures R1^T (x2 - x1) (frame 1's turning
+        # moves side 1's term to x2), so that both paths take the same iterates from home
+        # and reach the same assembly.
         dv_p, dv_s = S["priv_v"], S["shared_v"]
         sp = S["sgn_priv"][None, :, :, None]
         wp = np.moveaxis(w[dv_p], 2, 0) * sp
         vp = np.moveaxis(v[dv_p], 2, 0) * sp
-        xp = np.where(sp < 0, x1[:, :, None], x2[:, :, None])
-        Pc = vp - _cross(xp, wp)
-        x2 = np.where(S["sgn_c"][None, :, None] < 0, x1, x2)  # the shared dofs' side
+        Pc = vp - _cross(x2[:, :, None], wp)
         ws, vs = np.swapaxes(w[dv_s], 0, 1), np.swapaxes(v[dv_s], 0, 1)  # (N, s, 3)
         sgn = S["sgn_c"][None, :, None]
         nrm = _cross(Pc[:, :, 0], Pc[:, :, 1])  # (N, C, 3): normal to each leg's own motions
@@ -493,7 +493,7 @@ class BatchedChain:
         ec, ed, sgn, flat, K = cache[key]
         w, v = self._spatial_twists(R, t)
         W = np.swapaxes(w[ed], 0, 1)  # (N, E, 3)
-        X = np.swapaxes(np.where((sgn[0, :, 0] < 0)[:, None, None], x1[ec], x2[ec]), 0, 1)
+        X = np.swapaxes(x2[ec], 0, 1)  # at x2 for both sides: Pinocchio's frame-1 Newton step
         lin = sgn * (np.swapaxes(v[ed], 0, 1) - _cross(X, W))
         JT = np.zeros((n, K * 3 * C))
         JT[:, flat] = lin.reshape(n, -1)
@@ -606,11 +606,11 @@ class BatchedChain:
                                                                               None)
             e = np.abs(res).max(axis=1) if res.size else np.zeros(n)
             return BatchedConfigurations(values, R, t, e <= tol, e)
-        # Newton on the rows not yet closed, only on them. The first step uses the home
-        # Jacobian (every row starts there: one matrix for all); then each row's inverse
-        # Jacobian is computed fresh while convergence is far, and reused for chord steps
-        # once a step divides the residual by 10 or more (a chord step costs ~1/5 of one
-        # with a new Jacobian and factorisation).
+        # Newton on the rows not yet closed, only on them, each with its own Jacobian from
+        # the first step (as Pinocchio's per-pose path: a chord step with another row's
+        # Jacobian can land on another assembly branch). Outside the shared-body structure
+        # an inverse Jacobian is reused for chord steps once a step divides the residual by
+        # 10 or more (a chord step costs ~1/5 of one with a new Jacobian and factorisation).
         square = len(pas) == self.n_equations
         if self.all_full_points:
             equations = self._world_equations
@@ -622,7 +622,7 @@ class BatchedChain:
         act = np.arange(n)
         sub = values
         it = 0
-        for it in range(max_iter):
+        for it in range(max_iter):  # noqa: B007 - the count is reported
             R, t = self.placements(sub)
             res, _ = equations(R, t, None, False)
             err = np.abs(res).max(axis=1)
@@ -637,10 +637,7 @@ class BatchedChain:
                 R, t = R[:, keep], t[:, keep]
                 inv = None if inv is None else inv[keep]
                 prev = None if prev is None else prev[keep]
-            if it == 0:
-                _, J1 = equations(R[:, :1], t[:, :1], pas, True)
-                step = -res @ np.linalg.pinv(J1[0], rcond=1e-10).T
-            elif self._schur is not None:
+            if self._schur is not None:
                 step = self._schur_step(R, t, res)
             else:
                 if inv is None or prev is None or np.any(err > 0.1 * prev):
