@@ -228,3 +228,136 @@ def test_revolutions_under_a_metre_header_suggest_declaring_the_actuators(campai
     msg = refused(robot, write(tmp_path / "rev_m.csv", meas, read_unit="m", read_scale=200.0),
                   "outside the stroke")
     assert "reading_unit: rev" in msg
+
+
+# ------------------------------------------------------------ orientation conventions
+def _with(meas, angles, positions=None):
+    """The same measurements with other pose columns: ``angles`` (N, 3) are written to the
+    file as they are, whatever convention they follow."""
+    from pincal.measurements import Measurements
+
+    poses = np.array(meas.poses, dtype=float)
+    poses[:, 3:] = angles
+    if positions is not None:
+        poses[:, :3] = positions
+    return Measurements(meas.readings, poses, ids=meas.ids)
+
+
+def _euler_file(path, meas, angles):
+    return write(path, _with(meas, angles))
+
+
+@pytest.mark.parametrize("case, words", [
+    ("intrinsic", "moving axes"),
+    ("reversed", "other order"),
+    ("yaw_sign", "opposite sign"),
+    ("inverse", "inverse rotations"),
+])
+def test_orientations_in_another_convention_are_refused_naming_it(campaign, tmp_path, case,
+                                                                  words):
+    from scipy.spatial.transform import Rotation
+
+    robot, meas = campaign
+    R = rpy_to_matrix(meas.poses[:, 3:])
+    if case == "intrinsic":
+        angles = Rotation.from_matrix(R).as_euler("XYZ")
+    elif case == "reversed":
+        angles = meas.poses[:, 3:][:, ::-1]
+    elif case == "yaw_sign":
+        angles = meas.poses[:, 3:] * np.array([1.0, 1.0, -1.0])
+    else:
+        angles = matrix_to_rpy(np.swapaxes(R, 1, 2))
+    msg = refused(robot, _euler_file(tmp_path / f"{case}.csv", meas, angles),
+                  "implausible orientations", unknown_frames=("instrument", "target"))
+    assert words in msg and "roll_deg" in msg and "Convert the orientations" in msg
+
+
+def test_roll_pitch_yaw_under_rotation_vector_headers_are_refused(campaign, tmp_path):
+    robot, meas = campaign
+    path = write(tmp_path / "rv.csv", meas, orientation=("rx", "ry", "rz"))  # rpy values
+    msg = refused(robot, path, "implausible orientations", unknown_frames=("instrument",))
+    assert "roll, pitch, yaw" in msg and "rx_deg" in msg
+
+
+def test_quaternions_written_scalar_last_are_refused(campaign, tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    from pincal.units import from_si
+
+    robot, meas = campaign
+    q = Rotation.from_matrix(rpy_to_matrix(meas.poses[:, 3:])).as_quat()  # x y z w
+    cols: list = [("id", list(meas.ids))]
+    cols += [(f"s{k + 1}_mm", from_si(meas.readings[:, k], "mm")) for k in range(6)]
+    cols += [(f"{c}_mm", from_si(meas.poses[:, k], "mm")) for k, c in enumerate("xyz")]
+    cols += [(h, q[:, k]) for k, h in enumerate(("qw", "qx", "qy", "qz"))]  # scalar last
+    write_table(tmp_path / "q.csv", cols, force=True)
+    msg = refused(robot, tmp_path / "q.csv", "implausible orientations",
+                  unknown_frames=("instrument",))
+    assert "scalar-last" in msg
+
+
+def test_a_rotated_tracker_and_orientation_noise_are_not_a_convention_error(campaign, tmp_path):
+    # Right conventions leave hundredths of a degree with any frames; 0.5 deg of noise
+    # on every rotation leaves ~0.7 deg, and no other convention fits better.
+    import warnings
+
+    from pincal.rotations import so3_exp
+
+    robot, meas = campaign
+    rng = np.random.default_rng(7)
+    R_I = so3_exp(np.array([[0.4, -0.3, 1.9]]))[0]
+    noise = so3_exp(rng.normal(scale=np.radians(0.5), size=(len(meas), 3)))
+    noisy = _with(meas, matrix_to_rpy(R_I[None] @ noise @ rpy_to_matrix(meas.poses[:, 3:])),
+                  meas.poses[:, :3] @ R_I.T + np.array([1.0, -2.0, 0.3]))
+    path = write(tmp_path / "noisy.csv", noisy)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cal = pincal.calibrate(robot, pincal.read_measurements(path, robot), method="ls",
+                               unknown_frames=("instrument",), outliers="off")
+    assert not [w for w in caught if "convention" in str(w.message)]
+    assert cal.after.orientation_max < np.radians(3)
+
+
+def test_a_calibration_moving_a_joint_implausibly_far_warns_naming_it():
+    # A nominal geometry 60 mm wrong at one base joint: the fit recovers it exactly, and
+    # says that a correction this large is more likely a wrong nominal, frame or unit.
+    import warnings
+
+    robot = pincal.load_geometry("seed-hexapod")
+    b = np.array(robot.b_base)
+    b[2, 1] += 0.06
+    wrong = robot.replace(b_base=b)
+    poses = pincal.plan(robot, 40, design="random", seed=3).poses
+    meas = pincal.simulate(robot, robot, poses, instrument="pose", noise=0.0, seed=4)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cal = pincal.calibrate(wrong, meas, method="linf")
+    msg = [str(w.message) for w in caught if "moved" in str(w.message)]
+    assert len(msg) == 1 and "base joint b3 by 60 mm" in msg[0] and "nominal geometry" in msg[0]
+    assert any("moved" in w for w in cal.warnings)
+    np.testing.assert_allclose(cal.calibrated.b_base, robot.b_base, atol=1e-8)
+    # The paper's error tables (up to 3 mm) say nothing.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pincal.calibrate(robot, pincal.simulate(robot, pincal.perturb(robot, errors="table5"),
+                                                poses, instrument="pose", noise=0.0, seed=4),
+                         method="linf")
+    assert not [w for w in caught if "moved" in str(w.message)]
+
+
+@pytest.mark.parametrize("factor, words", [(1e3, "millimetres written as metres"),
+                                           (1e-3, "metres written as millimetres")])
+def test_a_geometry_file_in_the_wrong_length_unit_is_refused(tmp_path, factor, words):
+    import yaml
+
+    from pincal.presets import __file__ as presets  # noqa: F401  (the folder of the presets)
+
+    src = (__import__("pathlib").Path(presets).parent / "seed-hexapod.yaml").read_text()
+    data = yaml.safe_load(src)
+    for key in ("platform_joints", "base_joints"):
+        data[key] = [[v * factor for v in row] for row in data[key]]
+    path = tmp_path / "wrong.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(pincal.InputError, match=words) as err:
+        pincal.load_geometry(path)
+    assert "wrong.yaml" in str(err.value) and "units.length" in str(err.value)

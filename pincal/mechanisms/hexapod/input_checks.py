@@ -43,11 +43,18 @@ def _rows(idx: NDArray[np.int64]) -> list[int]:
     return (np.asarray(idx) + 1).tolist()
 
 
+# The joint circles of any hexapod built: from a micro-positioner's centimetre to a
+# motion simulator's few metres (the seed hexapod's base: 3.7 m).
+MIN_PLAUSIBLE_RADIUS = 5e-3
+MAX_PLAUSIBLE_RADIUS = 50.0
+
+
 def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None,
                       home_in_stroke: str = "error") -> None:
     """Raise :class:`InputError` for a geometry no real hexapod can have.
 
-    Checks: distinct joints on the base and on the platform; joints not all
+    Checks: joint circles of a plausible size (5 mm to 50 m: a unit mix-up otherwise);
+    distinct joints on the base and on the platform; joints not all
     collinear; positive leg lengths at home; the home pose non-singular; the
     home readings inside the stroke; the home pose inside the workspace box.
     ``home_in_stroke="warn"`` makes a home pose that needs a reading outside the
@@ -55,7 +62,17 @@ def validate_geometry(geometry: HexapodGeometry, *, source: str | None = None,
     calibration may show the real robot cannot quite reach it).
     """
     src = source or geometry.name
+    unit = (geometry.metadata.get("units") or {}).get("length")
     for what, pts in (("platform_joints", geometry.a_platform), ("base_joints", geometry.b_base)):
+        radius = float(np.median(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+        if not MIN_PLAUSIBLE_RADIUS <= radius <= MAX_PLAUSIBLE_RADIUS:
+            said = f" in the file's unit ({unit})" if unit else ""
+            hint = ("millimetres written as metres" if radius > MAX_PLAUSIBLE_RADIUS
+                    else "metres written as millimetres")
+            raise InputError(
+                f"{what}: the joints are {radius:.4g} m from their centre{said}; no hexapod "
+                f"joint circle is below {MIN_PLAUSIBLE_RADIUS * 1e3:g} mm or above "
+                f"{MAX_PLAUSIBLE_RADIUS:g} m: check units.length ({hint}?)", source=src)
         d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
         i, j = np.where(np.triu(d < MIN_JOINT_SEPARATION, k=1))
         if i.size:
@@ -266,6 +283,143 @@ def _length_scale(geometry: HexapodGeometry, M: NDArray[np.float64], P: NDArray[
     return float(np.exp(best.x[0])), np.concatenate([best.x[7:10], T[3:]]), rms
 
 
+def _chordal_mean(Ms: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation nearest (chordally) to the mean of rotations (N, 3, 3)."""
+    U, _, Vt = np.linalg.svd(Ms.sum(axis=0))
+    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
+def _rotation_fit_angles(R_m: NDArray[np.float64], R_p: NDArray[np.float64]
+                         ) -> NDArray[np.float64]:
+    """Per pose, the angle [rad] left by the best fit ``R_m ≈ R_I R_p R_T`` of measured
+    rotations onto predicted ones, the instrument's and the target's rotations free (an
+    initial ``R_I`` from the relative rotations' axes, then alternating chordal means):
+    small whatever the frames when the orientation columns mean what they say."""
+    from pincal.rotations import so3_log
+    a = so3_log(R_p @ np.swapaxes(R_p[:1], 1, 2))
+    b = so3_log(R_m @ np.swapaxes(R_m[:1], 1, 2))
+    keep = np.linalg.norm(a, axis=1) > 1e-6
+    if np.count_nonzero(keep) >= 2:
+        U, _, Vt = np.linalg.svd(a[keep].T @ b[keep])
+        R_I = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    else:
+        R_I = np.eye(3)
+    for _ in range(15):
+        R_T = _chordal_mean(np.swapaxes(R_p, 1, 2) @ R_I.T[None] @ R_m)
+        R_I = _chordal_mean(R_m @ np.swapaxes(R_p @ R_T[None], 1, 2))
+    E = R_I[None] @ R_p @ R_T[None]
+    return np.linalg.norm(so3_log(np.swapaxes(E, 1, 2) @ R_m), axis=1)
+
+
+def _reinterpretations(M_rpy: NDArray[np.float64], fmt: str
+                       ) -> dict[str, NDArray[np.float64]]:
+    """What orientation columns of format ``fmt`` (read as the rotations ``M_rpy``) could
+    have meant instead -- the conventions users confuse: a description per alternative,
+    with the rotations it gives (N, 3, 3). Free frames absorb some of them alike (a sign
+    flip of roll or of yaw), so several may fit equally well."""
+    from scipy.spatial.transform import Rotation
+
+    from pincal.rotations import rpy_to_matrix, so3_exp, so3_log
+
+    R = rpy_to_matrix(M_rpy)
+    out = {"the inverse rotations (the instrument in the platform's frame)": np.swapaxes(R, 1, 2)}
+    if fmt == "orientation":
+        abc = M_rpy
+        out["Euler angles about the moving axes (R = Rx(roll) Ry(pitch) Rz(yaw))"] = \
+            Rotation.from_euler("XYZ", abc).as_matrix()
+        out["the angles in the other order (yaw, pitch, roll)"] = rpy_to_matrix(abc[:, ::-1])
+        out["a rotation vector (rx, ry, rz)"] = so3_exp(abc)
+        for k, name in enumerate(("roll", "pitch", "yaw")):
+            flip = abc.copy()
+            flip[:, k] *= -1
+            out[f"{name} of the opposite sign"] = rpy_to_matrix(flip)
+    elif fmt == "rotation_vector":
+        rv = so3_log(R)
+        out["roll, pitch, yaw (Euler angles), not a rotation vector"] = rpy_to_matrix(rv)
+        out["Euler angles about the moving axes (R = Rx Ry Rz)"] = \
+            Rotation.from_euler("XYZ", rv).as_matrix()
+    elif fmt == "quaternion":
+        q = Rotation.from_matrix(R).as_quat()  # x y z w
+        wxyz = np.c_[q[:, 3], q[:, :3]]  # as the columns qw qx qy qz hold them
+        # the columns held x y z w (scalar last) under qw qx qy qz headers
+        out["quaternions written scalar-last (x, y, z, w) under the qw, qx, qy, qz headers"] = \
+            Rotation.from_quat(wxyz).as_matrix()
+    return out
+
+
+def _orientation_columns(units: dict[str, Any]) -> tuple[str, str]:
+    """The orientation format of a measurement file and its columns as the user wrote them."""
+    fmt = units.get("orientation_format", "orientation")
+    if fmt == "orientation":
+        return fmt, ", ".join(f"{c}_{units.get('orientation', '<unit>')}"
+                              for c in ("roll", "pitch", "yaw"))
+    if fmt == "rotation_vector":
+        return fmt, ", ".join(f"{c}_{units.get('rotation_vector', '<unit>')}"
+                              for c in ("rx", "ry", "rz"))
+    if fmt == "quaternion":
+        return fmt, "qw, qx, qy, qz"
+    return fmt, fmt
+
+
+# A wrong orientation convention leaves >= 2 deg (median) on the nominal seed hexapod
+# with its paper's error tables, instruments anywhere; right conventions leave 0.007-0.04
+# deg, 0.65-0.8 deg with 0.5 deg of orientation noise (measured: docs/campaigns.md).
+# Refused: more than 0.5 deg left and an alternative 5x better, or more than 0.1 deg (a
+# rotation vector read as angles at 10 deg tilts: 0.26 deg) and one 20x better. Noise
+# alone makes no alternative fit better than the truth.
+CONVENTION_TIERS = ((0.5, 5.0), (0.1, 20.0))
+CONVENTION_WARN_DEG = 2.0
+
+
+def _check_orientation_convention(M: NDArray[np.float64], P: NDArray[np.float64],
+                                  units: dict[str, Any], src: str | None) -> None:
+    """Refuse orientation columns that mean another convention than their headers say.
+
+    The measured rotations are fitted onto the predicted ones with the instrument's and
+    the target's rotations free (:func:`_rotation_fit_angles`); a geometric error of a
+    few millimetres, noise or any frame leaves a small angle, a wrong convention (Euler
+    angles about the moving axes, angles in reverse order, a sign, a rotation vector read
+    as angles, a quaternion's scalar last) tenths of a degree to degrees. When the declared
+    reading leaves more than 0.5 deg (median) and one of the usual alternatives fits at
+    least 5 times better (more than 0.1 deg, 20 times better), the data are refused
+    naming it; a poor fit without a better alternative is a warning.
+    """
+    if len(M) > 2000:
+        keep = np.linspace(0, len(M) - 1, 2000).astype(int)
+        M, P = M[keep], P[keep]
+    from pincal.rotations import rpy_to_matrix
+
+    R_p = rpy_to_matrix(P[:, 3:])
+    with np.errstate(all="ignore"):
+        declared = float(np.median(_rotation_fit_angles(rpy_to_matrix(M[:, 3:]), R_p)))
+    if not np.isfinite(declared) or declared <= np.radians(min(t[0] for t in CONVENTION_TIERS)):
+        return
+    fmt, cols = _orientation_columns(units)
+    alts: dict[str, float] = {}
+    with np.errstate(all="ignore"):
+        for name, R_alt in _reinterpretations(M[:, 3:], fmt).items():
+            alts[name] = float(np.median(_rotation_fit_angles(R_alt, R_p)))
+    best = min(alts.values()) if alts else np.inf
+    if np.isfinite(best) and any(declared > np.radians(lo) and best * f < declared
+                                 for lo, f in CONVENTION_TIERS):
+        fits = [k for k, v in alts.items() if v <= 2 * best]
+        raise InputError(
+            f"implausible orientations: read as their headers say ({cols}), the measured "
+            f"rotations fit the forward kinematics of the readings to only "
+            f"{np.degrees(declared):.3g} deg (median, the instrument's and target's rotations "
+            f"free), but read as {' or as '.join(fits)} they fit to "
+            f"{np.degrees(best):.3g} deg: the file's orientation convention is not pincal's "
+            "(roll, pitch, yaw about the fixed x, y, z axes: R = Rz(yaw) Ry(pitch) Rx(roll); "
+            "quaternions scalar first; the platform's rotation in the instrument's frame). "
+            "Convert the orientations, or give positions only", source=src,
+            column=cols.split(",")[0].strip())
+    if declared > np.radians(CONVENTION_WARN_DEG):
+        warn(f"{src or 'measurements'}: the measured rotations fit the forward kinematics of "
+             f"the readings to only {np.degrees(declared):.3g} deg (median, whatever the "
+             f"instrument's and target's rotations), and no usual convention fits better: "
+             f"noisy orientations, or a convention pincal does not know (columns {cols})?")
+
+
 def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                        unknown_frames: Sequence[str] = (), source: str | None = None,
                        tolerance: float = 1.5) -> None:
@@ -385,6 +539,7 @@ def check_plausibility(geometry: HexapodGeometry, measurements: Any, *,
                     "as far (median angle from a central pose) as the forward kinematics of the "
                     f"readings predicts; check the orientation columns ({cols}): " + cause,
                     source=src, column=cols.split(",")[0].strip())
+        _check_orientation_convention(M, P, units, src)
     if "instrument" not in unknown_frames and (T is not None or "target" not in unknown_frames):
         pred = observed_poses(P, geometry.instrument_T_base, T)
         off = float(np.median(np.linalg.norm(M[:, :3] - pred[:, :3], axis=1)))
