@@ -212,6 +212,38 @@ def _initial_frames(nominal: HexapodGeometry, measurements: Measurements,
     return I0, T0
 
 
+# Geometric errors of a built hexapod are millimetres; a calibration that moves a joint by
+# more than this share of the robot's size (or 10 mm) has probably absorbed something
+# else: frames, units, the wrong nominal geometry.
+LARGE_CORRECTION_SHARE = 0.01
+LARGE_CORRECTION_MIN_M = 0.010
+
+
+def _large_corrections(geometry: HexapodGeometry, nominal: HexapodGeometry) -> str:
+    """A warning when the calibrated joints or leg offsets moved implausibly far from the
+    nominal ones (empty when they did not)."""
+    L = float(max(np.mean(np.hypot(p[:, 0], p[:, 1]))
+                  for p in (nominal.a_platform, nominal.b_base)))  # the larger joint circle
+    limit = max(LARGE_CORRECTION_SHARE * L, LARGE_CORRECTION_MIN_M)
+    moves = []
+    for what, cal, nom in (("platform joint a", geometry.a_platform, nominal.a_platform),
+                           ("base joint b", geometry.b_base, nominal.b_base)):
+        d = np.linalg.norm(np.asarray(cal) - np.asarray(nom), axis=1)
+        moves += [(float(v), f"{what}{i + 1}") for i, v in enumerate(d)]
+    d0 = np.abs(np.asarray(geometry.leg_offsets) - np.asarray(nominal.leg_offsets))
+    moves += [(float(v), f"leg offset l0_{i + 1}") for i, v in enumerate(d0)]
+    big = sorted((m for m in moves if m[0] > limit), reverse=True)
+    if not big:
+        return ""
+    names = ", ".join(f"{n} by {v * 1e3:.4g} mm" for v, n in big[:4])
+    return (f"the calibration moved {len(big)} joint position(s) or leg offset(s) more than "
+            f"{limit * 1e3:.3g} mm ({LARGE_CORRECTION_SHARE:.0%} of the radius of its larger "
+            f"joint circle, {L * 1e3:.4g} mm, or 10 mm) from the nominal geometry: {names}. "
+            "Geometric errors of a built robot are rarely this large: check the nominal geometry, the units of the "
+            "readings and poses, and the frames (--unknown-frames instrument,target when the "
+            "instrument or the measured point is not where the geometry says)")
+
+
 def calibrate_hexapod(
     nominal: HexapodGeometry,
     measurements: Measurements,
@@ -333,6 +365,10 @@ def calibrate_hexapod(
         result.notes["gauge"] = (
             "unknown frames: the base frame (and/or platform frame) is the one in which the "
             "calibrated joints best match the nominal ones; measurements are unaffected")
+    moved = _large_corrections(geometry, nominal)
+    if moved:
+        warn(moved)
+        result.warnings.append(moved)
     I_all = None if I is None else np.atleast_2d(I)
     if I is not None or T is not None:
         # The geometry file holds one instrument frame: the first session's.
