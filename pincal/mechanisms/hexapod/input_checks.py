@@ -363,7 +363,8 @@ def _orientation_columns(units: dict[str, Any]) -> tuple[str, str]:
 
 # A wrong orientation convention leaves >= 2 deg (median) on the nominal seed hexapod
 # with its paper's error tables, instruments anywhere; right conventions leave 0.007-0.04
-# deg, 0.65-0.8 deg with 0.5 deg of orientation noise (measured: docs/campaigns.md).
+# deg, 0.65-0.8 deg with 0.5 deg of orientation noise (docs/campaigns.md,
+# "Orientation conventions").
 # Refused: more than 0.5 deg left and an alternative 5x better, or more than 0.1 deg (a
 # rotation vector read as angles at 10 deg tilts: 0.26 deg) and one 20x better. Noise
 # alone makes no alternative fit better than the truth.
