@@ -382,7 +382,7 @@ def certified(tmp_path_factory):
                  "-o", str(d / "m.csv")]) == 0
     assert main(["calibrate", "seed-hexapod", str(d / "m.csv"), "-o", str(d / "cal")]) == 0
     args = ["certify", str(d / "cal"), "--instrument-bound-mm", "0.01", "--measurements",
-            str(d / "m.csv"), "--samples", "100", "--map-resolution", "3"]
+            str(d / "m.csv"), "--samples", "100", "--map-resolution", "3", "--no-proof"]
     assert main(args) == 0
     return d, args
 

@@ -338,6 +338,35 @@ def _right_delta(nominal: Array, pose: Array) -> Array:
     return np.concatenate([pose[:3] - nominal[:3], so3_log(R)])
 
 
+def initial_frames_by_session(measurements: Any, base_poses: Array, frames: Sequence[str], *,
+                              instrument_T_base: Array | None = None,
+                              output_T_target: Array | None = None) -> tuple[Array, Array]:
+    """Closed-form first estimates of the unknown ``frames`` for ``measurements`` whose
+    platform poses ``base_poses`` (N, 6) a mechanism's forward kinematics gave:
+    ``(instrument_T_base, output_T_target)``, one instrument frame per measurement session
+    (S, 6) when there are several. The target (shared) is estimated with the largest
+    session's instrument frame; each other session's instrument frame then with that
+    target."""
+    names, index = measurements.session_names, measurements.session_index
+    inst, targ = "instrument" in frames, "target" in frames
+    order = np.argsort([-np.count_nonzero(index == k) for k in range(len(names))], kind="stable")
+    rows = index == order[0]
+    I_first, T0 = initial_frames(
+        measurements.poses[rows], base_poses[rows], instrument=inst, target=targ,
+        position_only=measurements.position_only, instrument_T_base=instrument_T_base,
+        output_T_target=output_T_target)
+    if len(names) == 1:
+        return I_first, T0
+    I0 = np.zeros((len(names), 6))
+    I0[order[0]] = I_first
+    for k in order[1:]:
+        rows = index == k
+        I0[k], _ = initial_frames(measurements.poses[rows], base_poses[rows], instrument=inst,
+                                  target=False, position_only=measurements.position_only,
+                                  instrument_T_base=instrument_T_base, output_T_target=T0)
+    return I0, T0
+
+
 def initial_frames(
     measured: Array,
     base_poses: Array,

@@ -183,33 +183,15 @@ def _screen_outliers(em: ErrorModel, measurements: Measurements, L: float, max_i
 
 def _initial_frames(nominal: HexapodGeometry, measurements: Measurements,
                     frames: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form first estimates of the unknown frames: ``(instrument_T_base, output_T_target)``
-    with one instrument frame per measurement session (S, 6) when there are several. The
-    target (shared) is estimated with the largest session's instrument frame; each other
-    session's instrument frame then with that target."""
-    from pincal.error_models.frames import initial_frames
+    """Closed-form first estimates of the unknown frames, one instrument frame per session
+    (:func:`~pincal.error_models.frames.initial_frames_by_session`)."""
+    from pincal.error_models.frames import initial_frames_by_session
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 
     base = forward_kinematics(nominal, measurements.readings).poses
-    names, index = measurements.session_names, measurements.session_index
-    inst, targ = "instrument" in frames, "target" in frames
-    order = np.argsort([-np.count_nonzero(index == k) for k in range(len(names))], kind="stable")
-    rows = index == order[0]
-    I_first, T0 = initial_frames(
-        measurements.poses[rows], base[rows], instrument=inst, target=targ,
-        position_only=measurements.position_only, instrument_T_base=nominal.instrument_T_base,
-        output_T_target=nominal.output_T_target)
-    if len(names) == 1:
-        return I_first, T0
-    I0 = np.zeros((len(names), 6))
-    I0[order[0]] = I_first
-    for k in order[1:]:
-        rows = index == k
-        I0[k], _ = initial_frames(measurements.poses[rows], base[rows], instrument=inst,
-                                  target=False, position_only=measurements.position_only,
-                                  instrument_T_base=nominal.instrument_T_base,
-                                  output_T_target=T0)
-    return I0, T0
+    return initial_frames_by_session(measurements, base, frames,
+                                     instrument_T_base=nominal.instrument_T_base,
+                                     output_T_target=nominal.output_T_target)
 
 
 # Geometric errors of a built hexapod are millimetres; a calibration that moves a joint by

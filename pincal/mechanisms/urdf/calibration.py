@@ -159,28 +159,12 @@ def make_model(robot: UrdfRobot, name: str = "placement", unknown_frames: Sequen
 def _initial_frames(robot: UrdfRobot, m: Measurements, frames: Sequence[str]
                     ) -> tuple[Array, Array]:
     """Closed-form first estimates of the unknown frames (one instrument frame per session)."""
-    from pincal.error_models.frames import initial_frames
+    from pincal.error_models.frames import initial_frames_by_session
     from pincal.mechanisms.urdf.kinematics import forward_poses
 
-    base = forward_poses(robot, m.readings)
-    names, index = m.session_names, m.session_index
-    inst, targ = "instrument" in frames, "target" in frames
-    order = np.argsort([-np.count_nonzero(index == k) for k in range(len(names))], kind="stable")
-    rows = index == order[0]
-    I_first, T0 = initial_frames(m.poses[rows], base[rows], instrument=inst, target=targ,
-                                 position_only=m.position_only,
-                                 instrument_T_base=robot.instrument_T_base,
-                                 output_T_target=robot.output_T_target)
-    if len(names) == 1:
-        return I_first, T0
-    I0 = np.zeros((len(names), 6))
-    I0[order[0]] = I_first
-    for k in order[1:]:
-        rows = index == k
-        I0[k], _ = initial_frames(m.poses[rows], base[rows], instrument=inst, target=False,
-                                  position_only=m.position_only,
-                                  instrument_T_base=robot.instrument_T_base, output_T_target=T0)
-    return I0, T0
+    return initial_frames_by_session(m, forward_poses(robot, m.readings), frames,
+                                     instrument_T_base=robot.instrument_T_base,
+                                     output_T_target=robot.output_T_target)
 
 
 def calibrate_robot(robot: UrdfRobot, measurements: Measurements, *, model: str = "physical",
