@@ -90,7 +90,8 @@ def make_campaign(folder, config, seed):
     return method, frames, n_out
 
 
-@pytest.mark.parametrize("name", list(CONFIGS) + RANDOM)
+@pytest.mark.parametrize("name", list(CONFIGS) + [pytest.param(r, marks=pytest.mark.slow)
+                                                   for r in RANDOM])
 def test_every_command_accepts_every_output(name, tmp_path, run_cli):
     config = config_of(name)
     method, frames, n_out = make_campaign(tmp_path, config, seed=len(name))

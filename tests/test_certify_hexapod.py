@@ -75,6 +75,7 @@ def max_components(e):
     return float(np.max(np.abs(e[:, :3]))), float(np.max(np.abs(e[:, 3:])))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_guaranteed_bound_is_never_exceeded_with_bounded_noise(seed_geometry, design48, seed):
     L = seed_geometry.characteristic_length()

@@ -194,6 +194,7 @@ def small_case(seed_geometry):
     return small, actual, sim, res
 
 
+@pytest.mark.slow
 def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
     """The proven bound is above the pointwise certificate at every pose (random, corners,
     edges) and above the true error; it is within the tolerance of the attained one."""

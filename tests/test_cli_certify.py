@@ -30,6 +30,7 @@ def calibrated_dir(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_certify_writes_certificate_record_and_maps(calibrated_dir, run_cli):
     d = calibrated_dir
     cal = d / "cal"
@@ -85,6 +86,7 @@ def test_certify_uses_the_measurements_kept_in_the_record(calibrated_dir, run_cl
     assert cert["guaranteed"] is None and cert["statistical"]["sigma_estimated_from_residuals"]
 
 
+@pytest.mark.slow
 def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_proven(
         calibrated_dir, run_cli):
     # A budget spent before every cell is bounded proves nothing: the certificate must not

@@ -103,6 +103,7 @@ def test_a_complete_run_replaces_the_file(big_poses, tmp_path):
     assert len(out.read_text().strip().splitlines()) == ROWS + 1
 
 
+@pytest.mark.slow
 def test_report_and_demo_open_no_network_listener(tmp_path, monkeypatch):
     """meshcat's server binds every interface: pincal must never start it."""
     calls = []
