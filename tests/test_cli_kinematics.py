@@ -126,3 +126,86 @@ def test_console_script_runs(tmp_path):
 
     r = subprocess.run([sys.executable, "-m", "pincal", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("pincal ")
+
+
+# ------------------------------------------------- a calibration (and its sessions) as GEOMETRY
+@pytest.fixture(scope="module")
+def two_session_calibration(tmp_path_factory):
+    """A noise-free calibration of two sessions (instrument moved between them), written."""
+    import warnings
+
+    import pincal
+    from pincal.measurements import Measurements, combine_sessions
+
+    nominal = pincal.load_geometry("seed-hexapod")
+    truth = pincal.perturb(nominal, errors="table4")
+    trackers = {"mon": np.array([2.1, -1.4, 0.35, 0.026, -0.035, 1.66]),
+                "tue": np.array([-1.8, 2.6, 0.2, -0.017, 0.014, -2.27])}
+    parts = []
+    for k, (name, tracker) in enumerate(trackers.items()):
+        poses = pincal.plan(nominal, 30, design="random", seed=k + 1).poses
+        m = pincal.simulate(nominal, truth.replace(instrument_T_base=tracker), poses,
+                            instrument="pose", seed=k + 10)
+        parts.append(Measurements(m.readings, m.poses, ids=m.ids, sessions=(name,) * len(m)))
+    meas = combine_sessions(parts, list(trackers))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        cal = pincal.calibrate(nominal, meas, method="ls", unknown_frames=("instrument",))
+    folder = tmp_path_factory.mktemp("sessions") / "cal"
+    cal.write(folder)
+    return folder, cal, parts
+
+
+def test_fk_ik_take_a_calibration_folder_and_a_session(two_session_calibration, tmp_path,
+                                                       run_cli):
+    folder, cal, (mon, tue) = two_session_calibration
+    (tmp_path / "s.csv").write_text("s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm\n" + "\n".join(
+        ",".join(repr(float(v * 1e3)) for v in row) for row in tue.readings[:5]) + "\n")
+    # Default: platform poses of the calibrated robot in the base frame, and it says so,
+    # naming the sessions one could ask for.
+    for geometry in (folder, folder / "calibrated.yaml"):
+        code, out, err = run_cli("fk", geometry, tmp_path / "s.csv", "-o", tmp_path / "b.csv",
+                                 "--units", "m,rad", "--force")
+        assert code == 0, err
+        assert "in the base frame" in out and "'mon', 'tue'" in out
+        base, _ = read_poses(tmp_path / "b.csv")
+        from pincal.mechanisms.hexapod.kinematics import forward_kinematics
+
+        np.testing.assert_allclose(
+            pose_error(base, forward_kinematics(cal.calibrated, tue.readings[:5]).poses), 0.0,
+            rtol=0, atol=1e-9)
+    # --session tue: the instrument readings of that session (noise-free: the measured ones).
+    code, out, err = run_cli("fk", folder, tmp_path / "s.csv", "-o", tmp_path / "i.csv",
+                             "--units", "m,rad", "--session", "tue")
+    assert code == 0, err
+    assert "session 'tue'" in out
+    seen, _ = read_poses(tmp_path / "i.csv")
+    np.testing.assert_allclose(pose_error(seen, tue.poses[:5]), 0.0, rtol=0, atol=1e-7)
+    # ... and ik of them in the same session gives back the readings.
+    code, out, err = run_cli("ik", folder, tmp_path / "i.csv", "-o", tmp_path / "s2.csv",
+                             "--units", "mm,deg", "--session", "tue")
+    assert code == 0, err
+    back = read_table(tmp_path / "s2.csv", required=[READINGS]).values["readings"]
+    np.testing.assert_allclose(back, tue.readings[:5], rtol=0, atol=1e-9)
+    # The other session's frame is a different answer (the instrument moved).
+    code, _, err = run_cli("fk", folder, tmp_path / "s.csv", "-o", tmp_path / "m.csv",
+                           "--units", "m,rad", "--session", "mon")
+    assert code == 0, err
+    assert np.abs(read_poses(tmp_path / "m.csv")[0] - seen)[:, :3].max() > 0.1
+
+
+def test_fk_session_usage_errors_list_the_sessions(two_session_calibration, tmp_path, run_cli):
+    folder, _, (mon, _) = two_session_calibration
+    (tmp_path / "s.csv").write_text("s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm\n0,0,0,0,0,0\n")
+    code, _, err = run_cli("fk", folder, tmp_path / "s.csv", "-o", tmp_path / "p.csv",
+                           "--session", "wed")
+    assert code == 2 and "'wed'" in err and "valid: 'mon', 'tue'" in err
+    # --frame instrument alone is ambiguous with two instrument frames: refused, not guessed.
+    code, _, err = run_cli("ik", folder, tmp_path / "s.csv", "-o", tmp_path / "p.csv",
+                           "--frame", "instrument")
+    assert code == 2 and "--session" in err and "'mon', 'tue'" in err
+    # A geometry without sessions: --session says why it does not apply.
+    code, _, err = run_cli("fk", "seed-hexapod", tmp_path / "s.csv", "-o", tmp_path / "p.csv",
+                           "--session", "mon")
+    assert code == 2 and "not a calibration of several measurement sessions" in err
+    assert not (tmp_path / "p.csv").exists()

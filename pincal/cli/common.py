@@ -18,6 +18,8 @@ __all__ = [
     "add_output",
     "add_units",
     "add_frame",
+    "add_session",
+    "kinematics_robot",
     "frames_or_error",
     "parse_units",
     "parse_frames",
@@ -175,15 +177,65 @@ def calibration_or_geometry(spec: str, action: str = "this command") -> tuple[Ca
     refused with the reason, naming ``action``."""
     from pathlib import Path
 
-    from pincal.calibration import CALIBRATED_FILE, RECORD_FILE, Calibration
-
+    # The file names, not the record's module: importing it costs a preset ~0.3 s.
+    RECORD_FILE, CALIBRATED_FILE = "calibration.json", "calibrated.yaml"
     p = Path(spec)
     beside = p.with_name(RECORD_FILE).is_file()
     if p.is_dir() or p.name == RECORD_FILE or (p.is_file() and beside) \
             or (p.name == CALIBRATED_FILE and beside):
+        from pincal.calibration import Calibration
+
         cal = Calibration.read(p)
         return cal, cal.require_geometry(action)
     return None, geometry_arg(spec)
+
+
+def add_session(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--session", metavar="NAME",
+        help=f"GEOMETRY is a calibration of several measurement sessions, and {what} are "
+             "instrument readings of the target in session NAME's instrument frame (implies "
+             "--frame instrument; default: platform poses in the base frame)")
+
+
+def kinematics_robot(spec: str, frame: str, session: str | None,
+                     action: str) -> tuple[Any, str, str]:
+    """``(robot, frame, where)`` for fk/ik: the robot of a GEOMETRY argument (a geometry
+    file, a preset, or a calibration folder or its files), the frame the poses are in
+    (``"base"`` or ``"instrument"``) and a phrase saying which, for the output line.
+
+    ``--session NAME`` picks one session's instrument frame of a multi-session calibration
+    (its record's ``frames.by_session``); an unknown name, a GEOMETRY without sessions, or
+    ``--frame instrument`` on a multi-session calibration without ``--session`` (which of
+    its instrument frames?) is a :class:`UsageError` naming the valid sessions."""
+    cal, robot = calibration_or_geometry(spec, action)
+    by_session = dict(cal.frames.by_session) if cal is not None else {}
+    names = ", ".join(map(repr, by_session))
+    if session is not None:
+        if not by_session:
+            raise UsageError(
+                f"--session {session!r}: {spec} is not a calibration of several measurement "
+                "sessions (only those have one instrument frame per session); give "
+                "--frame instrument for its one instrument frame")
+        if session not in by_session:
+            raise UsageError(f"--session {session!r}: {spec} has no such measurement session; "
+                             f"valid: {names}")
+        import numpy as np
+
+        robot = robot.replace(instrument_T_base=np.asarray(by_session[session], dtype=float))
+        return robot, "instrument", f"in session {session!r}'s instrument frame"
+    if frame == "instrument":
+        if len(by_session) > 1:
+            raise UsageError(
+                f"--frame instrument: {spec} is a calibration of {len(by_session)} measurement "
+                f"sessions, each with its own instrument frame; say which with --session NAME "
+                f"(valid: {names})")
+        return robot, frame, "in the instrument frame"
+    where = "in the base frame"
+    if by_session:
+        where += (f" (for one measurement session's instrument frame give --session NAME, "
+                  f"one of {names})")
+    return robot, frame, where
 
 
 def read_poses(path: str) -> Table:

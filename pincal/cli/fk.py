@@ -8,10 +8,11 @@ from pincal.cli.common import (
     add_frame,
     add_geometry,
     add_output,
+    add_session,
     add_units,
     frames_or_error,
-    geometry_arg,
     is_urdf_robot,
+    kinematics_robot,
     parse_units,
     pose_columns,
     read_readings,
@@ -26,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Read READINGS (columns s1..s6 with a unit suffix, e.g. s1_mm) and write the "
             "platform poses x,y,z,roll,pitch,yaw. Other columns pass through. The default "
             "solver is the batched analytic Newton iteration; --solver pinocchio solves the "
-            "closed-chain constraints of the generated URDF instead (slower, same answer)."
+            "closed-chain constraints of the generated URDF instead (slower, same answer). "
+            "GEOMETRY may be a calibration folder (or its calibrated.yaml): the calibrated robot."
         ),
     )
     add_geometry(p)
@@ -40,6 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="forward kinematics solver (default: analytic)",
     )
     add_frame(p, "output poses")
+    add_session(p, "the output poses")
     p.set_defaults(func=run)
 
 
@@ -52,20 +55,21 @@ def run(args: argparse.Namespace) -> int:
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 
     length_unit, angle_unit = parse_units(args.units)
-    geometry = geometry_arg(args.geometry)
+    geometry, frame, where = kinematics_robot(args.geometry, args.frame, args.session, "pincal fk")
     if is_urdf_robot(geometry):
         from pincal.workflow import forward_kinematics as fk
 
         table = read_readings(args.readings, geometry)
         poses = fk(geometry, table.values["readings"])
-        if args.frame == "instrument":
+        if frame == "instrument":
             from pincal.error_models.frames import observed_poses
 
             poses = observed_poses(poses, *frames_or_error(geometry))
         cols = table.passthrough_columns() + pose_columns(poses, length_unit or "mm",
                                                           angle_unit or "deg")
         write_table(args.output, cols, force=args.force)
-        print(f"wrote {table.n_rows} poses of {geometry.spec.output_frame} to {args.output}")
+        what = geometry.spec.output_frame if frame == "base" else "target"
+        print(f"wrote {table.n_rows} poses of {what} {where} to {args.output}")
         return 0
     table = read_readings(args.readings, geometry)
     readings = table.values["readings"]
@@ -80,11 +84,12 @@ def run(args: argparse.Namespace) -> int:
                          else geometry.metadata.get("units", {}).get("length", "mm"))
     au = angle_unit or geometry.metadata.get("units", {}).get("angle", "deg")
     check_poses_in_workspace(geometry, poses, source=args.readings, units=(lu, au))
-    if args.frame == "instrument":
+    if frame == "instrument":
         from pincal.error_models.frames import observed_poses
 
         poses = observed_poses(poses, *frames_or_error(geometry))
     cols = table.passthrough_columns() + pose_columns(poses, lu, au)
     write_table(args.output, cols, force=args.force)
-    print(f"wrote {table.n_rows} poses to {args.output}")
+    what = "platform poses" if frame == "base" else "target poses"
+    print(f"wrote {table.n_rows} {what} {where} to {args.output}")
     return 0

@@ -8,10 +8,11 @@ from pincal.cli.common import (
     add_frame,
     add_geometry,
     add_output,
+    add_session,
     add_units,
     frames_or_error,
-    geometry_arg,
     is_urdf_robot,
+    kinematics_robot,
     parse_units,
     read_poses,
     reading_columns,
@@ -27,7 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Read POSES (columns x,y,z and roll,pitch,yaw with unit suffixes, e.g. x_mm, "
             "roll_deg) and write the actuator readings s1..s6 that reach them. Other columns "
             "pass through. Readings outside the stroke are an error; poses outside the "
-            "workspace a warning."
+            "workspace a warning. GEOMETRY may be a calibration folder (or its calibrated.yaml): "
+            "the calibrated robot."
         ),
     )
     add_geometry(p)
@@ -35,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output(p, "readings CSV")
     add_units(p)
     add_frame(p, "POSES")
+    add_session(p, "POSES")
     p.set_defaults(func=run)
 
 
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     length_unit, angle_unit = parse_units(args.units)
-    geometry = geometry_arg(args.geometry)
+    geometry, frame, where = kinematics_robot(args.geometry, args.frame, args.session, "pincal ik")
     table = read_poses(args.poses)
     poses = np.concatenate(
         [table.values["position"], table.values["orientation"]], axis=1
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if is_urdf_robot(geometry):
         from pincal.workflow import inverse_kinematics as ik
 
-        if args.frame == "instrument":
+        if frame == "instrument":
             from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
 
             poses = base_poses_from_measured(poses, *frames_or_error(geometry))
@@ -71,10 +74,10 @@ def run(args: argparse.Namespace) -> int:
             readings, length_unit or table.units["position"], geometry,
             angle_unit=angle_unit or table.units["orientation"])
         write_table(args.output, cols, force=args.force)
-        print(f"wrote {table.n_rows} joint readings to {args.output} (the solution Newton "
-              "reaches from home)")
+        print(f"wrote {table.n_rows} joint readings to {args.output} for poses {where} (the "
+              "solution Newton reaches from home)")
         return 0
-    if args.frame == "instrument":
+    if frame == "instrument":
         from pincal._chunks import map_rows
         from pincal.mechanisms.hexapod.leg_space import base_poses_from_measured
 
@@ -105,5 +108,5 @@ def run(args: argparse.Namespace) -> int:
     unit = length_unit or table.units["position"]
     cols = table.passthrough_columns() + reading_columns(readings, unit, geometry)
     write_table(args.output, cols, force=args.force)
-    print(f"wrote {table.n_rows} readings to {args.output}")
+    print(f"wrote {table.n_rows} readings to {args.output} for poses {where}")
     return 0
