@@ -231,7 +231,6 @@ def test_any_other_os_error_is_still_a_file_system_error(tmp_path, poses, run_cl
         raise OSError(errno.EIO, os.strerror(errno.EIO), "/mnt/nfs/geometry.yaml")
 
     monkeypatch.setattr(common, "geometry_arg", broken)
-    monkeypatch.setattr("pincal.cli.ik.geometry_arg", broken)
     rc, _, err = run_cli("ik", "seed-hexapod", poses, "-o", tmp_path / "r.csv")
     line = _one_line_error(err)
     assert rc == 5 and "/mnt/nfs/geometry.yaml: cannot read or write: input/output error (EIO)" in line
