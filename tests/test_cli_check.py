@@ -54,3 +54,46 @@ def test_check_refuses_unknown_frame_names(small, tmp_path, run_cli, given, bad)
     code, out, err = run_cli("check", path, "--geometry", "seed-hexapod", "--unknown-frames",
                              "instrument,target")
     assert code == 0 and "plausible" in out, err
+
+
+# ------------------------------------------- check reads a table as calibrate does
+def _variants(text: str) -> dict[str, tuple[str, bytes]]:
+    """One measurement file written the ways a spreadsheet or an instrument writes it."""
+    lines = [ln for ln in text.splitlines() if not ln.startswith("#")]
+    quote = lambda ln: ",".join(f'"{c}"' for c in ln.split(","))  # noqa: E731
+    return {
+        "semicolons": ("semi.csv", "\n".join(ln.replace(",", ";") for ln in lines).encode()),
+        "tabs": ("tabs.txt", "\n".join(ln.replace(",", "\t") for ln in lines).encode()),
+        "utf16": ("u16.csv", text.encode("utf-16")),
+        "bom": ("bom.csv", text.encode("utf-8-sig")),
+        "quoted": ("quoted.csv", "\n".join(quote(ln) for ln in lines).encode()),
+        "quoted header": ("qhead.csv", "\n".join([quote(lines[0])] + lines[1:]).encode()),
+        "empty": ("empty.csv", b""),
+        "header only": ("hdr.csv", (lines[0] + "\n").encode()),
+        "other name": ("meas.txt", text.encode()),
+    }
+
+
+@pytest.mark.parametrize("variant", ["semicolons", "tabs", "utf16", "bom", "quoted",
+                                     "quoted header", "empty", "header only", "other name"])
+def test_check_accepts_and_refuses_what_calibrate_does(small, tmp_path, run_cli, variant):
+    robot, meas, _ = small
+    pincal.write_measurements(tmp_path / "m.csv", meas, robot)
+    name, data = _variants((tmp_path / "m.csv").read_text())[variant]
+    path = tmp_path / name
+    path.write_bytes(data)
+    try:
+        calibrate_error = None
+        n = len(pincal.read_measurements(path, robot))  # calibrate's reader
+    except pincal.InputError as err:
+        calibrate_error = str(err)
+    for geometry in ((), ("--geometry", "seed-hexapod")):
+        code, out, err = run_cli("check", path, *geometry)
+        if calibrate_error is None:
+            assert code == 0, err
+            assert f"{path}: {n} full-pose" in out
+        else:
+            assert code == 3 and err.strip() == f"pincal check: error: {calibrate_error}", err
+    if calibrate_error is not None:  # the calibrate command says the same
+        code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", tmp_path / "cal")
+        assert code == 3 and err.strip() == f"pincal calibrate: error: {calibrate_error}"

@@ -94,49 +94,57 @@ def run(args: argparse.Namespace) -> int:
         print(f"  assembles at the sidecar's home pose (closure residual "
               f"{max(abs(chain.closure_residual(sol))):.2e} m)")
         return 0
-    if suffix == ".csv":
-        from pincal.io.tables import ORIENTATION, POSITION, read_table, readings_group
+    if suffix not in (".json", ".xml", ".html", ".png", ".pdf", ".zip", ".gz"):
+        # A table, whatever its name ends with (calibrate takes any name): read the header
+        # as calibrate's reader does, so a file it refuses is refused with its message.
+        from pincal.io.tables import ORIENTATION, POSITION, read_header, read_table, readings_group
 
+        geometry = None
         unit = "m"
         if args.geometry:
-            from pincal.cli.common import geometry_arg
+            from pincal.cli.common import geometry_arg, is_urdf_robot
 
-            unit = geometry_arg(args.geometry).reading_unit_si
-        from pincal.exceptions import FileSystemError
-
-        header = ""
-        try:
-            with open(path, encoding="utf-8-sig", errors="replace") as fh:  # the header only
-                for line in fh:
-                    if line.strip() and not line.lstrip().startswith("#"):
-                        header = line
-                        break
-        except OSError as err:
-            raise FileSystemError.from_os_error(err, path, "read") from None
-        names = [h.strip() for h in header.split(",")]
+            geometry = geometry_arg(args.geometry)
+            if not is_urdf_robot(geometry):
+                unit = geometry.reading_unit_si
+        names = read_header(path)
         has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
-        if has("s1") and has("x"):
-            from pincal.io.measurement_file import read_measurements
+        joints = list(getattr(geometry, "actuated_joints", ()) or ())
+        has_readings = has("s1") or any(has(j) for j in joints)
+        if has_readings and has("x"):
+            if geometry is not None:
+                from pincal.workflow import read_measurements
 
-            m = read_measurements(path, reading_unit=unit)
+                m = read_measurements(path, geometry)  # exactly calibrate's reader
+            else:
+                from pincal.io.measurement_file import read_measurements
+
+                m = read_measurements(path, reading_unit=unit)
             kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
             sessions = "" if m.session_names == ("",) else \
                 f", {len(m.session_names)} session{'s' if len(m.session_names) > 1 else ''} ({', '.join(m.session_names[:6])})"
             print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}"
                   + sessions)
-            if args.geometry:
-                from pincal.cli.common import geometry_arg
+            if geometry is not None:
                 from pincal.mechanisms import mechanism_of
-                from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
 
-                g = geometry_arg(args.geometry)
-                check_readings_in_stroke(g, m.readings, source=str(path))
-                mechanism_of(g).check_plausible(g, m, unknown_frames=frames)
-                print(f"  plausible on {g.name!r}: the measured poses are what the readings give "
-                      "(units, gains" + (", frames" if "instrument" not in frames else "") + ")")
-        elif has("s1"):
-            t = read_table(path, required=[readings_group(unit)])
-            print(f"{path}: {t.n_rows} readings in {t.units['readings']}")
+                if not joints:
+                    from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
+
+                    check_readings_in_stroke(geometry, m.readings, source=str(path))
+                mechanism_of(geometry).check_plausible(geometry, m, unknown_frames=frames)
+                print(f"  plausible on {geometry.name!r}: the measured poses are what the "
+                      "readings give (units, gains"
+                      + (", frames" if "instrument" not in frames else "") + ")")
+        elif has_readings:
+            if joints:
+                from pincal.cli.common import read_readings
+
+                t = read_readings(str(path), geometry)
+                print(f"{path}: {t.n_rows} joint readings ({', '.join(joints)})")
+            else:
+                t = read_table(path, required=[readings_group(unit)])
+                print(f"{path}: {t.n_rows} readings in {t.units['readings']}")
         elif has("x"):
             t = read_table(path, required=[POSITION, ORIENTATION])
             print(f"{path}: {t.n_rows} poses in {t.units['position']}, {t.units['orientation']}")
@@ -147,7 +155,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"{path}: error set {e.name!r}, RMS {e.rms() * 1e3:.4f} mm")
         else:
             raise InputError("not a pincal table: expected readings (s1_<unit> ...), poses "
-                             "(x_<unit> ...) or both", source=str(path))
+                             f"(x_<unit> ...) or both; header has {', '.join(names)}",
+                             source=str(path))
         return 0
-    raise InputError(f"unknown file type {suffix!r}; pincal reads .yaml/.yml, .urdf and .csv files",
+    raise InputError(f"unknown file type {suffix!r}; pincal reads .yaml/.yml, .urdf and CSV "
+                     "tables (.csv, .txt, ...)",
                      source=str(path))

@@ -42,6 +42,7 @@ __all__ = [
     "ROTATION_VECTOR",
     "readings_group",
     "read_table",
+    "read_header",
     "write_table",
     "format_number",
     "MAX_TABLE_BYTES",
@@ -537,10 +538,9 @@ def read_table(
     return _read_careful(content, source, checksum, required, optional, alternatives)
 
 
-def _read_careful(content: str, source: str, checksum: str | None,
-                  required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
-                  alternatives: Sequence[Sequence[ColumnGroup]]) -> Table:
-    """The pure-Python parser: every cell checked, the first problem named by row and column."""
+def _body(content: str, source: str) -> list[tuple[int, str]]:
+    """The numbered lines from the header on (comments and surrounding blank lines dropped);
+    an empty file or a header not separated by commas is refused."""
     lines = content.splitlines()
     # Comments and leading blank lines before the header.
     body: list[tuple[int, str]] = [
@@ -562,6 +562,30 @@ def _read_careful(content: str, source: str, checksum: str | None,
             f"(header {header_line[:60]!r})",
             source=source,
         )
+    return body
+
+
+def read_header(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> list[str]:
+    """The column names of the table in ``path``, read as :func:`read_table` reads them: a
+    file it refuses before the header (not found, a directory, too large, not UTF-8, NUL
+    bytes, empty, not comma-separated) is refused here with the same message, and quoted
+    names are unquoted. For deciding what a file holds before reading it (``pincal check``)."""
+    source = str(path)
+    limit = _table_limit() if max_bytes is None else max_bytes
+    _, content = _load_text(path, source, limit, None)
+    header_line = _body(content, source)[0][1]
+    try:
+        names = next(csv.reader([header_line], skipinitialspace=True))
+    except csv.Error as err:
+        raise InputError(f"cannot read the header as CSV ({err})", source=source) from None
+    return [h.strip() for h in names]
+
+
+def _read_careful(content: str, source: str, checksum: str | None,
+                  required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
+                  alternatives: Sequence[Sequence[ColumnGroup]]) -> Table:
+    """The pure-Python parser: every cell checked, the first problem named by row and column."""
+    body = _body(content, source)
     reader = csv.reader(io.StringIO("\n".join(ln for _, ln in body)), skipinitialspace=True)
     rows: list[list[str]] = []
     try:
