@@ -94,3 +94,45 @@ def test_write_table_refuses_overwrite_without_force(tmp_path):
     with pytest.raises(UsageError, match="--force"):
         write_table(p, [("a", [1.0])], force=False)
     assert p.read_text(encoding="utf-8") == "old"
+
+
+_S = "s1_mm,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm"
+_XYZ = "x_mm,y_mm,z_mm"
+
+
+@pytest.mark.parametrize(
+    "header, column, suggestion",
+    [
+        ("s1_mn,s2_mm,s3_mm,s4_mm,s5_mm,s6_mm," + _XYZ, "s1_mn", "s1_mm"),  # a unit typo
+        ("s1_mmm,s2_mmm,s3_mmm,s4_mmm,s5_mmm,s6_mmm," + _XYZ, "s1_mmm", "s1_mm"),  # all of them
+        ("s1_mm,s2_mm,s3_mm,s_4mm,s5_mm,s6_mm," + _XYZ, "s_4mm", "s4_mm"),  # a name typo
+        (_S + ",x_mmm,y_mm,z_mm", "x_mmm", "x_mm"),
+        (_S + ",x_mm,yy_mm,z_mm", "yy_mm", "y_mm"),
+        (_S + "," + _XYZ + ",rolll_deg,pitch_deg,yaw_deg", "rolll_deg", "roll_deg"),
+        # every orientation name misspelt: not a position-only file with three extra columns
+        (_S + "," + _XYZ + ",rol_deg,pich_deg,yaww_deg", "rol_deg", "roll_deg"),
+    ],
+)
+def test_a_header_typo_names_the_column_and_the_nearest_valid_header(tmp_path, header, column,
+                                                                     suggestion):
+    from pincal.io.measurement_file import read_measurements
+
+    path = tmp_path / "m.csv"
+    path.write_text(header + "\n" + ",".join("1" for _ in header.split(",")) + "\n")
+    with pytest.raises(InputError) as info:
+        read_measurements(path, reading_unit="m")
+    msg = str(info.value)
+    assert column in msg and f"did you mean {suggestion!r}?" in msg, msg
+    assert str(path) in msg
+
+
+def test_extra_columns_near_a_present_name_still_pass_through(tmp_path):
+    """Only a name of a quantity the file lacks is a typo: 'z_mm_nominal' or 's1_mm_raw' next
+    to z_mm and s1_mm are the user's own columns."""
+    from pincal.io.measurement_file import read_measurements
+
+    header = _S + "," + _XYZ + ",s1_mm_raw,z_mm_nominal,temp_degC"
+    path = tmp_path / "m.csv"
+    path.write_text(header + "\n" + ",".join("1" for _ in header.split(",")) + "\n")
+    m = read_measurements(path, reading_unit="m")
+    assert m.position_only and set(m.passthrough) >= {"s1_mm_raw", "z_mm_nominal", "temp_degC"}

@@ -161,6 +161,47 @@ def _near_misses(missing: Sequence[str], header: Sequence[str]) -> str:
     return f"; found {', '.join(hints)}" if hints else ""
 
 
+def _closest(name: str, valid: Sequence[str]) -> str | None:
+    """The valid header nearest to a misspelt ``name`` (``difflib``), or ``None``."""
+    import difflib
+
+    def base(h: str) -> str:
+        parts = _split_column(h)
+        return parts[0] if parts else h
+
+    # The whole name close, and the quantity part too: 'a_deg' is no misspelt 'yaw_deg'
+    # however alike the unit makes them.
+    for near in difflib.get_close_matches(name, list(valid), n=3, cutoff=0.75):
+        if difflib.SequenceMatcher(None, base(name), base(near)).ratio() >= 0.6:
+            return near
+    return None
+
+
+def _valid_names(g: ColumnGroup, quantities: Sequence[str], unit: str | None = None) -> list[str]:
+    """The headers that would name ``quantities`` of ``g`` (``unit`` first when known)."""
+    if g.unitless:
+        return list(quantities)
+    units = list(g.unit_map())
+    if unit in units:
+        units.remove(unit)
+        units.insert(0, unit)
+    return [f"{c}_{u}" for c in quantities for u in units]
+
+
+def _typo(g: ColumnGroup, missing: Sequence[str], header: Sequence[str], claimed: set[int],
+          unit: str | None = None) -> tuple[str, str] | None:
+    """``(column, suggestion)``: the first unclaimed header column that reads as a misspelt
+    name of one of the ``missing`` quantities of ``g`` (``rolll_deg`` for ``roll_deg``)."""
+    valid = _valid_names(g, missing, unit)
+    for j, h in enumerate(header):
+        if j in claimed:
+            continue
+        near = _closest(h, valid)
+        if near is not None:
+            return h, near
+    return None
+
+
 def _parse_float(text: str, *, source: str, row: int, column: str) -> float:
     s = text.strip()
     if s == "":
@@ -283,10 +324,24 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
             group_cols[g.name] = (g, found)
             claimed.update(j for j, _ in found.values())
 
+    def typo_error(g: ColumnGroup, missing: list[str], what: str,
+                   unit: str | None = None) -> InputError | None:
+        """A misspelt header named first, with the nearest valid one, then ``what``."""
+        if _near_misses(missing, header):
+            return None  # a case or missing-unit slip, said by its own hint
+        typo = _typo(g, missing, header, claimed, unit)
+        if typo is None:
+            return None
+        return InputError(f"column {typo[0]!r} is not a header pincal knows; did you mean "
+                          f"{typo[1]!r}? ({what})", source=source)
+
     def check_group(g: ColumnGroup, must: bool) -> bool:
         if g.name not in group_cols:
             if must:
                 missing = ", ".join(_colspec(g))
+                err = typo_error(g, list(g.columns), f"missing {g.name} columns {missing}")
+                if err is not None:
+                    raise err
                 raise InputError(
                     f"missing {g.name} columns {missing}; header has {', '.join(header)}"
                     + _near_misses(list(g.columns), header),
@@ -296,12 +351,13 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
         _, found = group_cols[g.name]
         missing = [c for c in g.columns if c not in found]
         if missing:
-            raise InputError(
-                f"{g.name} columns incomplete: missing "
-                + ", ".join(c if g.unitless else f"{c}_<unit>" for c in missing)
-                + _near_misses(missing, header),
-                source=source,
-            )
+            what = (f"{g.name} columns incomplete: missing "
+                    + ", ".join(c if g.unitless else f"{c}_<unit>" for c in missing))
+            units = [u for _, u in found.values()]
+            err = typo_error(g, missing, what, units[0] if units else None)
+            if err is not None:
+                raise err
+            raise InputError(what + _near_misses(missing, header), source=source)
         umap = g.unit_map()
         unit_set = {u for _, u in found.values()}
         if g.unitless:
@@ -312,6 +368,13 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
                 if g.kind == "reading":
                     hint = (" (the geometry's actuators report readings in "
                             f"{', '.join(umap)}; see its 'actuators:' block)")
+                # The unit the group's other columns use is what was meant; else the
+                # nearest spelling.
+                others = [v for _, v in found.values() if v in umap]
+                near = (f"{c}_{max(set(others), key=others.count)}" if others
+                        else _closest(f"{c}_{u}", _valid_names(g, [c])))
+                if near is not None:
+                    hint = f"; did you mean {near!r}?" + hint
                 raise InputError(
                     f"column {c}_{u}: unknown {g.kind} unit {u!r}; valid: {', '.join(umap)}{hint}",
                     source=source,
@@ -345,6 +408,16 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
         check_group(got[0], True)
         present.append(got[0])
 
+    # A misspelt column of an optional group none of whose columns is present (all three
+    # orientation names misspelt) would pass through unread: a position-only reading of a
+    # full-pose file. Said with the nearest valid name.
+    absent = [g for g in optional if g.name not in group_cols]
+    if not any(g.name in group_cols for g in optional):
+        for g in absent:
+            err = typo_error(g, list(g.columns), "as spelt, it would pass through unread, "
+                             f"and no {g.name} would be read")
+            if err is not None:
+                raise err
     # Anything that looks like a quantity but was not claimed is an error.
     expected_names = {name for g in groups_all for name in _colspec(g)}
     for j, h in enumerate(header):
