@@ -97,3 +97,28 @@ def test_check_accepts_and_refuses_what_calibrate_does(small, tmp_path, run_cli,
     if calibrate_error is not None:  # the calibrate command says the same
         code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", tmp_path / "cal")
         assert code == 3 and err.strip() == f"pincal calibrate: error: {calibrate_error}"
+
+
+def test_readings_in_revolutions_say_what_the_geometry_must_declare(small, tmp_path, run_cli):
+    import numpy as np
+
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
+
+    robot, meas, _ = small
+    rev = robot.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    pincal.write_measurements(tmp_path / "rev.csv", pincal.Measurements(
+        meas.readings / 0.005, meas.poses, ids=meas.ids), rev)
+    assert "s1_rev" in (tmp_path / "rev.csv").read_text()
+    for geometry in ((), ("--geometry", "seed-hexapod")):  # none, or one without actuators
+        code, _, err = run_cli("check", tmp_path / "rev.csv", *geometry)
+        assert code == 3
+        assert "'actuators:' block in the geometry file" in err
+        assert "`actuators: {reading_unit: rev, gains: [k1, k2, k3, k4, k5, k6]}`" in err
+        assert "length change per rev" in err
+        assert ("--geometry GEOMETRY" in err) == (not geometry)
+    # With the block declared, the same file checks (and is plausible on that geometry).
+    write_geometry(tmp_path / "rev.yaml", rev)
+    assert "actuators:" in (tmp_path / "rev.yaml").read_text()
+    code, out, err = run_cli("check", tmp_path / "rev.csv", "--geometry", tmp_path / "rev.yaml")
+    assert code == 0, err
+    assert "20 full-pose" in out and "readings in rev" in out and "plausible" in out

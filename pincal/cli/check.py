@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from pincal.exceptions import InputError
 
@@ -97,9 +98,9 @@ def run(args: argparse.Namespace) -> int:
     if suffix not in (".json", ".xml", ".html", ".png", ".pdf", ".zip", ".gz"):
         # A table, whatever its name ends with (calibrate takes any name): read the header
         # as calibrate's reader does, so a file it refuses is refused with its message.
-        from pincal.io.tables import ORIENTATION, POSITION, read_header, read_table, readings_group
+        from pincal.io.tables import read_header
 
-        geometry = None
+        geometry: Any = None
         unit = "m"
         if args.geometry:
             from pincal.cli.common import geometry_arg, is_urdf_robot
@@ -108,56 +109,70 @@ def run(args: argparse.Namespace) -> int:
             if not is_urdf_robot(geometry):
                 unit = geometry.reading_unit_si
         names = read_header(path)
-        has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
-        joints = list(getattr(geometry, "actuated_joints", ()) or ())
-        has_readings = has("s1") or any(has(j) for j in joints)
-        if has_readings and has("x"):
-            if geometry is not None:
-                from pincal.workflow import read_measurements
-
-                m = read_measurements(path, geometry)  # exactly calibrate's reader
-            else:
-                from pincal.io.measurement_file import read_measurements
-
-                m = read_measurements(path, reading_unit=unit)
-            kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
-            sessions = "" if m.session_names == ("",) else \
-                f", {len(m.session_names)} session{'s' if len(m.session_names) > 1 else ''} ({', '.join(m.session_names[:6])})"
-            print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}"
-                  + sessions)
-            if geometry is not None:
-                from pincal.mechanisms import mechanism_of
-
-                if not joints:
-                    from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
-
-                    check_readings_in_stroke(geometry, m.readings, source=str(path))
-                mechanism_of(geometry).check_plausible(geometry, m, unknown_frames=frames)
-                print(f"  plausible on {geometry.name!r}: the measured poses are what the "
-                      "readings give (units, gains"
-                      + (", frames" if "instrument" not in frames else "") + ")")
-        elif has_readings:
-            if joints:
-                from pincal.cli.common import read_readings
-
-                t = read_readings(str(path), geometry)
-                print(f"{path}: {t.n_rows} joint readings ({', '.join(joints)})")
-            else:
-                t = read_table(path, required=[readings_group(unit)])
-                print(f"{path}: {t.n_rows} readings in {t.units['readings']}")
-        elif has("x"):
-            t = read_table(path, required=[POSITION, ORIENTATION])
-            print(f"{path}: {t.n_rows} poses in {t.units['position']}, {t.units['orientation']}")
-        elif has("da_x"):
-            from pincal.mechanisms.hexapod.error_tables import read_error_set
-
-            e = read_error_set(path)
-            print(f"{path}: error set {e.name!r}, RMS {e.rms() * 1e3:.4f} mm")
-        else:
-            raise InputError("not a pincal table: expected readings (s1_<unit> ...), poses "
-                             f"(x_<unit> ...) or both; header has {', '.join(names)}",
-                             source=str(path))
-        return 0
+        try:
+            return _check_table(path, names, geometry, unit, frames)
+        except InputError as err:
+            if geometry is None and "'actuators:' block" in err.detail:
+                raise InputError(err.detail + "; give that geometry to pincal check with "
+                                 "--geometry GEOMETRY", source=err.source, row=err.row,
+                                 column=err.column) from None
+            raise
     raise InputError(f"unknown file type {suffix!r}; pincal reads .yaml/.yml, .urdf and CSV "
-                     "tables (.csv, .txt, ...)",
-                     source=str(path))
+                     "tables (.csv, .txt, ...)", source=str(path))
+
+
+def _check_table(path: Path, names: list[str], geometry: Any, unit: str,
+                 frames: tuple[str, ...]) -> int:
+    """What a table holds, read with the reader the command it is for uses."""
+    from pincal.io.tables import ORIENTATION, POSITION, read_table, readings_group
+
+    has = lambda base: any(n.startswith(base + "_") or n == base for n in names)  # noqa: E731
+    joints = list(getattr(geometry, "actuated_joints", ()) or ())
+    has_readings = has("s1") or any(has(j) for j in joints)
+    if has_readings and has("x"):
+        if geometry is not None:
+            from pincal.workflow import read_measurements
+
+            m = read_measurements(path, geometry)  # exactly calibrate's reader
+        else:
+            from pincal.io.measurement_file import read_measurements
+
+            m = read_measurements(path, reading_unit=unit)
+        kind = "position-only" if m.position_only else f"full-pose ({m.units['orientation_format']})"
+        sessions = "" if m.session_names == ("",) else \
+            f", {len(m.session_names)} session{'s' if len(m.session_names) > 1 else ''} ({', '.join(m.session_names[:6])})"
+        print(f"{path}: {len(m)} {kind} measurements, readings in {m.units['readings']}"
+              + sessions)
+        if geometry is not None:
+            from pincal.mechanisms import mechanism_of
+
+            if not joints:
+                from pincal.mechanisms.hexapod.input_checks import check_readings_in_stroke
+
+                check_readings_in_stroke(geometry, m.readings, source=str(path))
+            mechanism_of(geometry).check_plausible(geometry, m, unknown_frames=frames)
+            print(f"  plausible on {geometry.name!r}: the measured poses are what the "
+                  "readings give (units, gains"
+                  + (", frames" if "instrument" not in frames else "") + ")")
+    elif has_readings:
+        if joints:
+            from pincal.cli.common import read_readings
+
+            t = read_readings(str(path), geometry)
+            print(f"{path}: {t.n_rows} joint readings ({', '.join(joints)})")
+        else:
+            t = read_table(path, required=[readings_group(unit)])
+            print(f"{path}: {t.n_rows} readings in {t.units['readings']}")
+    elif has("x"):
+        t = read_table(path, required=[POSITION, ORIENTATION])
+        print(f"{path}: {t.n_rows} poses in {t.units['position']}, {t.units['orientation']}")
+    elif has("da_x"):
+        from pincal.mechanisms.hexapod.error_tables import read_error_set
+
+        e = read_error_set(path)
+        print(f"{path}: error set {e.name!r}, RMS {e.rms() * 1e3:.4f} mm")
+    else:
+        raise InputError("not a pincal table: expected readings (s1_<unit> ...), poses "
+                         f"(x_<unit> ...) or both; header has {', '.join(names)}",
+                         source=str(path))
+    return 0

@@ -375,6 +375,14 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
                         else _closest(f"{c}_{u}", _valid_names(g, [c])))
                 if near is not None:
                     hint = f"; did you mean {near!r}?" + hint
+                elif g.name == READINGS.name and g.kind == "length":
+                    # Readings in an actuator's own unit (rev, count, deg of a motor): the
+                    # geometry must say how far a leg moves per unit.
+                    hint = (f"; readings in {u!r} need a geometry that declares them: an "
+                            f"'actuators:' block in the geometry file, e.g. `actuators: "
+                            f"{{reading_unit: {u}, gains: [k1, k2, k3, k4, k5, k6]}}`, each "
+                            f"gain the leg's length change per {u} (a screw's lead per "
+                            "revolution) in the geometry's length unit")
                 raise InputError(
                     f"column {c}_{u}: unknown {g.kind} unit {u!r}; valid: {', '.join(umap)}{hint}",
                     source=source,
