@@ -54,6 +54,7 @@ __all__ = [
     "correction_grid",
     "POSE_COORDINATES",
     "CHECK_TOLERANCE",
+    "SLIGHTLY_OUTSIDE",
     "GRID_SAFETY",
 ]
 
@@ -64,6 +65,11 @@ POSE_COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
 #: it, reaches the desired pose within this [m, rad] (a pose on another assembly branch or a
 #: failed solve misses by millimetres).
 CHECK_TOLERANCE = 1e-8
+
+#: A command outside the controller's workspace box by at most this fraction of the box's
+#: width in that coordinate, for a desired pose inside the box, is a warning, not an error:
+#: a design puts poses on the box's faces, and any correction moves half of them out.
+SLIGHTLY_OUTSIDE = 0.01
 #: The sampled range of each second derivative is widened by ``GRID_SAFETY - 1`` times its
 #: magnitude on both sides before it enters the grid's error bound (the samples may miss the
 #: extremes between them; on the paper's robot with Table 2-5 and random errors they missed
@@ -132,6 +138,26 @@ def _reading_text(robot: Any, value: float) -> str:
     return f"{value * 1e3:.4f} mm" if unit == "m" else f"{value:.6g} {unit}"
 
 
+def _pose_text(q: Array, columns: Sequence[str] | None) -> str:
+    """One desired pose as the file's columns name it (``x_mm = 12.5, ...``), or in SI."""
+    from pincal.units import from_si
+
+    if columns is None:
+        return "(" + ", ".join(f"{c} = {v:.9g}" for c, v in zip(POSE_COORDINATES, q)) + ") [m, rad]"
+    parts = []
+    for name, v in zip(columns, q):
+        unit = name.rsplit("_", 1)[1] if "_" in name else ""
+        try:
+            parts.append(f"{name} = {float(from_si(v, unit)):.9g}")
+        except Exception:  # noqa: BLE001 - an odd name: say it in SI
+            parts.append(f"{name} = {v:.9g} (SI)")
+    return ", ".join(parts)
+
+
+def _excursion_text(coordinate: int, value: float) -> str:
+    return f"{value * 1e3:.4g} mm" if coordinate < 3 else f"{math.degrees(value):.4g} deg"
+
+
 def _as_poses(poses: ArrayLike, source: str | None) -> Array:
     q = np.asarray(poses, dtype=float)
     if q.ndim == 1:
@@ -146,7 +172,8 @@ def _as_poses(poses: ArrayLike, source: str | None) -> Array:
     return q
 
 
-def _check_readings(models: _Models, readings: Array, source: str | None) -> None:
+def _check_readings(models: _Models, readings: Array, source: str | None,
+                    q: Array | None = None, columns: Sequence[str] | None = None) -> None:
     """Readings the real robot needs must be within both robots' actuator limits."""
     for who, robot in (("the actuators' stroke", models.calibrated),
                        ("the controller's stroke", models.controller)):
@@ -157,23 +184,31 @@ def _check_readings(models: _Models, readings: Array, source: str | None) -> Non
         if np.any(out):
             r, leg = (int(v) for v in np.argwhere(out)[0])
             rows = _rows(np.any(out, axis=1))
+            pose = "" if q is None else f"desired {_pose_text(q[r], columns)}, "
             raise InputError(
                 f"{len(rows)} desired pose(s) need actuator readings outside {who} "
                 f"[{_reading_text(robot, lim[leg, 0])}, {_reading_text(robot, lim[leg, 1])}], "
-                f"rows {_rows_text(rows)} (first: row {r + 1}, actuator {leg + 1}: "
-                f"{_reading_text(robot, readings[r, leg])}); the robot cannot reach them",
-                source=source, row=r + 1)
+                f"rows {_rows_text(rows)} (first: row {r + 1}, {pose}actuator {leg + 1} "
+                f"(s{leg + 1}) at {_reading_text(robot, readings[r, leg])}); the robot cannot "
+                "reach them", source=source, row=r + 1)
 
 
 def _forward(models: _Models, robot: Any, readings: Array, what: str,
-             source: str | None) -> Array:
+             source: str | None, q: Array | None = None,
+             columns: Sequence[str] | None = None) -> Array:
+    def first(err: Any) -> str:
+        rows = list(getattr(err, "rows", None) or [])
+        if q is None or not rows or not 1 <= int(rows[0]) <= len(q):
+            return ""
+        return f"; first: row {int(rows[0])}, desired {_pose_text(q[int(rows[0]) - 1], columns)}"
+
     try:
         return models.mech.forward_kinematics(robot, readings)
     except SingularityError as err:
-        raise SingularityError(f"{source + ': ' if source else ''}{what}: {err}",
+        raise SingularityError(f"{source + ': ' if source else ''}{what}: {err}{first(err)}",
                                rows=err.rows, condition=err.condition) from None
     except ConvergenceError as err:
-        raise ConvergenceError(f"{source + ': ' if source else ''}{what}: {err}",
+        raise ConvergenceError(f"{source + ': ' if source else ''}{what}: {err}{first(err)}",
                                rows=err.rows) from None
 
 
@@ -261,7 +296,8 @@ class Compensation:
 
 
 def compensate(calibration: Any, poses: ArrayLike, *, controller: Any = None,
-               outside_workspace: str = "error", source: str | None = None) -> Compensation:
+               outside_workspace: str = "error", source: str | None = None,
+               columns: Sequence[str] | None = None) -> Compensation:
     """The poses to command to a controller that keeps its nominal model, so that the real
     robot reaches ``poses``: ``q_cmd = FK_controller(IK_calibrated(q))``.
 
@@ -281,8 +317,14 @@ def compensate(calibration: Any, poses: ArrayLike, *, controller: Any = None,
     outside_workspace:
         What a command outside the controller's workspace box is: ``"error"`` (an
         :class:`~pincal.exceptions.InputError` naming the rows), ``"warn"`` or ``"allow"``.
+        With ``"error"``, a command outside by at most :data:`SLIGHTLY_OUTSIDE` of the
+        box's width, for a desired pose inside the box (a pose a design put on a face of
+        the box, moved out by its correction), is a warning naming the rows and how far.
     source:
         Where the poses come from (named in messages).
+    columns:
+        The six pose column names of the file, with units (``x_mm``, ..., ``yaw_deg``):
+        messages give the desired pose of the first offending row in them.
 
     Raises
     ------
@@ -296,21 +338,21 @@ def compensate(calibration: Any, poses: ArrayLike, *, controller: Any = None,
     if outside_workspace not in ("error", "warn", "allow"):
         raise UsageError(f"outside_workspace={outside_workspace!r}: valid: error, warn, allow")
     return _compensate(_models(calibration, controller), _as_poses(poses, source),
-                       outside_workspace, source)
+                       outside_workspace, source, columns)
 
 
 def _compensate(models: _Models, q: Array, outside_workspace: str,
-                source: str | None) -> Compensation:
+                source: str | None, columns: Sequence[str] | None = None) -> Compensation:
     mech = models.mech
     s = mech.inverse_kinematics(models.calibrated, q)
-    _check_readings(models, s, source)
+    _check_readings(models, s, source, q, columns)
     cmd = _forward(models, models.controller, s, "the controller's forward kinematics of the "
-                   "readings the desired poses need", source)
+                   "readings the desired poses need", source, q, columns)
     # Checks: the controller turns each command back into the same readings, and the real
     # (calibrated) robot, moving from home, arrives at the desired pose with them.
     s_back = mech.inverse_kinematics(models.controller, cmd)
     reached = _forward(models, models.calibrated, s_back, "the calibrated robot at the "
-                       "controller's readings", source)
+                       "controller's readings", source, q, columns)
     from pincal.rotations import pose_error
 
     e = pose_error(reached, q)
@@ -321,29 +363,49 @@ def _compensate(models: _Models, q: Array, outside_workspace: str,
         k = rows[0] - 1
         raise InputError(
             f"{len(rows)} desired pose(s) are not reached from the home pose without crossing a "
-            f"singularity (or lie too near one), rows {_rows_text(rows)} (first: row {k + 1}, the "
-            f"robot would arrive {ep[k] * 1e3:.4g} mm / {np.degrees(er[k]):.4g} deg away); "
+            f"singularity (or lie too near one), rows {_rows_text(rows)} (first: row {k + 1}, "
+            f"desired {_pose_text(q[k], columns)}: the robot would arrive "
+            f"{ep[k] * 1e3:.4g} mm / {np.degrees(er[k]):.4g} deg away); "
             "give poses on the robot's working branch", source=source, row=k + 1)
     outside = np.zeros(len(q), dtype=bool)
     box = mech.workspace_box(models.controller)
     if box is not None:
-        out = (cmd < box[:, 0] - 1e-9) | (cmd > box[:, 1] + 1e-9)
+        # How far each command is beyond the box, per coordinate (0 inside) [m, rad].
+        beyond = np.maximum(box[:, 0] - cmd, cmd - box[:, 1])
+        out = beyond > 1e-9
         outside = np.any(out, axis=1)
         if np.any(outside) and outside_workspace != "allow":
-            r, c = (int(v) for v in np.argwhere(out)[0])
-            rows = _rows(outside)
             desired_out = np.any((q < box[:, 0] - 1e-9) | (q > box[:, 1] + 1e-9), axis=1)
-            n_d = int(np.sum(desired_out & outside))
-            msg = (f"{len(rows)} command(s) outside the controller's workspace box, rows "
-                   f"{_rows_text(rows)} (first: row {r + 1}, {POSE_COORDINATES[c]} = "
-                   f"{cmd[r, c]:.9g} outside [{box[c, 0]:.9g}, {box[c, 1]:.9g}] in SI units, "
-                   f"desired {q[r, c]:.9g})"
-                   + (f"; {n_d} of them are desired poses outside the box already" if n_d else
-                      "; the correction moves them out: give poses further inside, or widen "
-                      "the controller's workspace if the robot allows it"))
-            if outside_workspace == "error":
-                raise InputError(msg, source=source, row=r + 1, column=POSE_COORDINATES[c])
-            warn(f"{source}: {msg}" if source else msg)
+            slack = SLIGHTLY_OUTSIDE * (box[:, 1] - box[:, 0])
+            far = outside & (desired_out | np.any(beyond > slack + 1e-12, axis=1))
+            slight = outside & ~far
+            name = (lambda c: POSE_COORDINATES[c] if columns is None else columns[c])  # noqa: E731
+            if np.any(slight):
+                rows = _rows(slight)
+                worst = np.where(out & slight[:, None], beyond, 0.0).max(axis=0)
+                how = ", ".join(f"{name(c)} by up to {_excursion_text(c, worst[c])}"
+                                for c in range(6) if worst[c] > 0)
+                msg = (f"{len(rows)} command(s) slightly outside the controller's workspace "
+                       f"box, rows {_rows_text(rows)}: {how} (at most {SLIGHTLY_OUTSIDE:.0%} "
+                       "of the box's width; their desired poses are inside it and the "
+                       "correction moves them out). The readings are within the stroke; a "
+                       "controller that enforces the box itself will refuse these rows")
+                warn(f"{source}: {msg}" if source else msg)
+            if np.any(far):
+                r, c = (int(v) for v in np.argwhere(out & far[:, None])[0])
+                rows = _rows(far)
+                n_d = int(np.sum(desired_out & far))
+                msg = (f"{len(rows)} command(s) outside the controller's workspace box, rows "
+                       f"{_rows_text(rows)} (first: row {r + 1}, {name(c)}: the command is "
+                       f"{_excursion_text(c, beyond[r, c])} beyond the box, desired "
+                       f"{_pose_text(q[r], columns)})"
+                       + (f"; {n_d} of them are desired poses outside the box already" if n_d
+                          else f"; the correction moves them out by more than "
+                          f"{SLIGHTLY_OUTSIDE:.0%} of the box's width: give poses further "
+                          "inside, or widen the controller's workspace if the robot allows it"))
+                if outside_workspace == "error":
+                    raise InputError(msg, source=source, row=r + 1, column=name(c))
+                warn(f"{source}: {msg}" if source else msg)
     return Compensation(
         desired=q, commands=cmd, readings=s, outside_workspace=outside,
         check_error=(float(ep.max(initial=0.0)), float(er.max(initial=0.0))),

@@ -10,6 +10,7 @@ pincal; the correction grid's error bound against the error at 10,000 random pos
 from __future__ import annotations
 
 import importlib.util
+import re
 import shutil
 import subprocess
 import sys
@@ -130,11 +131,26 @@ def test_refusals_name_the_rows(calibrations, nominal):
     first = int(np.argmax(res.outside_workspace))
     q = np.tile(home, (4, 1))
     q[1] = corners[first]
-    with pytest.raises(InputError, match=r"workspace box, rows \[2\].*correction moves them out"):
-        compensate(cal, q)
+    # Moved out by its (mm-sized) correction only: a warning naming the row and how far.
+    with pytest.warns(PincalWarning, match=r"slightly outside the controller's workspace box, "
+                                           r"rows \[2\]: .* by up to [0-9.]+ (mm|deg)"):
+        res = compensate(cal, q)
+    assert res.outside_workspace.tolist() == [False, True, False, False]
     with pytest.warns(PincalWarning, match="outside the controller's workspace"):
         res = compensate(cal, q, outside_workspace="warn")
     assert res.outside_workspace.tolist() == [False, True, False, False]
+    # A controller 20 mm off moves the command out by more than 1 % of the box: refused.
+    outward = np.sign(corners[first][0] - home[0])
+    off = nominal.replace(b_base=nominal.b_base + np.array([0.02 * outward, 0.0, 0.0]))
+    with pytest.raises(InputError, match=r"workspace box, rows \[2\].*mm beyond the box.*"
+                                         r"by more than 1% of the box's width"):
+        compensate(cal, q, controller=off)
+    # A desired pose outside the box already: refused whatever the correction.
+    q[3] = corners[first] + np.sign(corners[first] - home) * 0.2 * (lim[:, 1] - lim[:, 0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PincalWarning)  # row 2's, as above
+        with pytest.raises(InputError, match=r"rows \[4\].*outside the box already"):
+            compensate(cal, q, outside_workspace="error")
     with pytest.raises(InputError, match="non-finite"):
         compensate(cal, [[0, 0, np.nan, 0, 0, 0]])
     with pytest.raises(UsageError, match="outside_workspace"):
@@ -451,3 +467,31 @@ def test_cli_grid(cal_folder, tmp_path, run_cli):
 def test_front_door_names():
     assert pincal.compensate is compensate and pincal.correction_grid is correction_grid
     assert {"compensate", "correction_grid", "Compensation", "CorrectionGrid"} <= set(dir(pincal))
+
+
+def test_compensate_takes_the_poses_plan_wrote(tmp_path, run_cli):
+    """A design puts poses on the faces of the workspace box; their commands, moved out by the
+    correction, are a warning naming the rows and how far in the file's units, not a refusal.
+    A stroke refusal names the file, the row and the desired pose in the file's columns."""
+    nominal = pincal.load_geometry("seed-hexapod")
+    actual = pincal.perturb(nominal, errors="table4")
+    meas = pincal.simulate(nominal, actual, pincal.plan(nominal, 30, design="random", seed=1).poses,
+                           instrument="pose", seed=2)
+    pincal.calibrate(nominal, meas, method="ls").write(tmp_path / "cal")
+    code, _, err = run_cli("plan", "seed-hexapod", "--poses", 20, "--design", "factorial",
+                           "-o", tmp_path / "plan.csv")
+    assert code == 0, err
+    code, out, err = run_cli("compensate", tmp_path / "cal", tmp_path / "plan.csv",
+                             "-o", tmp_path / "cmd.csv")
+    assert code == 0, err
+    assert "slightly outside the controller's workspace box, rows [" in err
+    assert re.search(r"(x|y|z)_mm by up to [0-9.]+ mm", err), err
+    assert "wrote 20 commands" in out
+    # A pose the legs cannot reach: the file, the row, the pose in its own columns.
+    (tmp_path / "far.csv").write_text("x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n"
+                                      "0,0,3091.2,0,0,0\n0,0,4600,0,0,0\n")
+    code, _, err = run_cli("compensate", tmp_path / "cal", tmp_path / "far.csv",
+                           "-o", tmp_path / "cmd2.csv")
+    assert code == 3 and "far.csv, row 2" in err and "rows [2]" in err
+    assert "z_mm = 4600" in err and "roll_deg = 0" in err and "stroke" in err
+    assert not (tmp_path / "cmd2.csv").exists()

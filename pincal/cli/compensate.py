@@ -25,7 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "each correction's size (correction_position_<unit>, correction_rotation_<unit>: the "
             "distance and the angle between command and desired pose). Poses whose readings "
             "leave the stroke, whose command leaves the controller's workspace box, or that the "
-            "robot cannot reach from home are errors naming the rows. With --grid instead of "
+            "robot cannot reach from home are errors naming the rows; a command outside the "
+            "box by at most 1% of its width, for a desired pose inside it (a planned pose on a "
+            "face of the box), is a warning naming the rows and how far. With --grid instead of "
             "POSES: the correction sampled on a regular grid over the workspace, for controllers "
             "that take a correction table, with a bound on the error of multilinear "
             "interpolation between the nodes and the error measured at random poses."
@@ -109,8 +111,11 @@ def _run_poses(args: argparse.Namespace, cal: Any, controller: Any, length_unit:
 
     table = read_poses(args.poses)
     poses = np.concatenate([table.values["position"], table.values["orientation"]], axis=1)
+    pose_names = [f"{c}_{table.units['position']}" for c in ("x", "y", "z")] + \
+        [f"{c}_{table.units['orientation']}" for c in ("roll", "pitch", "yaw")]
     result = compensate(cal, poses, controller=controller, source=args.poses,
-                        outside_workspace="warn" if args.allow_outside_workspace else "error")
+                        outside_workspace="warn" if args.allow_outside_workspace else "error",
+                        columns=pose_names)
     lu = length_unit or table.units["position"]
     au = angle_unit or table.units["orientation"]
     cols = table.passthrough_columns() + pose_columns(result.commands, lu, au) + [
