@@ -501,9 +501,11 @@ class Calibration(FitObjective, FitIndicators):
     def read(cls, path: str | os.PathLike[str]) -> Calibration:
         """The calibration in a folder written by :meth:`write` (or ``pincal calibrate``);
         ``path`` may also be the folder's ``calibration.json`` or ``calibrated.yaml``."""
+        from pincal.io.folders import warn_leftovers
         from pincal.io.records import read_record
 
         record = calibration_record_path(path)
+        warn_leftovers(record.parent)  # a previous version, moved aside, never removed
         cal = replace(cls.from_dict(read_record(record, SCHEMA), source=str(record)),
                       source=str(record.parent))
         given = Path(path)

@@ -215,6 +215,36 @@ def _as_fs_error(err: OSError, tmp: Path, target: Path) -> FileSystemError:
     return FileSystemError.from_os_error(err, name, "write")
 
 
+_LEFTOVER = re.compile(r"^\.(?P<name>.+)\.[0-9a-f]{12}\.old$")
+
+
+def leftover_folders(folder: str | os.PathLike[str]) -> list[Path]:
+    """Hidden ``.NAME.RANDOM.old`` siblings of ``folder``: previous versions of it that a
+    replacement moved aside and could not remove (an interrupt, a file held open)."""
+    target = Path(folder)
+    parent = target.parent if str(target.parent) else Path(".")
+    try:
+        entries = sorted(os.listdir(parent))
+    except OSError:
+        return []
+    out = []
+    for e in entries:
+        m = _LEFTOVER.match(e)
+        if m and m.group("name") == target.name and (parent / e).is_dir():
+            out.append(parent / e)
+    return out
+
+
+def warn_leftovers(folder: str | os.PathLike[str]) -> list[Path]:
+    """Warn about each :func:`leftover_folders` of ``folder``, naming it; return them."""
+    found = leftover_folders(folder)
+    for old in found:
+        warn(f"{old}: a previous version of {Path(folder).name} left behind when it was "
+             "replaced (its removal was interrupted or incomplete); it is not part of the "
+             f"result: remove it by hand (rm -r {old})")
+    return found
+
+
 @contextlib.contextmanager
 def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
                          kind: FolderKind | None = None) -> Iterator[Path]:
@@ -223,6 +253,7 @@ def folder_being_written(folder: str | os.PathLike[str], *, force: bool,
     The target is checked (:func:`check_folder_target`) before the block and again just
     before it is replaced: a file put into it meanwhile is not lost."""
     target = check_folder_target(folder, force=force, kind=kind)
+    warn_leftovers(target)
     tmp = temporary_name(target)  # known before it exists: an interrupt leaves nothing unnamed
     try:
         os.mkdir(tmp, 0o700)
