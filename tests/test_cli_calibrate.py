@@ -118,3 +118,17 @@ def test_simulated_pose_instrument_noise_has_the_stated_size(tmp_path, run_cli, 
     np.testing.assert_allclose(err6[:, :3].std(), 0.05e-3, rtol=0.1)
     radius = seed_geometry.characteristic_length()
     np.testing.assert_allclose(err6[:, 3:].std(), 0.05e-3 / radius, rtol=0.1)
+
+
+def test_the_exchange_solver_is_named_for_what_it_is(tmp_path, run_cli):
+    import pincal
+
+    robot = pincal.load_geometry("seed-hexapod")
+    meas = pincal.simulate(robot, pincal.perturb(robot, errors="table4"),
+                           pincal.plan(robot, 40, design="random", seed=2).poses,
+                           instrument="pose", noise=1e-6, seed=3)
+    pincal.write_measurements(tmp_path / "m.csv", meas, robot)
+    code, out, err = run_cli("calibrate", "seed-hexapod", tmp_path / "m.csv", "-o", tmp_path / "c")
+    assert code == 0, err
+    assert pincal.Calibration.read(tmp_path / "c").solver == "exchange"  # the record keeps the key
+    assert "solver exchange (pincal's dual simplex on a working set of rows" in out

@@ -228,3 +228,24 @@ def test_revolutions_under_a_metre_header_suggest_declaring_the_actuators(campai
     msg = refused(robot, write(tmp_path / "rev_m.csv", meas, read_unit="m", read_scale=200.0),
                   "outside the stroke")
     assert "reading_unit: rev" in msg
+
+
+def test_a_long_list_of_repeated_poses_says_how_many_it_leaves_out(seed_geometry):
+    """Twelve repeated pairs: the message lists eight and says four more, so that it does not
+    read as complete (nor end in an ellipsis that reads like truncated output)."""
+    import warnings
+
+    from pincal.measurements import Measurements
+    from pincal.mechanisms.hexapod.input_checks import check_measurements
+
+    poses = pincal.plan(seed_geometry, 12, design="random", seed=8).poses
+    meas = pincal.simulate(seed_geometry, seed_geometry, np.vstack([poses, poses]),
+                           instrument="pose", seed=9)
+    meas = Measurements(meas.readings, meas.poses, ids=[f"P{k:02d}" for k in range(24)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pincal.PincalWarning)
+        msgs = check_measurements(seed_geometry, meas)
+    dup = next(m for m in msgs if "repeat the same readings" in m)
+    assert dup.startswith("24 poses repeat the same readings (P")
+    assert dup.count(" = ") == 8 and "; and 4 more group(s) of the same kind)" in dup
+    assert "..." not in dup

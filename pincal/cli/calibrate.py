@@ -209,7 +209,11 @@ def run(args: argparse.Namespace) -> int:
                                             else []) + [out / "nominal.yaml"]
     if validation is not None:
         written.append(out / "validation.json")
-    print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {cal.solver} "
+    # "exchange" is pincal's own L-inf method (pincal.identify.exchange), not a backend:
+    # say what it is, so that nobody looks for a solver package of that name.
+    solver = ("exchange (pincal's dual simplex on a working set of rows, every row checked)"
+              if cal.solver == "exchange" else cal.solver)
+    print(f"pincal calibrate: {args.model} model, {args.method} fit, solver {solver} "
           f"({cal.solver_status}), {cal.iterations} iteration(s), "
           f"{'converged' if cal.converged else 'NOT converged'}, "
           f"{cal.timings.get('total', 0.0):.3f} s")

@@ -488,6 +488,8 @@ def check_measurements(geometry: HexapodGeometry, measurements: Any, *, source: 
     dup_groups = [np.nonzero(inverse.ravel() == g)[0] for g in np.nonzero(counts > 1)[0]]
     if dup_groups:
         text = "; ".join(" = ".join(ids[k] for k in grp) for grp in dup_groups[:8])
+        if len(dup_groups) > 8:  # say what was left out, not a list that looks complete
+            text += f"; and {len(dup_groups) - 8} more group(s) of the same kind"
         msgs.append(f"{sum(len(g) for g in dup_groups)} poses repeat the same readings ({text}): "
                     "they add no information and weigh that pose more; remove the copies or "
                     "measure other poses")
