@@ -54,3 +54,71 @@ def test_check_refuses_unknown_frame_names(small, tmp_path, run_cli, given, bad)
     code, out, err = run_cli("check", path, "--geometry", "seed-hexapod", "--unknown-frames",
                              "instrument,target")
     assert code == 0 and "plausible" in out, err
+
+
+# ------------------------------------------- check reads a table as calibrate does
+def _variants(text: str) -> dict[str, tuple[str, bytes]]:
+    """One measurement file written the ways a spreadsheet or an instrument writes it."""
+    lines = [ln for ln in text.splitlines() if not ln.startswith("#")]
+    quote = lambda ln: ",".join(f'"{c}"' for c in ln.split(","))  # noqa: E731
+    return {
+        "semicolons": ("semi.csv", "\n".join(ln.replace(",", ";") for ln in lines).encode()),
+        "tabs": ("tabs.txt", "\n".join(ln.replace(",", "\t") for ln in lines).encode()),
+        "utf16": ("u16.csv", text.encode("utf-16")),
+        "bom": ("bom.csv", text.encode("utf-8-sig")),
+        "quoted": ("quoted.csv", "\n".join(quote(ln) for ln in lines).encode()),
+        "quoted header": ("qhead.csv", "\n".join([quote(lines[0])] + lines[1:]).encode()),
+        "empty": ("empty.csv", b""),
+        "header only": ("hdr.csv", (lines[0] + "\n").encode()),
+        "other name": ("meas.txt", text.encode()),
+    }
+
+
+@pytest.mark.parametrize("variant", ["semicolons", "tabs", "utf16", "bom", "quoted",
+                                     "quoted header", "empty", "header only", "other name"])
+def test_check_accepts_and_refuses_what_calibrate_does(small, tmp_path, run_cli, variant):
+    robot, meas, _ = small
+    pincal.write_measurements(tmp_path / "m.csv", meas, robot)
+    name, data = _variants((tmp_path / "m.csv").read_text())[variant]
+    path = tmp_path / name
+    path.write_bytes(data)
+    try:
+        calibrate_error = None
+        n = len(pincal.read_measurements(path, robot))  # calibrate's reader
+    except pincal.InputError as err:
+        calibrate_error = str(err)
+    for geometry in ((), ("--geometry", "seed-hexapod")):
+        code, out, err = run_cli("check", path, *geometry)
+        if calibrate_error is None:
+            assert code == 0, err
+            assert f"{path}: {n} full-pose" in out
+        else:
+            assert code == 3 and err.strip() == f"pincal check: error: {calibrate_error}", err
+    if calibrate_error is not None:  # the calibrate command says the same
+        code, _, err = run_cli("calibrate", "seed-hexapod", path, "-o", tmp_path / "cal")
+        assert code == 3 and err.strip() == f"pincal calibrate: error: {calibrate_error}"
+
+
+def test_readings_in_revolutions_say_what_the_geometry_must_declare(small, tmp_path, run_cli):
+    import numpy as np
+
+    from pincal.mechanisms.hexapod.geometry_file import write_geometry
+
+    robot, meas, _ = small
+    rev = robot.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    pincal.write_measurements(tmp_path / "rev.csv", pincal.Measurements(
+        meas.readings / 0.005, meas.poses, ids=meas.ids), rev)
+    assert "s1_rev" in (tmp_path / "rev.csv").read_text()
+    for geometry in ((), ("--geometry", "seed-hexapod")):  # none, or one without actuators
+        code, _, err = run_cli("check", tmp_path / "rev.csv", *geometry)
+        assert code == 3
+        assert "'actuators:' block in the geometry file" in err
+        assert "`actuators: {reading_unit: rev, gains: [k1, k2, k3, k4, k5, k6]}`" in err
+        assert "length change per rev" in err
+        assert ("--geometry GEOMETRY" in err) == (not geometry)
+    # With the block declared, the same file checks (and is plausible on that geometry).
+    write_geometry(tmp_path / "rev.yaml", rev)
+    assert "actuators:" in (tmp_path / "rev.yaml").read_text()
+    code, out, err = run_cli("check", tmp_path / "rev.csv", "--geometry", tmp_path / "rev.yaml")
+    assert code == 0, err
+    assert "20 full-pose" in out and "readings in rev" in out and "plausible" in out

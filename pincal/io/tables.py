@@ -42,6 +42,7 @@ __all__ = [
     "ROTATION_VECTOR",
     "readings_group",
     "read_table",
+    "read_header",
     "write_table",
     "format_number",
     "MAX_TABLE_BYTES",
@@ -158,6 +159,47 @@ def _near_misses(missing: Sequence[str], header: Sequence[str]) -> str:
         elif base in missing and parts is None:
             hints.append(f"{h!r} (the unit is missing: {base}_mm, {base}_deg, ...)")
     return f"; found {', '.join(hints)}" if hints else ""
+
+
+def _closest(name: str, valid: Sequence[str]) -> str | None:
+    """The valid header nearest to a misspelt ``name`` (``difflib``), or ``None``."""
+    import difflib
+
+    def base(h: str) -> str:
+        parts = _split_column(h)
+        return parts[0] if parts else h
+
+    # The whole name close, and the quantity part too: 'a_deg' is no misspelt 'yaw_deg'
+    # however alike the unit makes them.
+    for near in difflib.get_close_matches(name, list(valid), n=3, cutoff=0.75):
+        if difflib.SequenceMatcher(None, base(name), base(near)).ratio() >= 0.6:
+            return near
+    return None
+
+
+def _valid_names(g: ColumnGroup, quantities: Sequence[str], unit: str | None = None) -> list[str]:
+    """The headers that would name ``quantities`` of ``g`` (``unit`` first when known)."""
+    if g.unitless:
+        return list(quantities)
+    units = list(g.unit_map())
+    if unit in units:
+        units.remove(unit)
+        units.insert(0, unit)
+    return [f"{c}_{u}" for c in quantities for u in units]
+
+
+def _typo(g: ColumnGroup, missing: Sequence[str], header: Sequence[str], claimed: set[int],
+          unit: str | None = None) -> tuple[str, str] | None:
+    """``(column, suggestion)``: the first unclaimed header column that reads as a misspelt
+    name of one of the ``missing`` quantities of ``g`` (``rolll_deg`` for ``roll_deg``)."""
+    valid = _valid_names(g, missing, unit)
+    for j, h in enumerate(header):
+        if j in claimed:
+            continue
+        near = _closest(h, valid)
+        if near is not None:
+            return h, near
+    return None
 
 
 def _parse_float(text: str, *, source: str, row: int, column: str) -> float:
@@ -282,10 +324,24 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
             group_cols[g.name] = (g, found)
             claimed.update(j for j, _ in found.values())
 
+    def typo_error(g: ColumnGroup, missing: list[str], what: str,
+                   unit: str | None = None) -> InputError | None:
+        """A misspelt header named first, with the nearest valid one, then ``what``."""
+        if _near_misses(missing, header):
+            return None  # a case or missing-unit slip, said by its own hint
+        typo = _typo(g, missing, header, claimed, unit)
+        if typo is None:
+            return None
+        return InputError(f"column {typo[0]!r} is not a header pincal knows; did you mean "
+                          f"{typo[1]!r}? ({what})", source=source)
+
     def check_group(g: ColumnGroup, must: bool) -> bool:
         if g.name not in group_cols:
             if must:
                 missing = ", ".join(_colspec(g))
+                err = typo_error(g, list(g.columns), f"missing {g.name} columns {missing}")
+                if err is not None:
+                    raise err
                 raise InputError(
                     f"missing {g.name} columns {missing}; header has {', '.join(header)}"
                     + _near_misses(list(g.columns), header),
@@ -295,12 +351,13 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
         _, found = group_cols[g.name]
         missing = [c for c in g.columns if c not in found]
         if missing:
-            raise InputError(
-                f"{g.name} columns incomplete: missing "
-                + ", ".join(c if g.unitless else f"{c}_<unit>" for c in missing)
-                + _near_misses(missing, header),
-                source=source,
-            )
+            what = (f"{g.name} columns incomplete: missing "
+                    + ", ".join(c if g.unitless else f"{c}_<unit>" for c in missing))
+            units = [u for _, u in found.values()]
+            err = typo_error(g, missing, what, units[0] if units else None)
+            if err is not None:
+                raise err
+            raise InputError(what + _near_misses(missing, header), source=source)
         umap = g.unit_map()
         unit_set = {u for _, u in found.values()}
         if g.unitless:
@@ -311,6 +368,21 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
                 if g.kind == "reading":
                     hint = (" (the geometry's actuators report readings in "
                             f"{', '.join(umap)}; see its 'actuators:' block)")
+                # The unit the group's other columns use is what was meant; else the
+                # nearest spelling.
+                others = [v for _, v in found.values() if v in umap]
+                near = (f"{c}_{max(set(others), key=others.count)}" if others
+                        else _closest(f"{c}_{u}", _valid_names(g, [c])))
+                if near is not None:
+                    hint = f"; did you mean {near!r}?" + hint
+                elif g.name == READINGS.name and g.kind == "length":
+                    # Readings in an actuator's own unit (rev, count, deg of a motor): the
+                    # geometry must say how far a leg moves per unit.
+                    hint = (f"; readings in {u!r} need a geometry that declares them: an "
+                            f"'actuators:' block in the geometry file, e.g. `actuators: "
+                            f"{{reading_unit: {u}, gains: [k1, k2, k3, k4, k5, k6]}}`, each "
+                            f"gain the leg's length change per {u} (a screw's lead per "
+                            "revolution) in the geometry's length unit")
                 raise InputError(
                     f"column {c}_{u}: unknown {g.kind} unit {u!r}; valid: {', '.join(umap)}{hint}",
                     source=source,
@@ -344,6 +416,16 @@ def _classify_header(header: list[str], source: str, required: Sequence[ColumnGr
         check_group(got[0], True)
         present.append(got[0])
 
+    # A misspelt column of an optional group none of whose columns is present (all three
+    # orientation names misspelt) would pass through unread: a position-only reading of a
+    # full-pose file. Said with the nearest valid name.
+    absent = [g for g in optional if g.name not in group_cols]
+    if not any(g.name in group_cols for g in optional):
+        for g in absent:
+            err = typo_error(g, list(g.columns), "as spelt, it would pass through unread, "
+                             f"and no {g.name} would be read")
+            if err is not None:
+                raise err
     # Anything that looks like a quantity but was not claimed is an error.
     expected_names = {name for g in groups_all for name in _colspec(g)}
     for j, h in enumerate(header):
@@ -537,10 +619,9 @@ def read_table(
     return _read_careful(content, source, checksum, required, optional, alternatives)
 
 
-def _read_careful(content: str, source: str, checksum: str | None,
-                  required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
-                  alternatives: Sequence[Sequence[ColumnGroup]]) -> Table:
-    """The pure-Python parser: every cell checked, the first problem named by row and column."""
+def _body(content: str, source: str) -> list[tuple[int, str]]:
+    """The numbered lines from the header on (comments and surrounding blank lines dropped);
+    an empty file or a header not separated by commas is refused."""
     lines = content.splitlines()
     # Comments and leading blank lines before the header.
     body: list[tuple[int, str]] = [
@@ -562,6 +643,30 @@ def _read_careful(content: str, source: str, checksum: str | None,
             f"(header {header_line[:60]!r})",
             source=source,
         )
+    return body
+
+
+def read_header(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> list[str]:
+    """The column names of the table in ``path``, read as :func:`read_table` reads them: a
+    file it refuses before the header (not found, a directory, too large, not UTF-8, NUL
+    bytes, empty, not comma-separated) is refused here with the same message, and quoted
+    names are unquoted. For deciding what a file holds before reading it (``pincal check``)."""
+    source = str(path)
+    limit = _table_limit() if max_bytes is None else max_bytes
+    _, content = _load_text(path, source, limit, None)
+    header_line = _body(content, source)[0][1]
+    try:
+        names = next(csv.reader([header_line], skipinitialspace=True))
+    except csv.Error as err:
+        raise InputError(f"cannot read the header as CSV ({err})", source=source) from None
+    return [h.strip() for h in names]
+
+
+def _read_careful(content: str, source: str, checksum: str | None,
+                  required: Sequence[ColumnGroup], optional: Sequence[ColumnGroup],
+                  alternatives: Sequence[Sequence[ColumnGroup]]) -> Table:
+    """The pure-Python parser: every cell checked, the first problem named by row and column."""
+    body = _body(content, source)
     reader = csv.reader(io.StringIO("\n".join(ln for _, ln in body)), skipinitialspace=True)
     rows: list[list[str]] = []
     try:
