@@ -410,7 +410,9 @@ class _IteratedFit:
         if not ident.full_rank:
             self._warn(f"{len(ident.dropped)} of {len(names)} parameters are not identifiable "
                        f"from these {len(m)} poses and stay at nominal: "
-                       f"{', '.join(ident.dropped[:12])}{' ...' if len(ident.dropped) > 12 else ''}")
+                       f"{', '.join(ident.dropped[:12])}"
+                       + (f" and {len(ident.dropped) - 12} more (all in the record's "
+                          "identifiability)" if len(ident.dropped) > 12 else ""))
         if self.regularization > 0:
             col = np.linalg.norm(prob.A, axis=0)
             if self.prior_sigma is not None:
