@@ -26,7 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("nominal", metavar="NOMINAL", help="geometry the controller uses (file or preset)")
     p.add_argument("actual", metavar="ACTUAL", help="the robot's real geometry (file or preset)")
-    p.add_argument("poses", metavar="POSES.csv")
+    p.add_argument("poses", metavar="POSES.csv",
+                   help="commanded poses: x, y, z and roll, pitch, yaw columns with their "
+                        "units in the header (x_mm, roll_deg; as `pincal plan` writes them; a "
+                        "URDF robot: its joint columns, e.g. elbow_joint_deg)")
     p.add_argument("--noise-mm", type=float, default=0.0, metavar="SIGMA",
                    help="instrument noise, standard deviation per coordinate / distance [mm]")
     p.add_argument("--instrument", choices=SIMULATED_INSTRUMENTS, default="points",
