@@ -26,8 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("calibrated", metavar="CALIBRATION", help=CALIBRATION_HELP)
     p.add_argument("measurements", metavar="MEASUREMENTS.csv",
-                   help="measurements not used in the fit, in the format calibrate reads: an optional id "
-                        "column, readings s1..s6 with their unit in the header (s1_mm, s1_rev; "
+                   help="measurements not used in the fit, in the format calibrate reads: "
+                        "an optional id column, readings s1..s6 with their unit in the header (s1_mm, s1_rev; "
                         "a URDF robot: one column per actuated joint, e.g. elbow_joint_deg) and "
                         "the measured pose (x_mm, y_mm, z_mm and roll_deg, pitch_deg, yaw_deg, "
                         "or a quaternion qw qx qy qz, or rx ry rz); any length and angle unit "
