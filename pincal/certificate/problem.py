@@ -31,12 +31,13 @@ class CertificationProblem:
     parameter_names:
         Column names (for unbounded directions).
     bounds:
-        (6, 2) absolute workspace box [m, rad].
+        (d, 2) absolute workspace box [m, rad] (d = 6 for a pose workspace).
     feasible:
-        Poses (N, 6) -> mask: commandable (stroke, singularity margin).
+        Commanded points (N, d) -> mask: commandable (stroke, singularity margin).
     directions:
-        Commanded poses (N, 6) -> (N, 6, P) first-order pose error of the
-        deployed robot per unit parameter deviation [m or rad per unit].
+        Commanded points (N, d) (poses, or a URDF robot's joint readings) -> (N, 6, P)
+        first-order pose error of the deployed robot per unit parameter deviation
+        [m or rad per unit].
     row_hessians:
         () -> (m, P, P) second derivatives of the weighted measured rows, or None.
     direction_hessians:
@@ -60,7 +61,10 @@ class CertificationProblem:
         instrument's rotation error per measurement at most ``instrument_rotation``
         [rad]), or None (the Hessian estimate is used).
     coordinates:
-        Names of the workspace coordinates (the box's axes).
+        Names of the workspace coordinates (the box's axes): the pose's six, or (a URDF
+        robot) its actuated joints, any number of them.
+    coordinate_units:
+        SI unit of each coordinate (``m`` or ``rad``; None: those of a pose).
     identifiable:
         ``(rank, n_parameters, gauge)``: the identifiable count as calibrate states it
         (rank of the column-scaled Jacobian over all the model's parameters) and the
@@ -87,6 +91,7 @@ class CertificationProblem:
     cell_remainder: Callable[[Array, Array, Array, Any], Array] | None = None
     row_remainder: Callable[[Any, Array], Array] | None = None
     coordinates: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
+    coordinate_units: tuple[str, ...] | None = None
     identifiable: tuple[int, int, int] | None = None
 
 

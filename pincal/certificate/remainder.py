@@ -56,7 +56,8 @@ def workspace_remainder(problem: CertificationProblem, V: Array, col: Array, W: 
     if problem.direction_hessians is None:
         return {g: 0.0 for g in GROUPS}
     extra = samples[rng.choice(len(samples), size=min(n_extra, len(samples)), replace=False)]
-    Q = np.vstack([S0[:64], np.array(worst), extra])
+    corners = 2 ** problem.bounds.shape[0]  # structured_poses puts the box's corners first
+    Q = np.vstack([S0[:max(64, corners)], np.array(worst), extra])
     H = problem.direction_hessians(Q)  # (N, 6, P, P)
     if ball is None:
         rem = box_remainder(H, V, col, W)  # (N, 6)

@@ -124,6 +124,8 @@ class GuaranteedCertificate:
     advice: list[str] = field(default_factory=list)  # what would make a refusal certifiable
     #: (rank, n_parameters, gauge equations): calibrate's identifiable count.
     identifiable: tuple[int, int, int] | None = None
+    #: What the certificate assumes (None: the hexapod's, :data:`GUARANTEED_ASSUMPTIONS`).
+    assumptions: list[str] | None = None
 
     def bound(self, group: str) -> float:
         """The certified bound of ``group`` (``position`` [m] or ``orientation`` [rad]);
@@ -173,7 +175,7 @@ class GuaranteedCertificate:
             "advice": list(self.advice),
             "search": self.search,
             "maps": maps_to_dict(self.maps, length_unit, angle_unit),
-            "assumptions": GUARANTEED_ASSUMPTIONS,
+            "assumptions": list(self.assumptions or GUARANTEED_ASSUMPTIONS),
         }
 
     @classmethod
@@ -194,6 +196,7 @@ class GuaranteedCertificate:
             search=dict(d.get("search", {})), maps=maps_from_dict(d.get("maps", {})),
             message=d.get("message", ""), warnings=list(d.get("warnings", [])),
             advice=list(d.get("advice", [])),
+            assumptions=list(d["assumptions"]) if d.get("assumptions") else None,
             identifiable=None if not d.get("identifiable") else (
                 int(d["identifiable"]["rank"]), int(d["identifiable"]["n_parameters"]),
                 int(d["identifiable"]["gauge_equations"])))
@@ -387,15 +390,20 @@ def maps_to_dict(maps: dict[str, Any], length_unit: str, angle_unit: str) -> dic
 
     out = {}
     for name, m in maps.items():
-        units = [length_unit if ax in ("x", "y", "z") else angle_unit for ax in m["axes"]]
+        si_units = m.get("axis_units_si") or ["m" if ax in ("x", "y", "z") else "rad"
+                                              for ax in m["axes"]]
+        index = m.get("axis_index") or [POSE_LABELS.index(ax) for ax in m["axes"]]
+        units = [length_unit if u == "m" else angle_unit for u in si_units]
         out[name] = {
             "axes": m["axes"],
+            "axis_index": [int(i) for i in index],
+            "axis_units_si": list(si_units),
             "axis_units": units,
             "axis_values": [[float(from_si(v, u)) for v in vals]
                             for vals, u in zip(m["axis_values_si"], units, strict=True)],
             "through_pose_si": m["through_pose_si"],
-            "through_pose_display": [float(from_si(m["through_pose_si"][POSE_LABELS.index(ax)], u))
-                                     for ax, u in zip(m["axes"], units, strict=True)],
+            "through_pose_display": [float(from_si(m["through_pose_si"][i], u))
+                                     for i, u in zip(index, units, strict=True)],
             "position_bound": conv(m["position_bound_m"], length_unit),
             "position_unit": length_unit,
             "orientation_bound": conv(m["orientation_bound_rad"], angle_unit),
@@ -415,6 +423,7 @@ def maps_from_dict(maps: dict[str, Any]) -> dict[str, Any]:
 
         out[name] = {
             "axes": m["axes"],
+            **{k: m[k] for k in ("axis_index", "axis_units_si") if k in m},
             "axis_values_si": [[float(_to_si(v, u)) for v in vals]
                                for vals, u in zip(m["axis_values"], m["axis_units"], strict=True)],
             "through_pose_si": m["through_pose_si"],

@@ -37,11 +37,13 @@ def _shrink_to_feasible(feasible: Callable[[Array], NDArray[np.bool_]], poses: A
 
 
 def structured_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_]]) -> Array:
-    """The 64 corners, 12 face centres and the centre of the box (pulled in if infeasible)."""
+    """The ``2^d`` corners, ``2d`` face centres and the centre of the ``d``-dimensional box
+    (64, 12 and 1 for a pose box), pulled in if infeasible."""
+    d = bounds.shape[0]
     centre = bounds.mean(axis=1)
     corners = np.array(list(itertools.product(*bounds)), dtype=float)
-    faces = np.repeat(centre[None], 12, axis=0)
-    for k in range(6):
+    faces = np.repeat(centre[None], 2 * d, axis=0)
+    for k in range(d):
         faces[2 * k, k] = bounds[k, 0]
         faces[2 * k + 1, k] = bounds[k, 1]
     pts = np.vstack([corners, faces, centre[None]])
@@ -52,7 +54,7 @@ def structured_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_
         # nearest to it instead (deterministic candidates: the centre moved along fixed
         # directions by growing fractions of the box).
         half = 0.5 * (bounds[:, 1] - bounds[:, 0])
-        dirs = np.random.default_rng(0).normal(size=(256, 6))
+        dirs = np.random.default_rng(0).normal(size=(256, d))
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         for frac in (0.01, 0.03, 0.1, 0.3, 0.6, 1.0):
             cand = np.clip(centre + frac * dirs * half, bounds[:, 0], bounds[:, 1])
@@ -70,21 +72,22 @@ def structured_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_
 def sample_poses(bounds: Array, feasible: Callable[[Array], NDArray[np.bool_]], n: int,
                  rng: np.random.Generator, boundary_fraction: float = 0.5) -> Array:
     """``n`` feasible poses; a fraction has each coordinate on a face with probability 1/2."""
+    d = bounds.shape[0]
     out: list[Array] = []
     have = 0
     for _ in range(200):
         if have >= n:
             break
         m = max(2 * (n - have), 64)
-        cand = rng.uniform(bounds[:, 0], bounds[:, 1], size=(m, 6))
+        cand = rng.uniform(bounds[:, 0], bounds[:, 1], size=(m, d))
         nb = int(boundary_fraction * m)
-        snap = rng.random((nb, 6)) < 0.5
-        side = rng.integers(0, 2, size=(nb, 6))
-        cand[:nb] = np.where(snap, bounds[np.arange(6), side], cand[:nb])
+        snap = rng.random((nb, d)) < 0.5
+        side = rng.integers(0, 2, size=(nb, d))
+        cand[:nb] = np.where(snap, bounds[np.arange(d), side], cand[:nb])
         ok = cand[feasible(cand)]
         out.append(ok)
         have += len(ok)
-    poses = np.vstack(out)[:n] if out else np.zeros((0, 6))
+    poses = np.vstack(out)[:n] if out else np.zeros((0, d))
     if len(poses) < n:
         raise InputError(f"could not find {n} commandable poses in the workspace box (found "
                          f"{len(poses)}); check the workspace, stroke and singularity limits")
@@ -115,12 +118,12 @@ def path_order(Q: Array, bounds: Array, start: int = 0) -> NDArray[np.int64]:
 
 def first_order_gain(value: Callable[[Array], Array], bounds: Array, q: Array,
                       h: float = 1e-4) -> float:
-    """Largest first-order increase of ``value`` (poses (N, 6) -> (N,)) from ``q`` per unit
+    """Largest first-order increase of ``value`` (poses (N, d) -> (N,)) from ``q`` per unit
     box-normalised step that stays inside the box, relative to ``value(q)``: ~0 at a local
     maximum (every coordinate at a bound pushes outwards, the others are stationary)."""
     lo, hi = bounds[:, 0], bounds[:, 1]
     span = np.where(hi > lo, hi - lo, 1.0)
-    E = np.eye(6) * (h * span)
+    E = np.eye(len(q)) * (h * span)
     up = value(np.minimum(q[None] + E, hi))
     dn = value(np.maximum(q[None] - E, lo))
     v0 = float(value(q[None])[0])
@@ -151,25 +154,26 @@ def ascend(evaluate: Callable[[Array], tuple[Array, Array, Array]],
     alpha = np.full(len(q), 0.05)
     active = np.ones(len(q), dtype=bool)
     h = 1e-4
+    d = bounds.shape[0]
     evals = 0
     for _ in range(iterations):
         a = np.nonzero(active)[0]
         if a.size == 0:
             break
-        E = np.eye(6) * (h * span)
-        Qp = (q[a][:, None, :] + E[None]).reshape(-1, 6)
-        Qm = (q[a][:, None, :] - E[None]).reshape(-1, 6)
+        E = np.eye(d) * (h * span)
+        Qp = (q[a][:, None, :] + E[None]).reshape(-1, d)
+        Qm = (q[a][:, None, :] - E[None]).reshape(-1, d)
         if vert is not None:
-            Cp = directions(Qp).reshape(a.size, 6, 6, -1)
-            Cm = directions(Qm).reshape(a.size, 6, 6, -1)
+            Cp = directions(Qp).reshape(a.size, d, 6, -1)
+            Cm = directions(Qm).reshape(a.size, d, 6, -1)
             ii = comp[a]
             dC = (Cp[np.arange(a.size), :, ii] - Cm[np.arange(a.size), :, ii]) / (2 * h)
             g = sign[a][:, None] * np.einsum("kjp,kp->kj", dC, vert[a])
         else:
-            vp = evaluate(Qp)[0][:, list(group)].max(axis=1).reshape(a.size, 6)
-            vm = evaluate(Qm)[0][:, list(group)].max(axis=1).reshape(a.size, 6)
+            vp = evaluate(Qp)[0][:, list(group)].max(axis=1).reshape(a.size, d)
+            vm = evaluate(Qm)[0][:, list(group)].max(axis=1).reshape(a.size, d)
             g = (vp - vm) / (2 * h)
-            evals += 12 * a.size
+            evals += 2 * d * a.size
         at_lo = q[a] <= lo + 1e-12
         at_hi = q[a] >= hi - 1e-12
         g[(at_lo & (g < 0)) | (at_hi & (g > 0))] = 0.0
@@ -201,11 +205,27 @@ def ascend(evaluate: Callable[[Array], tuple[Array, Array, Array]],
         active[rej[alpha[rej] < 1e-3]] = False
     return q, v, evals
 
+def map_planes(problem: CertificationProblem) -> list[tuple[str, str, tuple[int, int]]]:
+    """``(name, group, axes)`` of the maps: for a pose workspace x-y through the position's
+    worst pose and roll-pitch through the orientation's; for another workspace (a URDF
+    robot's joint space) the plane of its first two coordinates through each group's worst
+    point; none for a one-dimensional workspace."""
+    if tuple(problem.coordinates) == POSE_LABELS:
+        return [("xy", "position", (0, 1)), ("roll_pitch", "orientation", (3, 4))]
+    if problem.bounds.shape[0] < 2:
+        return []
+    c0, c1 = problem.coordinates[0], problem.coordinates[1]
+    return [(f"{c0}_{c1}_position_worst", "position", (0, 1)),
+            (f"{c0}_{c1}_orientation_worst", "orientation", (0, 1))]
+
+
 def bound_maps(evaluate: Callable[[Array], Array], problem: CertificationProblem,
           groups: dict[str, GroupBound], res: int, remainder: dict[str, float]) -> dict[str, Any]:
-    """Bounds on two planes through the worst poses: x-y (position) and roll-pitch (orientation)."""
+    """Bounds on two planes through the worst poses (:func:`map_planes`): x-y (position) and
+    roll-pitch (orientation) of a pose workspace."""
     out: dict[str, Any] = {}
-    for name, g, axes in (("xy", "position", (0, 1)), ("roll_pitch", "orientation", (3, 4))):
+    units = problem.coordinate_units or ("m",) * 3 + ("rad",) * 3
+    for name, g, axes in map_planes(problem):
         if groups[g].unbounded:
             continue
         base = groups[g].worst_pose
@@ -227,7 +247,9 @@ def bound_maps(evaluate: Callable[[Array], Array], problem: CertificationProblem
         pos = np.nanmax(vals[:, :3], axis=1) + remainder["position"]
         rot = np.nanmax(vals[:, 3:], axis=1) + remainder["orientation"]
         out[name] = {
-            "axes": [POSE_LABELS[axes[0]], POSE_LABELS[axes[1]]],
+            "axes": [problem.coordinates[axes[0]], problem.coordinates[axes[1]]],
+            "axis_index": list(axes),
+            "axis_units_si": [units[axes[0]], units[axes[1]]],
             "axis_values_si": [a.tolist(), b.tolist()],
             "through_pose_si": base.tolist(),
             "position_bound_m": np.where(ok, pos, np.nan).reshape(res, res).tolist(),
