@@ -75,12 +75,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--map-resolution", type=int, default=11, metavar="N",
                    help="grid points per axis of each map (default 11; 0: no maps)")
     p.add_argument("--max-condition", type=float, default=None, metavar="C",
-                   help="largest leg-Jacobian condition number of a commandable pose "
-                        "(default as pincal plan)")
+                   help="largest leg-Jacobian condition number of a commandable pose (a URDF "
+                        "robot: of its closure Jacobian at a configuration; default as pincal "
+                        "plan)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the search (default 0)")
     p.add_argument("--no-proof", action="store_true",
                    help="skip the branch and bound: the workspace maximum of the guaranteed "
-                        "bound is then found by search only (proven at the searched poses)")
+                        "bound is then found by search only (proven at the searched poses); "
+                        "implied for a URDF robot, which has no rigorous remainder to prove with")
     p.add_argument("--proof-time", type=float, default=100.0, metavar="S",
                    help="time budget of the branch and bound [s] (default 100); a shorter "
                         "budget leaves a larger gap, and one too short to bound every cell "
@@ -208,12 +210,15 @@ def run(args: argparse.Namespace) -> int:
                          "sigma_mm": sigma_mm})
     written = write_certificate(cert, folder, force=args.force)
     g0 = cert.guaranteed
-    what = "physical model" + (" with actuator gains" if cal.options.get("gains") else "")
+    urdf = cal.mechanism == "urdf"
+    what = ("placement model" if urdf else "physical model") + (
+        " with actuator gains" if cal.options.get("gains") else "")
     if cal.frames.identified:
         what += " and the identified " + " and ".join(f"{f} frame" for f in cal.frames.identified)
     ident = g0.identifiable if g0 is not None else None
     count = (f"{ident[0]} of {ident[1]} parameters identifiable" +
-             (f", {ident[2]} gauge directions fixed" if ident[2] else "")) if ident else \
+             (f", {ident[2]} " + ("redundant ones held at their calibrated values" if urdf
+                                  else "gauge directions fixed") if ident[2] else "")) if ident else \
         f"{len(cal.parameters)} parameters"
     print(f"pincal certify: the {len(meas)} measurements {folder} was fitted to ({meas_path}"
           f"{', kept in its record' if args.measurements is None else ''}); the deployed geometry "
@@ -229,6 +234,12 @@ def run(args: argparse.Namespace) -> int:
     inst = {"points": f"points ({n_targets} targets, rigid fit)",
             "pose": "pose (each pose component measured)", "position": "position only"}
     print(f"instrument: {inst[args.instrument]}")
+    space = next((c.search.get("workspace") for c in (cert.guaranteed, cert.statistical)
+                  if c is not None and c.search.get("workspace")), None)
+    if space:
+        print(f"workspace: {space}" + ("" if args.map_resolution == 0 or
+                                       len(cal.calibrated.actuated_joints) >= 2 else
+                                       " (one joint: no maps)"))
     msgs: list[str] = []
     numerical: list[str] = []
 
@@ -282,8 +293,12 @@ def run(args: argparse.Namespace) -> int:
                       f"{pf['cells_evaluated']} cells, {pf['time_s']:.1f} s, {done}); largest "
                       f"bound attained at a pose {' / '.join(att)}; gap proven/attained {gaps}")
             else:
-                print("  workspace maximum found by search, proven only at the searched poses "
-                      "(--no-proof)")
+                if g.search.get("proof_unavailable"):
+                    print(f"  {g.search['proof_unavailable']}; linearisation remainder: "
+                          f"{g.search.get('remainder', '')} (not rigorous)")
+                else:
+                    print("  workspace maximum found by search, proven only at the searched "
+                          "poses (--no-proof)")
                 lm = g.search.get("worst_pose_is_local_maximum", {})
                 if lm:
                     print("  worst poses are local maxima (first-order check): "

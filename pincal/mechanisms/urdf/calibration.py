@@ -317,10 +317,12 @@ def check_plausibility(robot: UrdfRobot, m: Measurements) -> None:
 
 def joint_design_space(robot: UrdfRobot, *, model: str = "physical",
                        components: tuple[bool, ...] = (True,) * 6,
-                       margin: float = 0.05) -> DesignSpace:
+                       margin: float = 0.05, max_condition: float = 100.0) -> DesignSpace:
     """Where measurement configurations may go, in joint space: the actuated joints' limits
-    (the sidecar's workspace, else the URDF's) shrunk by ``margin`` of their range; what a
-    configuration tells: the identification Jacobian's rows of ``model`` there."""
+    (the sidecar's workspace, else the URDF's) shrunk by ``margin`` of their range, where the
+    mechanism assembles with a closure-Jacobian condition number of at most
+    ``max_condition``; what a configuration tells: the identification Jacobian's rows of
+    ``model`` there."""
     from pincal.design import DesignSpace
     from pincal.identify.problem import row_weights
 
@@ -338,7 +340,7 @@ def joint_design_space(robot: UrdfRobot, *, model: str = "physical",
         ok = np.all((r >= bounds[:, 0] - 1e-12) & (r <= bounds[:, 1] + 1e-12), axis=1)
         if np.any(ok):
             idx = np.nonzero(ok)[0]
-            ok[idx] = assembles(robot, r[idx])
+            ok[idx] = assembles(robot, r[idx], max_condition=max_condition)
         return ok
 
     def jacobian(readings: Array) -> Array:

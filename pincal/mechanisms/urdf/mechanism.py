@@ -181,12 +181,38 @@ class UrdfMechanism(Mechanism):
 
         return observed_poses(self.forward_kinematics(robot, readings), *frames)
 
-    def certify(self, calibration: Calibration, measurements: Measurements,
-                **options: Any) -> Certificate:
-        raise UsageError(
-            f"certify: accuracy certificates exist for the hexapod only so far; the "
-            f"{self.name} mechanism ({getattr(calibration.calibrated, 'name', '')!r}) has none "
-            "yet (validate the calibration on held-out measurements with `pincal validate`)")
+    def certify(self, calibration: Calibration, measurements: Measurements, *,
+                instrument: str = "points", bound: float | None = None,
+                angle_bound: float | None = None, confidence: float | None = 0.95,
+                sigma: float | None = None, targets: np.ndarray | None = None,
+                samples: int = 600, map_resolution: int = 11,
+                max_condition: float | None = None, seed: int = 0, prove: bool = True,
+                proof_time: float = 100.0, proof_tolerance: float = 0.15,
+                proof_cells: int = 40000) -> Certificate:
+        """The hexapod's certificates for a URDF robot, in joint space, with a Hessian
+        estimate of the remainder and no branch and bound (``prove`` and the proof budgets
+        are accepted and have no effect; the certificate says so):
+        :mod:`pincal.mechanisms.urdf.certification`."""
+        from pincal.certificate import SearchOptions
+        from pincal.mechanisms.urdf.certification import certify_urdf
+
+        if angle_bound is not None and bound is None:
+            raise UsageError("an angle bound needs the length bound it pairs with")
+        aw = calibration.options.get("axis_weights")
+        options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed,
+                                prove=False)
+        return certify_urdf(
+            calibration.calibrated, measurements, instrument=instrument, bound=bound,
+            angle_bound=angle_bound, confidence=confidence, sigma=sigma, targets=targets,
+            rot_weight=calibration.rot_weight,
+            axis_weights=None if aw is None else np.asarray(aw, dtype=float),
+            identified_frames=calibration.frames.identified,
+            instrument_by_session=calibration.frames.by_session,
+            gains=bool(calibration.options.get("gains")),
+            base_parameters=[p.name for p in calibration.parameters if p.identifiable],
+            nominal=calibration.nominal,
+            max_condition=100.0 if max_condition is None else float(max_condition),
+            options=options)
 
     def design_space(self, robot: UrdfRobot, *, model: str = "physical",
                      components: Sequence[bool] = (True,) * 6,
