@@ -345,13 +345,19 @@ def test_front_door_plans_in_joint_space_and_validates():
                            instrument="position")
     v = pincal.validate(cal, held)
     assert v.after.position_max < 1e-9 < v.before.position_max
-    with pytest.raises(UsageError, match="certif"):
-        pincal.certify(cal, 1e-5)
+    # certify works in joint space too (a 2-D workspace; exact measurements, so a 0.1 um
+    # bound holds): above the held-out errors
+    cert = pincal.certify(cal, 1e-7, instrument="position", samples=50, map_resolution=0,
+                          confidence=None)
+    e = pose_error(pincal.forward_kinematics(actual, held.readings),
+                   pincal.forward_kinematics(cal.calibrated, held.readings))
+    assert cert.guaranteed.status == "certified"
+    assert cert.guaranteed.bound("position") >= np.abs(e[:, :3]).max()
 
 
 def test_the_same_commands_work_on_a_urdf_robot(tmp_path, capsys):
     """plan (joint space) -> perturb -> simulate -> calibrate -> fk / ik -> export --urdf,
-    on the shipped Delta, by the command line; certify refuses with a clear message."""
+    on the shipped Delta, by the command line; certify in joint space (statistical here)."""
     import csv
 
     from pincal.cli import main
@@ -381,7 +387,14 @@ def test_the_same_commands_work_on_a_urdf_robot(tmp_path, capsys):
     np.testing.assert_allclose(pincal.forward_kinematics(exported, q),
                                pincal.forward_kinematics(pincal.load_geometry(cal), q),
                                rtol=0, atol=1e-12)
-    assert main(["certify", str(cal)]) == 2
-    assert "hexapod only" in capsys.readouterr().err
+    capsys.readouterr()
+    run("certify", cal, "--samples", 50, "--map-resolution", 3)
+    out = capsys.readouterr().out
+    assert "workspace: joint space of 'delta'" in out and "statistical (95 %" in out
+    cert = pincal.read_certificate(cal)
+    assert cert.guaranteed is None and np.isfinite(cert.statistical.bound("position"))
+    assert sorted(p.name for p in cal.glob("certificate_map_*.png")) == [
+        "certificate_map_arm1_motor_arm2_motor_orientation_worst.png",
+        "certificate_map_arm1_motor_arm2_motor_position_worst.png"]
     run("report", cal)
     assert "3-D view draws the hexapod only" in (cal / "report.html").read_text()
