@@ -340,3 +340,35 @@ def test_gains_in_revolutions_give_finite_bounds_that_hold(seed_geometry):
     # certificate of the same calibration re-linearised without them is a different (and
     # here invalid) statement -- the 42-parameter problem has different rows.
     assert certification_problem(res.calibrated, sim.measurements, gains=True).A.shape[1] == 48
+
+
+@pytest.mark.parametrize("frames", [(), ("instrument", "target")])
+def test_the_consistent_set_is_built_in_the_instrument_frame(seed_geometry, frames):
+    """The instrument's error bound holds per component in its own frame: the certificate's
+    rows must be the instrument's, not the fit's base-frame rows (a box rotated by the
+    instrument's rotation reaches sqrt(3) times further per component). At the true
+    geometry the rows' right-hand sides are the noise itself, so each is within the bound."""
+    rng = np.random.default_rng(5)
+    I = np.array([1.5, -2.0, 0.4, 0.5, -0.4, 0.9])  # a tracker turned about every axis
+    truth = seed_geometry.replace(instrument_T_base=I)
+    L = seed_geometry.characteristic_length()
+    poses = make_design(hexapod_design_space(seed_geometry), "random", 30, rng).poses
+    sim = simulate_measurements(truth, truth, poses, PoseInstrument(EPS / np.sqrt(3), L, "uniform"),
+                                rng)
+    problem = certification_problem(truth, sim.measurements, rot_weight=L,
+                                    identified_frames=frames,
+                                    nominal=truth if frames else None)
+    pos = np.isin(problem.row_component, [0, 1, 2])
+    assert np.max(np.abs(problem.b[pos])) <= EPS * (1 + 1e-9)
+    assert np.max(np.abs(problem.b[~pos])) <= EPS * (1 + 1e-9)  # rows weighted by L
+    # The same noise seen in the base frame exceeds the bound per component.
+    from pincal.error_models.frames import to_base_frame
+
+    noise = pose_error(sim.measurements.poses, _observed(truth, sim))
+    assert np.max(np.abs(to_base_frame(noise, I)[:, :3])) > 1.2 * EPS
+
+
+def _observed(g, sim):
+    from pincal.error_models.frames import observed_poses
+
+    return observed_poses(sim.true_poses, g.instrument_T_base, g.output_T_target)

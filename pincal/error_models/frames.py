@@ -238,11 +238,20 @@ class WithMeasurementFrames(ErrorModel):
         inner, _, _ = self.split(delta)
         return self.inner.base_alignment(inner)
 
+    #: ``"base"``: residuals expressed in the robot's base frame (the canonical one when
+    #: the instrument frame is identified), so that a fit does not depend on where the
+    #: instrument stood; ``"instrument"``: as the instrument measured them, the frame its
+    #: error bounds hold in (what a certificate's consistent set needs).
+    residual_frame: str = "base"
+
     def residuals(self, delta: Array, readings: Array, measured: Array,
                   *, initial: Array | None = None) -> tuple[Array, Array]:
         """Measured minus predicted instrument poses, expressed in the base frame (the
-        canonical one when the instrument frame is identified)."""
+        canonical one when the instrument frame is identified) or, with
+        ``residual_frame = "instrument"``, in the instrument's."""
         predicted = self.predict(delta, readings, initial=initial)
+        if self.residual_frame == "instrument":
+            return pose_error(measured, predicted), predicted
         I_rows = self._rows(self.instrument_frames(delta), len(predicted))
         r = to_base_frame(pose_error(measured, predicted), I_rows)
         A = self._alignment(delta)
@@ -289,6 +298,9 @@ class WithMeasurementFrames(ErrorModel):
             Jtg[:, 3:, 3:] = R_P @ R_T
             blocks.append(Jtg)
         J = np.concatenate(blocks, axis=2)
+        if self.residual_frame == "instrument":  # r_instrument = R_I r_base, per row
+            return np.concatenate([np.einsum("nij,njp->nip", R_I, J[:, :3]),
+                                   np.einsum("nij,njp->nip", R_I, J[:, 3:])], axis=1)
         A = self._alignment(delta)
         if A is not None:  # residuals in the canonical base frame (see residuals())
             J = np.concatenate([np.einsum("ij,njp->nip", A, J[:, :3]),

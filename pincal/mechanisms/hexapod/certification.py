@@ -603,6 +603,10 @@ def certification_problem(
                                         for n in names]),
             output_T_target=None if T is None else np.asarray(T, float),
             session_names=names, session_index=np.asarray(measurements.session_index))
+        # The instrument's error bounds hold per component in its own frame: the consistent
+        # set's rows must be the instrument's (the fit's base-frame rows are these rotated,
+        # and a box rotated is not the same box).
+        em.residual_frame = "instrument"
         if I is None and by_session:
             I = by_session.get(names[0], I0)
     P_full, P_robot = em.n_params, robot.n_params

@@ -74,6 +74,7 @@ from pincal.certificate import (
     SearchOptions,
     certify_problem,
 )
+from pincal.error_models.frames import WithMeasurementFrames
 from pincal.exceptions import InputError, UsageError
 from pincal.identify.problem import build_problem, row_weights
 from pincal.measurements import Measurements
@@ -187,6 +188,10 @@ def certification_problem(
     index = np.asarray(measurements.session_index) if len(names_s) > 1 else None
     by_session = dict(instrument_by_session or {})
     em = _frame_model(calibrated, measurements, frames, gains, by_session, index)
+    if isinstance(em, WithMeasurementFrames):
+        # The instrument's error bounds hold per component in its own frame (a box rotated
+        # into the base frame is not the same box).
+        em.residual_frame = "instrument"
     robot = UrdfPlacementModel(calibrated, estimate_gains=gains)
     P_full, P_robot = em.n_params, robot.n_params
     names_full = em.parameter_names
