@@ -33,7 +33,7 @@ from pincal.mechanisms.hexapod.error_models import PhysicalModel
 from pincal.mechanisms.hexapod.error_tables import random_error_set
 from pincal.mechanisms.hexapod.kinematics import forward_kinematics, inverse_kinematics
 from pincal.mechanisms.hexapod.simulate import simulate_measurements
-from pincal.rotations import pose_error, so3_exp, so3_log
+from pincal.rotations import pose_error, rpy_to_matrix, so3_exp, so3_log
 
 EPS = 1e-5
 SEARCH = SearchOptions(samples=150, stat_samples=2000, refine=2, map_resolution=0,
@@ -339,3 +339,41 @@ def test_gains_in_revolutions_give_finite_bounds_that_hold(seed_geometry):
     # certificate of the same calibration re-linearised without them is a different (and
     # here invalid) statement -- the 42-parameter problem has different rows.
     assert certification_problem(res.calibrated, sim.measurements, gains=True).A.shape[1] == 48
+
+
+def test_invertibility_proofs_do_not_depend_on_the_robots_size(seed_geometry):
+    """A robot 30 times smaller (same shape, the workspace's translations scaled with it)
+    has the same leg Jacobians up to the units of their rotation columns; the proof that
+    they are invertible over a box must not depend on that (it did: the small robot's boxes
+    of a quarter of the workspace were all refused, the seed robot's all accepted). The
+    enclosures of the inverses contain every sampled inverse, for both."""
+    g = seed_geometry
+    f = 1.0 / 32
+    small = g.replace(a_platform=g.a_platform * f, b_base=g.b_base * f,
+                      home_pose=g.home_pose * np.array([f, f, f, 1, 1, 1]),
+                      leg_offsets=g.leg_offsets * f, stroke=(g.stroke[0] * f, g.stroke[1] * f),
+                      workspace=g.workspace * np.array([[f], [f], [f], [1], [1], [1]]))
+    rng = np.random.default_rng(12)
+    for robot in (g, small):
+        lim = robot.workspace_absolute()
+        span = lim[:, 1] - lim[:, 0]
+        h = np.tile(span / 8, (8, 1))
+        C = lim[:, 0] + h + rng.uniform(0, 1, (8, 6)) * (span - 2 * h)
+        E = cell_enclosures(robot, C, h)
+        assert E.ok.all()
+        for n in range(len(C)):
+            Q = C[n] + rng.uniform(-1, 1, size=(50, 6)) * h[n]
+            R = rpy_to_matrix(Q[:, 3:])
+            aR = np.einsum("nij,kj->nki", R, robot.a_platform)
+            v = aR + Q[:, None, :3] - robot.b_base
+            u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+            G = np.linalg.inv(np.concatenate([u, np.cross(aR, u)], axis=-1))
+            assert np.all((E.G.lo[n] <= G) & (G <= E.G.hi[n]))
+    # Column scaling by powers of two leaves an interval inverse's verdict unchanged.
+    A0 = rng.normal(size=(6, 6)) + 4 * np.eye(6)
+    D = np.diag(2.0 ** np.array([0, 0, 0, -6, -6, -6]))
+    A = Interval(A0, np.full((6, 6), 0.02))
+    G1, ok1 = inverse(A)
+    G2, ok2 = inverse(Interval(A0 @ D, np.full((6, 6), 0.02) @ D))
+    assert ok1 and ok2
+    np.testing.assert_allclose(G2.m, np.linalg.inv(D) @ G1.m, rtol=1e-12)

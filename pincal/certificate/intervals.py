@@ -31,7 +31,9 @@ evaluating its own formulas with these types:
     ``|A'⁻¹ − C| ≤ K |C|`` with ``K = Σ_{n≥1} Fⁿ ≤ F + (F𝟙) φ/(1−φ) 𝟙ᵀ``
     (``A'⁻¹ = (C A')⁻¹ C`` and ``C A' = I + G`` with ``|G| ≤ F``, Neumann series).
     Matrices whose enclosure cannot be proven invertible (``φ >= 1``) are
-    reported, not guessed.
+    reported, not guessed. The test runs on the matrix with its columns scaled by
+    powers of two to comparable magnitudes (exact), so that it does not depend on the
+    columns' units: ``φ`` is not invariant under ``A → A D``.
 """
 
 from __future__ import annotations
@@ -210,9 +212,29 @@ def matmul(A, B):  # noqa: ANN001, ANN201
     return Interval(m, _up(r))
 
 
+def column_scales(M: Array) -> Array:
+    """Powers of two (..., n) near the largest magnitude in each column of ``M`` (..., n, n)
+    (1 for a column that is zero or not finite). Dividing the columns by them, and the
+    inverse's rows, is exact in floating point: the inverses below test invertibility on
+    the equilibrated matrix, so that the test does not depend on the units of the columns
+    (metres against radians: a robot ten times smaller has its rotation columns ten times
+    smaller, and ``‖C A − I‖∞`` -- not ``A`` -- changes with such a scaling)."""
+    with np.errstate(all="ignore"):
+        mx = np.max(np.abs(M), axis=-2)
+        ok = np.isfinite(mx) & (mx > 0)
+        return np.where(ok, np.exp2(np.round(np.log2(np.where(ok, mx, 1.0)))), 1.0)
+
+
 def inverse(A: Interval) -> tuple[Interval, NDArray[np.bool_]]:
     """Enclosures of the inverses of a batch of interval matrices (..., n, n), and which
-    of them are proven invertible (module docstring); the others get NaN."""
+    of them are proven invertible (module docstring, on the column-equilibrated matrix:
+    :func:`column_scales`); the others get NaN."""
+    s = column_scales(A.m)
+    G, ok = _inverse(Interval(A.m / s[..., None, :], A.r / s[..., None, :]))
+    return Interval(G.m / s[..., :, None], G.r / s[..., :, None]), ok
+
+
+def _inverse(A: Interval) -> tuple[Interval, NDArray[np.bool_]]:
     n = A.m.shape[-1]
     eye = np.eye(n)
     with np.errstate(all="ignore"):
@@ -557,7 +579,16 @@ def affine_matmul(A: Affine | Array, B: Affine | Array) -> Affine:
 def affine_inverse(A: Affine) -> tuple[Affine, NDArray[np.bool_]]:
     """Affine enclosure of ``A⁻¹`` (batched square matrices) and which are proven
     invertible: ``C = mid(A)⁻¹``, ``E = C A − I`` (an affine form, small),
-    ``A⁻¹ = (I + E)⁻¹ C = C − E C + R C`` with ``|R| ≤ Σ_{n≥2} Fⁿ``, ``F = mag(E)``."""
+    ``A⁻¹ = (I + E)⁻¹ C = C − E C + R C`` with ``|R| ≤ Σ_{n≥2} Fⁿ``, ``F = mag(E)``; on
+    the column-equilibrated matrix (:func:`column_scales`), the rows of the inverse
+    scaled back (exact: powers of two)."""
+    s = column_scales(A.c)
+    cs, rs = s[..., None, :], s[..., :, None]
+    G, ok = _affine_inverse(Affine(A.c / cs, A.a / cs, A.e / cs))
+    return Affine(G.c / rs, G.a / rs, G.e / rs), ok
+
+
+def _affine_inverse(A: Affine) -> tuple[Affine, NDArray[np.bool_]]:
     n = A.c.shape[-1]
     with np.errstate(all="ignore"):
         try:
