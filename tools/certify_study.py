@@ -19,8 +19,12 @@ workspace (stroke, condition number; :func:`pincal.design_space`). A *violation*
 pose whose true error exceeds the proven bound of its group (position: largest
 coordinate error [m]; orientation: largest rotation-vector component [rad]).
 
-Usage: python tools/certify_study.py [--cases 0-9] [--proof-time 100] [--fresh 10000]
-       [--json out.json]
+The proof's budget is wall-clock time (``--proof-time``) and cells (``--proof-cells``);
+on a shared machine a time budget buys fewer cells, so for reproducible numbers give a
+cell budget and a generous time (the study reports both times, wall and CPU).
+
+Usage: python tools/certify_study.py [--cases 0-9] [--proof-time 100] [--proof-cells 40000]
+       [--fresh 10000] [--json out.json]
 Prints one markdown table per case group (the robots, then the results).
 """
 
@@ -134,14 +138,16 @@ def run_case(spec: dict, *, design: str, proof_time: float, proof_tolerance: flo
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cal = pincal.calibrate(nominal, meas, method=spec["method"])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cert = pincal.certify(cal, eps, instrument=spec["instrument"], confidence=None,
                               proof_time=proof_time, proof_tolerance=proof_tolerance,
                               proof_cells=proof_cells)
         t_cert = time.perf_counter() - t0
+        cpu_cert = time.process_time() - c0
     G = cert.guaranteed
     out = dict(spec)
     out.update(status=G.status, message=G.message, certify_time_s=t_cert,
+               certify_cpu_s=cpu_cert,
                search_time_s=G.search.get("time_search_s", float("nan")),
                proof_time_s=G.search.get("time_proof_s", float("nan")),
                min_consistent_bound_m=G.min_consistent_bound,
@@ -198,15 +204,16 @@ def print_tables(results: list[dict]) -> None:
               f"{_fmt_um(r['min_consistent_bound_m'])} |")
     print("\n### Position (largest coordinate error, µm)\n")
     print("| case | status | proven | bound | attained | gap | true max | violations "
-          "| cells | stopped by | search [s] | proof [s] | certify [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| cells | stopped by | search [s] | proof [s] | certify [s] | certify CPU [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         p = r["position"]
         print(f"| {r['case']} | {r['status']} | {p.get('proven', '—')} | {_fmt_um(p.get('bound'))} "
               f"| {_fmt_um(p.get('attained'))} | {p.get('gap', float('nan')):.3f} | "
               f"{_fmt_um(p['true_max'])} | {p.get('violations', '—')} / {r['n_fresh']} | "
               f"{r['cells']} | {r['stopped_by']} | {r['search_time_s']:.1f} | "
-              f"{r['proof_time_s']:.1f} | {r['certify_time_s']:.1f} |")
+              f"{r['proof_time_s']:.1f} | {r['certify_time_s']:.1f} | "
+              f"{r['certify_cpu_s']:.1f} |")
     print("\n### Orientation (largest rotation-vector component, µrad)\n")
     print("| case | proven | bound | attained | gap | true max | violations |")
     print("|---|---|---|---|---|---|---|")
