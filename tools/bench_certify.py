@@ -37,6 +37,8 @@ def main() -> int:
     ap.add_argument("--design", choices=("random", "coordinate-exchange"), default="random")
     ap.add_argument("--baseline-poses", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-prove", action="store_true",
+                    help="the search alone (no branch-and-bound proof), as before issue 16")
     args = ap.parse_args()
 
     from scipy.optimize import linprog
@@ -68,19 +70,21 @@ def main() -> int:
         sim = simulate_measurements(g, actual, poses, PoseInstrument(eps / np.sqrt(3), L, "uniform"), rng)
         res = calibrate_hexapod(g, sim.measurements, method="linf")
     inst = instrument_model("pose", res.calibrated)
-    opts = SearchOptions()
+    opts = SearchOptions(prove=not args.no_prove)
 
     print(f"bench_certify: pincal certify of a 48-pose calibration ({args.design} design, "
           f"L-infinity fit, pose instrument, bound {eps * 1e3:g} mm)")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}, numpy {np.__version__}; load average "
           f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "")
-    times, last = [], None
+    times, last, split = [], None, []
     for r in range(args.repeats):
         problem = certification_problem(res.calibrated, sim.measurements, rot_weight=L)
         t0 = time.perf_counter()
         cert = certify_problem(problem, inst, bound=eps, confidence=0.95, options=opts)
         times.append(time.perf_counter() - t0)
+        split.append((cert.guaranteed.search["time_search_s"],
+                      cert.guaranteed.search.get("time_proof_s", 0.0)))
         last = cert
         print(f"  repeat {r + 1}: {times[-1]:.2f} s (guaranteed {cert.timings['guaranteed']:.2f} s, "
               f"statistical {cert.timings['statistical']:.2f} s)")
@@ -91,13 +95,22 @@ def main() -> int:
     n_poses = srch["structured_poses"] + srch["random_samples"]
     n_map = 2 * opts.map_resolution**2 if opts.map_resolution else 0
     print(f"median {med:.2f} s over {args.repeats} repeats (min {min(times):.2f}, max "
-          f"{max(times):.2f}); target <= 10 s")
+          f"{max(times):.2f}); target <= 10 s for the search, <= 120 s with the proof")
     print(f"  guaranteed: polytope + remainder {srch['time_polytope_s']:.2f} s, search "
-          f"{srch['time_search_s']:.2f} s, maps {srch['time_maps_s']:.2f} s; "
+          f"{srch['time_search_s']:.2f} s, proof {srch.get('time_proof_s', 0.0):.2f} s, maps "
+          f"{srch['time_maps_s']:.2f} s; "
           f"{srch['lps_total']} LPs ({srch['lps_solved_to_optimality']} to optimality, "
           f"{srch['lps_stopped_below_incumbent']} stopped once proven below the incumbent), "
           f"{srch['samples_pruned_by_least_squares_dual']} (pose, group) pairs pruned without "
           f"an LP, {srch['pivots_total']} simplex pivots")
+    pf = srch.get("proof")
+    if pf:
+        print(f"  proof (branch and bound): {pf['cells_evaluated']} cells, {pf['lps']} LPs, "
+              f"stopped by {pf['stopped_by']}; gap bound/attained position "
+              f"{G.groups['position'].gap:.3f}, orientation {G.groups['orientation'].gap:.3f} "
+              f"(proven: {G.groups['position'].proven}, {G.groups['orientation'].proven})")
+        print("  per repeat, search / proof [s]: " + ", ".join(
+            f"{a:.1f} / {b:.1f}" for a, b in split))
     Q = np.vstack([poses, np.random.default_rng(9).uniform(*g.workspace_absolute().T,
                                                            size=(3000, 6))])
     Q = Q[space.feasible(Q)]
