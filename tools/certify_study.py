@@ -227,11 +227,13 @@ def print_tables(results: list[dict]) -> None:
     viol = sum(r[g].get("violations", 0) for r in results for g in ("position", "orientation"))
     gaps = [r[g]["gap"] for r in results for g in ("position", "orientation")
             if np.isfinite(r[g].get("gap", np.nan))]
-    over = [(r["case"], g, r[g]["gap"]) for r in results for g in ("position", "orientation")
-            if r[g].get("gap", 0) > 1.2]
+    over = sorted({r["case"] for r in results for g in ("position", "orientation")
+                   if r[g].get("gap", 0) > 1.2})
     print(f"\nproven bound issued (both groups) in {issued} / {len(results)} cases; "
-          f"violations {viol}; gap max {max(gaps) if gaps else float('nan'):.3f}; "
-          f"gaps > 1.2: {over or 'none'}")
+          f"violations {viol} (at {sum(r['n_fresh'] for r in results)} fresh poses); gap "
+          f"min {min(gaps) if gaps else float('nan'):.3f}, max "
+          f"{max(gaps) if gaps else float('nan'):.3f}; cases with a gap > 1.2: "
+          f"{', '.join(map(str, over)) or 'none'}")
 
 
 def main() -> int:
