@@ -102,6 +102,7 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
     for group in ("position", "orientation"):
         assert g[group]["bound"] is not None and g[group]["bound"] > 0
         assert not g[group]["proven_over_workspace"]
+        assert g[group]["gap_bound_over_attained"] is None  # no proof, no gap
     assert "not proven between samples" in g["search"]["guarantee"]
 
 

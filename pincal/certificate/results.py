@@ -75,7 +75,9 @@ class GroupBound:
             "attained": conv(self.attained) if np.isfinite(self.attained) else None,
             "proven_over_workspace": bool(self.proven),
             "proof_within_tolerance": bool(self.proof_complete),
-            "gap_bound_over_attained": None if not np.isfinite(self.gap) else float(self.gap),
+            # A gap is the proof's: without one, bound and attained are the same search value.
+            "gap_bound_over_attained": None if not (self.proven and np.isfinite(self.gap))
+            else float(self.gap),
         }
 
     @classmethod
