@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pincal.exceptions import ConvergenceError, InputError
+from pincal.exceptions import ConvergenceError, InputError, UsageError
 from pincal.rotations import matrix_to_rpy, pose_to_transform, so3_exp
 
 __all__ = [
@@ -163,6 +163,26 @@ def default_targets(radius: float) -> Array:
     ang = np.radians([90.0, 210.0, 330.0])
     pts = np.c_[radius * np.cos(ang), radius * np.sin(ang), np.zeros(3)]
     return np.vstack([pts, [0.0, 0.0, 0.5 * radius]])
+
+
+def target_instrument(kind: str, *, target_radius: float, rot_length: float, sigma: float,
+                      distribution: str = "gaussian", targets: Array | None = None
+                      ) -> Instrument | None:
+    """The instruments of targets on the measured body that any mechanism offers: ``points``
+    (``targets`` [m], default :func:`default_targets` on ``target_radius``), ``position``
+    (the first target, default the body's origin), ``pose`` (rotations weighted by
+    ``rot_length`` [m/rad]); ``None`` for another ``kind`` (the mechanism's own, or none)."""
+    if kind == "points":
+        T = default_targets(target_radius) if targets is None else np.asarray(targets, dtype=float)
+        if len(T) < 3:
+            raise UsageError("a points instrument needs at least 3 targets")
+        return PointsInstrument(T, sigma, distribution)
+    if kind == "position":
+        return PositionInstrument(np.zeros(3) if targets is None else np.asarray(targets)[0],
+                                  sigma, distribution)
+    if kind == "pose":
+        return PoseInstrument(sigma, rot_length, distribution)
+    return None
 
 
 def draw_noise(rng: np.random.Generator, sigma: float, shape: tuple[int, ...],

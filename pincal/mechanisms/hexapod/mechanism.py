@@ -243,25 +243,13 @@ class HexapodMechanism(Mechanism):
 
     def instrument(self, kind: str, robot: HexapodGeometry, *, sigma: float,
                    distribution: str = "gaussian", targets: np.ndarray | None = None) -> Instrument:
-        from pincal.instruments import (
-            DistanceInstrument,
-            PointsInstrument,
-            PoseInstrument,
-            PositionInstrument,
-            default_targets,
-        )
+        from pincal.instruments import DistanceInstrument, target_instrument
 
         radius = robot.characteristic_length()
-        if kind == "points":
-            T = default_targets(radius) if targets is None else np.asarray(targets, dtype=float)
-            if len(T) < 3:
-                raise UsageError("a points instrument needs at least 3 targets")
-            return PointsInstrument(T, sigma, distribution)
-        if kind == "position":
-            return PositionInstrument(np.zeros(3) if targets is None else np.asarray(targets)[0],
-                                      sigma, distribution)
-        if kind == "pose":
-            return PoseInstrument(sigma, radius, distribution)
+        found = target_instrument(kind, target_radius=radius, rot_length=radius, sigma=sigma,
+                                  distribution=distribution, targets=targets)
+        if found is not None:
+            return found
         if kind == "distances":
             inst = DistanceInstrument.default(radius, 0.5 * float(robot.home_pose[2]), sigma)
             inst.distribution = distribution

@@ -223,24 +223,13 @@ class UrdfMechanism(Mechanism):
 
     def instrument(self, kind: str, robot: UrdfRobot, *, sigma: float,
                    distribution: str = "gaussian", targets: np.ndarray | None = None) -> Instrument:
-        from pincal.instruments import (
-            PointsInstrument,
-            PoseInstrument,
-            PositionInstrument,
-            default_targets,
-        )
+        from pincal.instruments import target_instrument
 
-        radius = 0.1
-        if kind == "points":
-            T = default_targets(radius) if targets is None else np.asarray(targets, dtype=float)
-            if len(T) < 3:
-                raise UsageError("a points instrument needs at least 3 targets")
-            return PointsInstrument(T, sigma, distribution)
-        if kind == "position":
-            return PositionInstrument(np.zeros(3) if targets is None else np.asarray(targets)[0],
-                                      sigma, distribution)
-        if kind == "pose":
-            return PoseInstrument(sigma, robot.characteristic_length(), distribution)
+        found = target_instrument(kind, target_radius=0.1,
+                                  rot_length=robot.characteristic_length(), sigma=sigma,
+                                  distribution=distribution, targets=targets)
+        if found is not None:
+            return found
         raise UsageError(f"instrument {kind!r}: valid for a {self.name} robot: points, position, "
                          f"pose (of {', '.join(SIMULATED_INSTRUMENTS)})")
 
