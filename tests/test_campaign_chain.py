@@ -144,7 +144,11 @@ def test_every_command_accepts_every_output(name, tmp_path, run_cli):
     # certify answers (a bound, or says why there is none) without refusing the files.
     code, out, err = run_cli("certify", cal, "--instrument", "pose", "--map-resolution", "0",
                              "--samples", "20")
-    assert code in (0, 3, 4) and "internal error" not in err, err
+    # (identified frames and gains in revolutions are certified since issue 16: a bound)
+    assert code == 0 and "internal error" not in err, err
     assert (cal / "certificate.json").is_file()
     back = pincal.read_certificate(cal)
     assert back.statistical is not None
+    b = back.statistical.bound("position")
+    assert np.isfinite(b) and 0 < b < 1.0, b  # [m]: a number, not "unbounded" (outliers kept
+    # in a fit widen it: sigma is estimated from the residuals)
