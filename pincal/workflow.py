@@ -287,6 +287,16 @@ def validate(calibration: Calibration, measurements: Measurements, *,
         raise InputError(f"{measurements.readings.shape[1]} reading columns, but the calibration "
                          f"has {calibration.measurements.readings.shape[1]} actuators",
                          source=measurements.source)
+    # The same plausibility checks as calibrate's (units, gains, orientation conventions,
+    # where the instrument stands): a validation of implausible data is a confident wrong
+    # verdict. A moved instrument is what --register is for.
+    several = len(calibration.measurements.session_names) > 1
+    unknown = ("instrument",) if register or several else ()
+    try:
+        mech.check_plausible(calibration.calibrated, measurements, unknown_frames=unknown)
+    except InputError as err:
+        detail = err.detail.replace("--unknown-frames instrument", "--register instrument")
+        raise InputError(detail, source=err.source, row=err.row, column=err.column) from None
     return validate_calibration(
         calibration.nominal, calibration.calibrated, calibration.frames.pair, measurements,
         observe=mech.observe,

@@ -382,3 +382,31 @@ def test_a_long_list_of_repeated_poses_says_how_many_it_leaves_out(seed_geometry
     assert dup.startswith("24 poses repeat the same readings (P")
     assert dup.count(" = ") == 8 and "; and 4 more group(s) of the same kind)" in dup
     assert "..." not in dup
+
+
+def test_validate_runs_the_same_plausibility_checks_as_calibrate(campaign, tmp_path):
+    # A new user's validation of metres under _mm, scipy's "XYZ" Euler angles or a moved
+    # tracker got indicators (3 m, 2 deg, 1.7 m) and exit 0: a confident wrong verdict.
+    from scipy.spatial.transform import Rotation
+
+    robot, meas = campaign
+    cal = pincal.calibrate(robot, pincal.read_measurements(write(tmp_path / "ok.csv", meas),
+                                                           robot), method="ls")
+    ok = pincal.validate(cal, pincal.read_measurements(tmp_path / "ok.csv", robot))
+    assert ok.after.position_max < 1e-4
+    m_file = write(tmp_path / "m.csv", meas, pos_scale=1e-3)
+    with pytest.raises(pincal.InputError, match="factor 1000") as err:
+        pincal.validate(cal, pincal.read_measurements(m_file, robot))
+    assert "m.csv" in str(err.value)
+    angles = Rotation.from_matrix(rpy_to_matrix(meas.poses[:, 3:])).as_euler("XYZ")
+    e_file = _euler_file(tmp_path / "e.csv", meas, angles)
+    with pytest.raises(pincal.InputError, match="moving axes"):
+        pincal.validate(cal, pincal.read_measurements(e_file, robot))
+    moved = _with(meas, meas.poses[:, 3:], meas.poses[:, :3] + np.array([1.5, 0.0, 0.0]))
+    t_file = write(tmp_path / "t.csv", moved)
+    with pytest.raises(pincal.InputError, match="--register instrument") as err:
+        pincal.validate(cal, pincal.read_measurements(t_file, robot))
+    assert "--unknown-frames" not in str(err.value)
+    # Registered, the moved tracker is what --register is for: accepted.
+    reg = pincal.validate(cal, pincal.read_measurements(t_file, robot), register="instrument")
+    assert reg.registered is not None
