@@ -205,6 +205,7 @@ def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
     G = cert.guaranteed
     assert G.status == "certified", G.message
     assert "whole workspace box" in G.search["guarantee"]
+    assert "proven over the whole workspace box" in str(cert)
     lim = g.workspace_absolute()
     rng = np.random.default_rng(8)
     Q = rng.uniform(lim[:, 0], lim[:, 1], size=(600, 6))
@@ -410,3 +411,13 @@ def test_invertibility_proofs_do_not_depend_on_the_robots_size(seed_geometry):
     G2, ok2 = inverse(Interval(A0 @ D, np.full((6, 6), 0.02) @ D))
     assert ok1 and ok2
     np.testing.assert_allclose(G2.m, np.linalg.inv(D) @ G1.m, rtol=1e-12)
+
+
+def test_a_certificate_without_the_proof_says_so(small_case):
+    """prove=False printed "guaranteed: certified; position <= ..." like a proven one."""
+    g, actual, sim, res = small_case
+    cert = certify_hexapod(g, sim.measurements, instrument="pose", bound=EPS, confidence=None,
+                           options=SEARCH)
+    assert cert.guaranteed.status == "certified"
+    assert "proven at the searched poses only, not between them" in str(cert)
+    assert "whole workspace box" not in str(cert)

@@ -365,7 +365,13 @@ class Certificate:
                 b = c.bound(group)
                 parts.append(f"{group} <= {b * scale:.6g} {unit}" if np.isfinite(b)
                              else f"{group} UNBOUNDED")
-            lines.append(f"{kind}: {c.status}; " + ", ".join(parts)
+            how = ""
+            if kind == "guaranteed" and c.status in ("certified", "partial"):
+                bounded = [g for g in c.groups.values() if not g.unbounded]
+                how = ("; proven over the whole workspace box" if bounded
+                       and all(g.proven for g in bounded) else
+                       "; proven at the searched poses only, not between them")
+            lines.append(f"{kind}: {c.status}; " + ", ".join(parts) + how
                          + (f" ({c.message})" if c.message else ""))
         return "\n".join(lines) or "no certificate"
 

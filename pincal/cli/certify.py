@@ -288,7 +288,8 @@ def run(args: argparse.Namespace) -> int:
                        for k, gb in (("position", gp), ("orientation", go)) if not gb.unbounded]
                 done = "within the tolerance" if all(
                     gb.proof_complete for gb in (gp, go) if not gb.unbounded) else \
-                    f"stopped by the {pf['stopped_by']}"
+                    (f"not converged: stopped by the {pf['stopped_by']}, so the proven bound "
+                     "is the largest open cell's, above what a longer --proof-time would prove")
                 print(f"  proven over the whole workspace box (branch and bound, "
                       f"{pf['cells_evaluated']} cells, {pf['time_s']:.1f} s, {done}); largest "
                       f"bound attained at a pose {' / '.join(att)}; gap proven/attained {gaps}")
