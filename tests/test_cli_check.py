@@ -122,3 +122,15 @@ def test_readings_in_revolutions_say_what_the_geometry_must_declare(small, tmp_p
     code, out, err = run_cli("check", tmp_path / "rev.csv", "--geometry", tmp_path / "rev.yaml")
     assert code == 0, err
     assert "20 full-pose" in out and "readings in rev" in out and "plausible" in out
+
+
+def test_check_geometry_takes_a_calibration_in_each_of_its_forms(small, tmp_path, run_cli):
+    # A new user gave the folder and calibration.json: "is a directory" and a wall of
+    # unknown keys; only calibrated.yaml worked.
+    robot, meas, cal = small
+    folder = cal.write(tmp_path / "cal")
+    pincal.write_measurements(tmp_path / "m.csv", meas, robot)
+    for given in (folder, folder / "calibration.json", folder / "calibrated.yaml"):
+        code, out, err = run_cli("check", tmp_path / "m.csv", "--geometry", given)
+        assert code == 0, f"{given}: {err}"
+        assert "plausible" in out

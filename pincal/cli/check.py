@@ -103,9 +103,11 @@ def run(args: argparse.Namespace) -> int:
         geometry: Any = None
         unit = "m"
         if args.geometry:
-            from pincal.cli.common import geometry_arg, is_urdf_robot
+            from pincal.cli.common import calibration_or_geometry, is_urdf_robot
 
-            geometry = geometry_arg(args.geometry)
+            # A calibration (folder, calibration.json, calibrated.yaml) is checked against
+            # its calibrated robot, as every command that takes one.
+            _, geometry = calibration_or_geometry(args.geometry, "check")
             if not is_urdf_robot(geometry):
                 unit = geometry.reading_unit_si
         names = read_header(path)
