@@ -398,3 +398,19 @@ def test_the_same_commands_work_on_a_urdf_robot(tmp_path, capsys):
         "certificate_map_arm1_motor_arm2_motor_position_worst.png"]
     run("report", cal)
     assert "3-D view draws the hexapod only" in (cal / "report.html").read_text()
+
+
+def test_a_robot_file_named_urdf_is_refused_with_the_way_to_a_urdf(tmp_path, capsys):
+    # A new user's `perturb 6-rus.urdf -o actual.urdf` wrote YAML into actual.urdf, which
+    # simulate then could not read as a URDF.
+    from pincal.cli import main
+
+    rus = "6-rus"  # the shipped URDF preset
+    assert main(["perturb", rus, "--sigma-mm", "0.5", "--seed", "3",
+                 "-o", str(tmp_path / "a.urdf")]) == 2
+    assert "not a URDF" in capsys.readouterr().err and not (tmp_path / "a.urdf").exists()
+    assert main(["perturb", rus, "--sigma-mm", "0.5", "--seed", "3",
+                 "-o", str(tmp_path / "a.yaml")]) == 0
+    assert main(["export", str(tmp_path / "a.yaml"), "--urdf", str(tmp_path / "a.urdf")]) == 0
+    back = pincal.load_geometry(tmp_path / "a.urdf")
+    assert back.mechanism == "urdf"

@@ -95,6 +95,13 @@ class UrdfMechanism(Mechanism):
                     header: str = "") -> Path:
         from pincal.mechanisms.urdf.robot_file import write_robot_file
 
+        if Path(path).suffix.lower() in (".urdf", ".xacro", ".xml"):
+            # The robot file is YAML (schema pincal.robot/1, naming its URDF): a .urdf name
+            # would hold YAML that no URDF reader, pincal's included, takes for a URDF.
+            raise UsageError(f"{path}: a robot file is YAML (pincal.robot/1), not a URDF; "
+                             "name it .yaml (every command reads it as the robot), and write a "
+                             f"URDF of it with `pincal export {Path(path).with_suffix('.yaml')} "
+                             f"--urdf {path}`")
         return write_robot_file(path, robot, header=header)
 
     def write_urdf(self, robot: UrdfRobot, path: str | os.PathLike[str], *,
@@ -108,7 +115,9 @@ class UrdfMechanism(Mechanism):
         unknown = [k for k in outputs if k != "urdf"]
         if unknown:
             raise UsageError(f"export: a {self.name} robot exports --urdf (the calibrated URDF "
-                             f"and its sidecar); {', '.join(unknown)} exist for the hexapod only")
+                             f"and its sidecar); the --{', --'.join(u.replace('_', '-') for u in unknown)} "
+                             f"export{'s exist' if len(unknown) > 1 else ' exists'} for the "
+                             "hexapod only")
         return self.write_urdf(robot, outputs["urdf"], force=force)
 
     def read_measurements(self, path: str | os.PathLike[str], robot: UrdfRobot) -> Measurements:
