@@ -414,3 +414,15 @@ def test_a_robot_file_named_urdf_is_refused_with_the_way_to_a_urdf(tmp_path, cap
     assert main(["export", str(tmp_path / "a.yaml"), "--urdf", str(tmp_path / "a.urdf")]) == 0
     back = pincal.load_geometry(tmp_path / "a.urdf")
     assert back.mechanism == "urdf"
+
+
+@pytest.mark.parametrize("name", ["6-rus", "6-pus", "delta", "five-bar", "seed-hexapod.urdf"])
+def test_inverse_kinematics_inverts_forward_kinematics_at_planned_configurations(name):
+    # The 6-RUS's IK failed everywhere, even at home, and the 6-PUS's returned readings
+    # 0.35 m off: the free platform joint was set ignoring its URDF origin (the home
+    # height), so `pincal ik` of fk's own output and `pincal compensate` failed.
+    robot = pincal.load_geometry(name)
+    design = pincal.plan(robot, 8, design="random", seed=2)
+    Q = np.vstack([np.zeros((1, len(robot.actuated_joints))), design.readings])
+    back = pincal.inverse_kinematics(robot, pincal.forward_kinematics(robot, Q))
+    np.testing.assert_allclose(back, Q, rtol=0, atol=1e-9)

@@ -406,7 +406,19 @@ class ClosedChainModel:
                              source=self.source)
         q = np.array(q, dtype=float)
         f = self.model.frames[self.measured_frame_id]
-        q[self.idx_q_output] = pin.SE3ToXYZQUAT(oM_output * f.placement.inverse())
+        oMjoint = oM_output * f.placement.inverse()
+        # The free joint's configuration is its motion after its own placement in its
+        # parent (a URDF origin of the platform joint: the 6-RUS's and 6-PUS's home height),
+        # and its parent's placement at q (the universe for a platform of a closed chain).
+        jid = self.output_joint_id
+        parent = self.model.parents[jid]
+        oMparent = pin.SE3.Identity()
+        if parent > 0:
+            data = self.model.createData()
+            pin.forwardKinematics(self.model, data, q)
+            oMparent = data.oMi[parent]
+        jMq = (oMparent * self.model.jointPlacements[jid]).inverse() * oMjoint
+        q[self.idx_q_output] = pin.SE3ToXYZQUAT(jMq)
         return q
 
     def home_configuration(self) -> Array:
