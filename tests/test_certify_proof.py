@@ -307,6 +307,7 @@ def test_a_refusal_says_what_would_make_it_certifiable(seed_geometry):
     assert any("times more accurate" in a for a in G.advice)
     assert any("least determined parameter combination" in a for a in G.advice)
     assert "times more accurate" in G.message
+    assert G.message.count("times the instrument bound") == 1  # said once, with the row
 
 
 def test_gains_in_revolutions_give_finite_bounds_that_hold(seed_geometry):

@@ -426,3 +426,11 @@ def test_inverse_kinematics_inverts_forward_kinematics_at_planned_configurations
     Q = np.vstack([np.zeros((1, len(robot.actuated_joints))), design.readings])
     back = pincal.inverse_kinematics(robot, pincal.forward_kinematics(robot, Q))
     np.testing.assert_allclose(back, Q, rtol=0, atol=1e-9)
+
+
+def test_an_unknown_robot_name_lists_every_preset():
+    # It listed the hexapod's presets only, though the URDF ones load by name too.
+    with pytest.raises(InputError, match="no robot file or preset named 'cal'") as err:
+        pincal.load_geometry("cal")
+    for name in ("seed-hexapod", "6-rus", "delta", "five-bar", "ur5"):
+        assert name in str(err.value)

@@ -292,12 +292,16 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         r0 = rho if rho0 is None else rho0
         cert.advice = _refusal_advice(poly, problem, r0, base_rows)
         q0 = float(np.max(r0 / base_rows)) if np.all(np.isfinite(r0)) else float("inf")
+        # The advice's first item restates the ratio (with the measurement): say it once.
         cert.message = (
             "the parameters consistent with the measurements spread so far that the linearised "
-            "model's remainder reaches "
-            + (f"{q0:.2g} times" if np.isfinite(q0) else "beyond")
-            + " the instrument bound on some measured row (a fixed point needs well below 1/4): "
-            "a linear certificate cannot be trusted. " + "; ".join(cert.advice))
+            "model's error (its remainder) is no longer small against the instrument bound "
+            "(it must stay below about a quarter of it for the bound to settle): a linear "
+            "certificate cannot be trusted. " + "; ".join(cert.advice)
+            if cert.advice else
+            "the parameters consistent with the measurements spread so far that the linearised "
+            "model's remainder reaches " + (f"{q0:.2g} times" if np.isfinite(q0) else "beyond")
+            + " the instrument bound: a linear certificate cannot be trusted")
         cert.search = {"time_s": time.perf_counter() - t0}
         return cert
     cert.row_remainder_max = float(np.max(poly.eps - base_rows))

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pincal.exceptions import UsageError
+from pincal.exceptions import InputError, UsageError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -188,6 +188,15 @@ def mechanism_for_spec(spec: str | os.PathLike[str]) -> Mechanism:
     from pincal.mechanisms.urdf.presets import preset_path
 
     p = Path(spec)
+    if not p.exists() and preset_path(str(spec)) is None:
+        from pincal.mechanisms.hexapod.geometry_file import preset_names
+        from pincal.mechanisms.urdf.presets import urdf_preset_names
+
+        names = preset_names() + [n for n in urdf_preset_names() if n not in preset_names()]
+        if p.suffix == "" and "/" not in str(spec) and str(spec) not in preset_names():
+            raise InputError(f"no robot file or preset named {str(spec)!r}; presets: "
+                             f"{', '.join(names)} (and seed-hexapod.urdf, the hexapod as any "
+                             "mechanism)")
     if p.is_dir() and (p / "calibrated.yaml").is_file():
         p = p / "calibrated.yaml"  # a calibration folder: its calibrated robot
     elif preset_path(str(spec)) is not None or p.is_dir() or p.suffix.lower() == ".urdf":
