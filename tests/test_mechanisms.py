@@ -28,20 +28,7 @@ from pincal.identify.identifiability import analyse_identifiability
 from pincal.identify.problem import row_weights
 from pincal.mechanisms.urdf.calibration import joint_design_space, make_model, random_errors
 from pincal.rotations import pose_error
-
-
-def _erd_installed() -> bool:
-    from importlib import metadata
-
-    try:
-        metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
-needs_erd = pytest.mark.skipif(not _erd_installed(), reason="example-robot-data is not installed "
-                               "(pip install 'pincal[robots]')")
+from tests.optional_robots import needs_erd
 
 POSE = (True,) * 6
 POSITION = (True, True, True, False, False, False)

@@ -18,20 +18,7 @@ import pincal
 from pincal.design import sample_feasible
 from pincal.mechanisms.urdf.calibration import UrdfPlacementModel, joint_design_space, random_errors
 from pincal.mechanisms.urdf.certification import certification_problem, true_pose_errors
-
-
-def _erd_installed() -> bool:
-    from importlib import metadata
-
-    try:
-        metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
-needs_erd = pytest.mark.skipif(not _erd_installed(), reason="example-robot-data is not installed "
-                               "(pip install 'pincal[robots]')")
+from tests.optional_robots import needs_erd
 
 GROUPS = {"position": slice(0, 3), "orientation": slice(3, 6)}
 
