@@ -220,7 +220,9 @@ def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
         gb = G.groups[group]
         assert gb.proven and gb.proof_complete
         assert np.max(pw[:, idx]) <= gb.bound
-        assert gb.attained <= gb.bound <= 1.2 * gb.attained
+        # complete: within the tolerance of the attained value, remainder included on
+        # both sides (the proof's target is the certificate's value at a pose)
+        assert gb.attained <= gb.bound <= 1.15 * gb.attained * (1 + 1e-9)
     e = np.abs(true_pose_errors(g, actual, Q))
     assert np.all(e <= pw)
     assert np.max(e[:, :3]) <= G.bound("position") and np.max(e[:, 3:]) <= G.bound("orientation")

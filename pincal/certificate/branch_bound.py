@@ -53,7 +53,8 @@ Remainder
 
 The search
     Cells are kept in a priority queue by their bound relative to the target
-    ``(1 + tol)`` times the best value attained at a commandable point so far; the
+    ``(1 + tol)`` times the best value attained at a commandable point so far (its LP
+    value plus its pointwise remainder: what the certificate states there); the
     worst is split in two along the coordinate contributing most to its slack;
     corner points are shared between cells and solved once (warm-started LPs).
     It stops when every cell is below the target (the proven bound is within
@@ -181,6 +182,7 @@ class _BranchAndBound:
         self.threshold: Array | None = None  # per component: corner LPs may stop below it
         self.n_cells = 0
         self.n_lp_curv = 0
+        self._point_rem: dict[int, Array] = {}
 
     # -- points
     def pose(self, key: NDArray[np.int64]) -> Array:
@@ -314,9 +316,23 @@ class _BranchAndBound:
         self.n_cells += N
         return U, tau, infeasible
 
+    def point_value(self, k: int, idx: list[int]) -> float:
+        """The certificate's bound at corner point ``k`` (the LP lower value plus the
+        pointwise remainder, largest component of ``idx``): what a cell's bound is
+        compared with, since cell bounds include the remainder too."""
+        if self.remainder is None:
+            return float(np.max(self.f_lo[k, idx]))
+        r = self._point_rem.get(k)
+        if r is None:
+            q = self.points[k][None]
+            r = self.remainder(q, np.zeros_like(q), self.f_up[k][None])[0]
+            self._point_rem[k] = r
+        return float(np.max(self.f_lo[k, idx] + r[idx]))
+
     def best(self) -> dict[str, tuple[float, int]]:
-        """Per group the largest attained (LP lower) value at a commandable point and its
-        index; commandability is checked for the candidates only, once each."""
+        """Per group the largest attained value (:meth:`point_value`) at a commandable
+        point and its index; commandability is checked for the candidates only, once
+        each, and the remainder is added to the few best LP values."""
         n = self.n_points
         lo = self.f_lo[:n]
         out = {}
@@ -329,7 +345,12 @@ class _BranchAndBound:
                     out[g] = (-np.inf, 0)
                     break
                 if self.checked[k]:
-                    out[g] = (float(v[k]), k)
+                    # the remainder may reorder the best few commandable points
+                    top = np.argsort(-cand)[:8]
+                    top = top[self.checked[top] & self.feas[top] & np.isfinite(cand[top])]
+                    vals = [self.point_value(int(j), list(idx)) for j in top]
+                    j = int(np.argmax(vals))
+                    out[g] = (float(vals[j]), int(top[j]))
                     break
                 top = np.argsort(-cand)[:16]
                 top = top[~self.checked[top]]

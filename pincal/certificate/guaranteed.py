@@ -379,10 +379,21 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
 
         bb_opt = BranchAndBoundOptions(tolerance=opt.tolerance, time_limit=opt.prove_time,
                                        max_cells=opt.prove_cells)
+        # The first target: the search's best poses with their own remainder (cell bounds
+        # include the remainder, so the value they are compared with must too).
+        inc_rem = {}
+        for g, idx in active.items():
+            q_w = worst[g][0] if worst[g][1] >= inc[g] else None
+            if q_w is None:
+                inc_rem[g] = inc[g]
+                continue
+            pv_w = ev.exact(q_w[None])[0][0]
+            r_w = pointwise_remainder(q_w[None])[0]
+            inc_rem[g] = max(inc[g], float(np.max(pv_w[list(idx)] + r_w[list(idx)])))
         proof, proof_stats = prove_maximum(
             poly, problem, bb_opt,
             remainder=lambda c, h, U: problem.cell_remainder(c, h, U, pbounds),  # type: ignore[misc]
-            incumbent=inc, groups=list(active))
+            incumbent=inc_rem, groups=list(active))
     if not rigorous:
         ws = workspace_remainder(problem, poly.V, poly.col, poly.box()[0], S0, samples,
                                  [w[0] for w in worst.values()], opt.hessian_poses, rng)
