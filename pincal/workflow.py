@@ -313,7 +313,7 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
             max_condition: float | None = None, seed: int = 0,
             measurements: Measurements | None = None, prove: bool = True,
             proof_time: float = 100.0, proof_tolerance: float = 0.15,
-            proof_cells: int = 40000) -> Certificate:
+            proof_cells: int = 40000, frame: str | None = None) -> Certificate:
     """Bounds on the calibrated robot's pose error anywhere in its workspace.
 
     ``instrument_bound`` [m]: every measured coordinate is in error by at most
@@ -328,6 +328,11 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
     of the largest bound attained at a pose or ``proof_time`` [s] or ``proof_cells``
     are spent (the bound is valid either way, its gap is reported; a budget too
     small to bound every cell leaves the search's bound, marked not proven).
+    ``frame``: when the calibration identified the instrument frame, the frame the pose
+    error is bounded in: ``"instrument"`` (the hexapod's default: the robot as the
+    instrument sees it at the calibrated ``instrument_T_base``) or ``"base"``
+    (calibrate's base frame, fixed by the base joints' best fit to the nominal ones,
+    whose own uncertainty the bound then includes; the URDF mechanisms' only one).
     """
     calibration.require_geometry("certify")
     for name, v in (("instrument_bound", instrument_bound), ("angle_bound", angle_bound),
@@ -346,7 +351,8 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
                         samples=samples, map_resolution=map_resolution,
                         max_condition=max_condition, seed=seed, prove=prove,
                         proof_time=proof_time, proof_tolerance=proof_tolerance,
-                        proof_cells=proof_cells)
+                        proof_cells=proof_cells,
+                        **({} if frame is None else {"frame": frame}))
     cert.inputs = {"measurements": meas.source, "measurements_sha256": meas.checksum,
                    "n_measurements": len(meas), "calibration_model": calibration.model,
                    "calibration_method": calibration.method}
@@ -355,7 +361,7 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
                     "samples": samples, "seed": seed, "map_resolution": map_resolution,
                     "max_condition": max_condition, "prove": prove,
                     "proof_time_s": proof_time, "proof_tolerance": proof_tolerance,
-                    "proof_cells": proof_cells,
+                    "proof_cells": proof_cells, "frame": cert.error_frame,
                     "targets_m": None if targets is None else np.asarray(targets, float).tolist()}
     if cert.guaranteed is not None:
         from pincal.exceptions import warn

@@ -286,16 +286,19 @@ def test_a_group_the_data_cannot_determine_is_unbounded_and_the_other_still_cert
     assert d["orientation"]["bound"] is None and d["orientation"]["unbounded"]
 
 
-def test_identified_frames_bound_the_robots_own_pose_error_in_calibrates_gauge(seed_geometry,
-                                                                            design48):
-    """With the instrument frame identified the base frame is fixed as calibrate fixes it (the
-    base joints' best fit to the nominal ones): the certificates are finite and hold for the
-    true robot expressed in that frame; the identifiable count is calibrate's."""
+@pytest.mark.slow
+def test_identified_frames_bound_the_robots_pose_error_as_the_instrument_sees_it(seed_geometry,
+                                                                               design48):
+    """With the instrument frame identified, the pose error is bounded as the instrument,
+    at the calibrated instrument_T_base, sees the robot (the default) or in calibrate's base
+    frame (the base joints' best fit to the nominal ones, ``error_frame="base"``): both hold
+    for the true robot expressed in their frame, the identifiable count is calibrate's, and
+    the first is far tighter (the second includes how uncertain calibrate's frame is)."""
     from pincal.mechanisms.hexapod.certification import gauge_fixed
 
     L = seed_geometry.characteristic_length()
     rng = np.random.default_rng([22, 1])
-    eps = 3e-7  # a very accurate instrument: with the frame the remainder is large
+    eps = 3e-7  # a very accurate instrument: in the base frame the remainder is large
     actual = random_error_set(1e-4, rng).actual(seed_geometry).replace(
         instrument_T_base=np.array([1.5, -0.5, 0.2, 0.3, -0.2, 1.2]))
     sim = simulate_measurements(seed_geometry, actual, design48,
@@ -304,18 +307,25 @@ def test_identified_frames_bound_the_robots_own_pose_error_in_calibrates_gauge(s
         warnings.simplefilter("ignore")
         res = calibrate_hexapod(seed_geometry, sim.measurements, method="ls",
                                 unknown_frames=("instrument",))
-    cert = certify_calibration(res, sim.measurements, nominal=seed_geometry, instrument="pose",
-                               bound=eps, confidence=0.95, options=FAST)
-    g, s = cert.guaranteed, cert.statistical
-    assert g.identifiable == (res.rank, len(res.parameters), 6)  # 42 of 48, 6 gauge equations
-    assert g.status == "certified", g.message
-    assert s.status == "certified"
-    truth = gauge_fixed(actual, seed_geometry, ("instrument",))
     Q = fresh_poses(res.calibrated, 1500, 22)
-    e = np.abs(true_pose_errors(res.calibrated, truth, Q))
-    pos, rot = max_components(e)
-    assert pos <= g.bound("position") and rot <= g.bound("orientation")
-    assert pos <= s.bound("position") and rot <= s.bound("orientation")
-    print(f"\ninstrument frame identified: guaranteed {g.bound('position') * 1e3:.4f} mm, "
-          f"statistical {s.bound('position') * 1e3:.4f} mm, true (calibrate's gauge) "
-          f"{pos * 1e3:.4f} mm")
+    bounds = {}
+    for frame in ("instrument", "base"):
+        cert = certify_calibration(res, sim.measurements, nominal=seed_geometry,
+                                   instrument="pose", bound=eps, confidence=0.95, options=FAST,
+                                   error_frame=frame)
+        g, s = cert.guaranteed, cert.statistical
+        assert g.identifiable == (res.rank, len(res.parameters), 6)  # 42 of 48, 6 gauge eqs
+        assert g.status == "certified", g.message
+        assert s.status == "certified"
+        truth = gauge_fixed(actual, seed_geometry, ("instrument",), calibrated=res.calibrated,
+                            error_frame=frame)
+        e = np.abs(true_pose_errors(res.calibrated, truth, Q))
+        pos, rot = max_components(e)
+        assert pos <= g.bound("position") and rot <= g.bound("orientation")
+        assert pos <= s.bound("position") and rot <= s.bound("orientation")
+        bounds[frame] = (g.bound("position"), s.bound("position"), pos)
+        print(f"\n{frame}: guaranteed {g.bound('position') * 1e3:.4f} mm, statistical "
+              f"{s.bound('position') * 1e3:.4f} mm, true {pos * 1e3:.4f} mm")
+    # the same calibration, seen by its instrument: bounds several times tighter
+    assert bounds["base"][0] > 3 * bounds["instrument"][0]
+    assert bounds["base"][1] > 3 * bounds["instrument"][1]

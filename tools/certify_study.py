@@ -108,14 +108,17 @@ def fresh_poses(space: object, lim: np.ndarray, n: int, rng: np.random.Generator
     return np.vstack(out)[:n]
 
 
-def true_errors(cal: object, actual: object, nominal: object, Q: np.ndarray) -> np.ndarray:
-    """|pose errors| (N, 6) of the deployed robot at commanded poses ``Q``, in calibrate's
-    gauge when it identified frames (the certificate's definition)."""
+def true_errors(cal: object, actual: object, nominal: object, Q: np.ndarray,
+                cert_frame: str = "instrument") -> np.ndarray:
+    """|pose errors| (N, 6) of the deployed robot at commanded poses ``Q``, in the
+    certificate's gauge when the calibration identified frames (``cert_frame``: the
+    certificate's ``error_frame``)."""
     import pincal
     from pincal.mechanisms.hexapod.certification import gauge_fixed
 
     frames = tuple(cal.frames.identified)
-    truth = gauge_fixed(actual, nominal, frames) if frames else actual
+    truth = gauge_fixed(actual, nominal, frames, calibrated=cal.calibrated,
+                        error_frame=cert_frame) if frames else actual
     s = pincal.inverse_kinematics(cal.calibrated, Q)
     from pincal.mechanisms.hexapod.kinematics import forward_kinematics
 

@@ -331,6 +331,10 @@ class Certificate:
     options: dict[str, Any] = field(default_factory=dict)
     #: The PNG maps written beside the record (file names).
     maps_png: list[str] = field(default_factory=list)
+    #: With the instrument frame identified, the frame the pose error is bounded in:
+    #: ``"instrument"`` (the robot as the instrument sees it at the calibrated
+    #: ``instrument_T_base``) or ``"base"`` (calibrate's base frame); None otherwise.
+    error_frame: str | None = None
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         return {
@@ -344,6 +348,7 @@ class Certificate:
             "inputs": self.inputs,
             "options": self.options,
             "maps_png": list(self.maps_png),
+            "error_frame": self.error_frame,
         }
 
     @classmethod
@@ -353,7 +358,8 @@ class Certificate:
         return cls(None if g is None else GuaranteedCertificate.from_dict(g),
                    None if s is None else StatisticalCertificate.from_dict(s),
                    dict(d.get("timings_s", {})), dict(d.get("inputs", {})),
-                   dict(d.get("options", {})), list(d.get("maps_png", [])))
+                   dict(d.get("options", {})), list(d.get("maps_png", [])),
+                   d.get("error_frame"))
 
     def __str__(self) -> str:
         lines = []
@@ -373,6 +379,12 @@ class Certificate:
                        "; proven at the searched poses only, not between them")
             lines.append(f"{kind}: {c.status}; " + ", ".join(parts) + how
                          + (f" ({c.message})" if c.message else ""))
+        if lines and self.error_frame == "instrument":
+            lines.append("pose error as the instrument sees it (at the calibrated "
+                         "instrument_T_base), in base-frame axes")
+        elif lines and self.error_frame == "base":
+            lines.append("pose error in calibrate's base frame (the base joints' best fit to "
+                         "the nominal ones; that frame's own uncertainty included)")
         return "\n".join(lines) or "no certificate"
 
     @property

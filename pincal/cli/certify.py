@@ -93,6 +93,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--proof-tolerance", type=float, default=0.15, metavar="T",
                    help="stop the branch and bound once the proven bound is within 1 + T of "
                         "the largest bound attained at a pose (default 0.15)")
+    p.add_argument("--frame", choices=("instrument", "base"), default=None,
+                   help="when the calibration identified the instrument frame, the frame the "
+                        "pose error is bounded in: instrument (a hexapod's default: the robot "
+                        "as the instrument sees it at the calibrated instrument_T_base, what "
+                        "you get when you convert the instrument's poses with it) or base "
+                        "(calibrate's base frame, fixed by the base joints' best fit to the "
+                        "nominal ones; that frame's own uncertainty is then part of the bound; "
+                        "a URDF robot's only one)")
     p.add_argument("--force", action="store_true", help="overwrite an existing certificate.json")
     p.set_defaults(func=run)
 
@@ -205,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
                    targets=targets, samples=args.samples, map_resolution=args.map_resolution,
                    max_condition=args.max_condition, seed=args.seed, prove=not args.no_proof,
                    proof_time=args.proof_time, proof_tolerance=args.proof_tolerance,
-                   proof_cells=args.proof_cells)
+                   proof_cells=args.proof_cells, frame=args.frame)
     cert.options.update({"instrument_bound_mm": eps_mm, "instrument_bound_deg": ang_deg,
                          "sigma_mm": sigma_mm})
     written = write_certificate(cert, folder, force=args.force)

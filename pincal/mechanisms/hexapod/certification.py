@@ -18,17 +18,31 @@ Measurement frames
     join ``z`` as nuisance parameters: they move the measured poses, not the
     robot. With the instrument frame identified, a rigid motion of the base
     frame is invisible to the measurements, so the robot's pose error is only
-    defined once the base frame is fixed: pincal fixes it as calibrate does (the
-    base frame in which the base joints best match the nominal ones, least
-    squares). That gauge is six exact linear equations on the base joints,
-    ``Σ_i δb_i = 0`` and ``Σ_i (b_i,nom − b̄_nom) × δb_i = 0`` (the Kabsch fit is the
-    identity), which hold for the calibrated and for the true geometry alike,
-    so ``z`` satisfies them too; likewise the platform joints when the target
-    frame was identified. The certificate bounds the pose error in those
-    frames. The identifiable count it states is calibrate's: the rank of the
-    column-scaled weighted Jacobian over all the model's parameters (frames and
-    gains included) at relative tolerance 1e-7 (:mod:`pincal.identify.identifiability`);
-    the gauge equations remove exactly the directions that rank misses.
+    defined once the base frame is fixed (the gauge), by six exact linear
+    equations that hold for the calibrated and for the true geometry alike, so
+    that ``z`` satisfies them too. Two choices (``error_frame``):
+
+    * ``"instrument"`` (default): the first session's instrument frame is held
+      where the calibration put it (``z``'s six parameters of it are zero), so the
+      base frame is the one in which that instrument, at ``calibrated.yaml``'s
+      ``instrument_T_base``, sees the robot. The error bounded is the robot's as
+      the instrument sees it -- what a user who converts the instrument's poses
+      into base poses with ``instrument_T_base`` (README) gets, and the same
+      conditioning as a calibration whose frame was known.
+    * ``"base"``: calibrate's base frame, the one in which the base joints best
+      match the nominal ones (least squares): ``Σ_i δb_i = 0`` and ``Σ_i (b_i,nom −
+      b̄_nom) × δb_i = 0`` (the Kabsch fit is the identity). The error then includes
+      how uncertain that frame is: on a 48-pose campaign with a pose instrument
+      (seed robot, 1 mm errors, 0.01 mm noise) the largest standard deviation of a
+      position component at the box's corners is 48 times that of ``"instrument"``
+      (docs/certificate.md).
+
+    Likewise the platform frame's gauge (the platform joints against the nominal
+    ones) when the target frame was identified. The identifiable count stated is
+    calibrate's: the rank of the column-scaled weighted Jacobian over all the
+    model's parameters (frames and gains included) at relative tolerance 1e-7
+    (:mod:`pincal.identify.identifiability`); the gauge equations remove exactly
+    the directions that rank misses.
 
 Linearisation remainder (rigorous)
     At fixed readings a parameter deviation ``z`` moves the platform from
@@ -185,15 +199,30 @@ def instrument_model(kind: str, geometry: HexapodGeometry, *,
 
 
 # --------------------------------------------------------------------------- the gauge
+#: The frames a certificate with an identified instrument frame may bound the pose error in.
+ERROR_FRAMES = ("instrument", "base")
+
+
 def gauge_equations(nominal: HexapodGeometry, n_params: int,
-                    identified_frames: Sequence[str]) -> Array:
+                    identified_frames: Sequence[str], *, error_frame: str = "instrument",
+                    p_robot: int = 42) -> Array:
     """(k, P) rows ``E`` with ``E z = 0`` for every deviation between two geometries in
-    calibrate's gauge (module docstring): 6 on the base joints when the instrument frame
-    was identified, 6 on the platform joints when the target frame was."""
+    the certificate's gauge (module docstring). With the instrument frame identified:
+    ``error_frame="instrument"``, 6 rows holding the first session's instrument frame
+    (parameters ``p_robot`` .. ``p_robot + 5``) at the calibrated one; ``"base"``, 6 on
+    the base joints (calibrate's gauge). 6 on the platform joints when the target frame
+    was identified."""
+    if error_frame not in ERROR_FRAMES:
+        raise ValueError(f"error_frame {error_frame!r}: expected one of {ERROR_FRAMES}")
     rows: list[Array] = []
+    if "instrument" in identified_frames and error_frame == "instrument":
+        E = np.zeros((6, n_params))
+        E[np.arange(6), p_robot + np.arange(6)] = 1.0
+        rows.append(E)
     for frame, points, offset in (("instrument", nominal.b_base, 4),
                                   ("target", nominal.a_platform, 1)):
-        if frame not in identified_frames:
+        if frame not in identified_frames or (frame == "instrument"
+                                              and error_frame == "instrument"):
             continue
         centred = points - points.mean(axis=0)
         E = np.zeros((6, n_params))
@@ -226,17 +255,40 @@ def gauge_basis(E: Array) -> tuple[Array, NDArray[np.int64]]:
 
 
 def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
-                identified_frames: Sequence[str]) -> HexapodGeometry:
-    """``actual`` re-expressed in calibrate's gauge (its base and/or platform frame moved so
-    that its joints best match the nominal ones; frames moved with them): the robot whose
-    pose errors a certificate of a calibration with identified frames bounds."""
+                identified_frames: Sequence[str], *, calibrated: HexapodGeometry | None = None,
+                error_frame: str = "instrument") -> HexapodGeometry:
+    """``actual`` (its ``instrument_T_base`` the true instrument frame) re-expressed in the
+    certificate's gauge: the robot whose pose errors a certificate of a calibration with
+    identified frames bounds. ``error_frame="instrument"`` (needs ``calibrated``): its base
+    frame moved so that the instrument stands where the calibration put it
+    (``calibrated.instrument_T_base``), i.e. the robot as that instrument sees it;
+    ``"base"``: so that its base joints best match the nominal ones (calibrate's gauge).
+    The platform frame moves so that its joints best match the nominal ones when the
+    target frame was identified."""
+    from pincal.error_models.frames import compose_poses
     from pincal.mechanisms.hexapod.calibration import fix_gauge
+    from pincal.rotations import matrix_to_rpy, pose_to_transform
 
     frames = set(identified_frames)
     if not frames:
         return actual
+    by_instrument = "instrument" in frames and error_frame == "instrument"
     g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
-                        base="instrument" in frames, platform="target" in frames)
+                        base="instrument" in frames and not by_instrument,
+                        platform="target" in frames)
+    if by_instrument:
+        if calibrated is None or calibrated.instrument_T_base is None:
+            raise ValueError("the instrument frame's gauge needs the calibrated geometry "
+                             "with its instrument_T_base")
+        I_true = np.zeros(6) if actual.instrument_T_base is None else np.asarray(
+            actual.instrument_T_base, float)
+        I_cal = np.asarray(calibrated.instrument_T_base, float)
+        Rc, tc = pose_to_transform(I_cal)
+        # D = I_cal^-1 I_true moves the true base frame to where the instrument sees it.
+        D = compose_poses(np.concatenate([-Rc.T @ tc, matrix_to_rpy(Rc.T)]), I_true)
+        R, t = pose_to_transform(D)
+        g = g.replace(b_base=g.b_base @ R.T + t)
+        I = I_cal.copy()
     return g.replace(instrument_T_base=I, output_T_target=T)
 
 
@@ -558,6 +610,7 @@ def certification_problem(
     gains: bool = False,
     nominal: HexapodGeometry | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
+    error_frame: str = "instrument",
 ) -> CertificationProblem:
     """The linearised rows of ``measurements`` at ``calibrated`` and its workspace.
 
@@ -574,7 +627,10 @@ def certification_problem(
     calibration's ``frames.by_session``): the rows of a session are seen through its
     own frame, and with the instrument identified each session's frame is its own
     nuisance parameter, as in the fit. A session it does not name uses the geometry's
-    ``instrument_T_base``.
+    ``instrument_T_base``. ``error_frame``: with the instrument identified, the pose
+    error is the robot's as the instrument sees it (``"instrument"``, at the first
+    session's frame, which ``calibrated.yaml`` records) or in calibrate's base frame
+    (``"base"``; module docstring).
     """
     if calibrated.workspace is None:
         raise InputError(f"geometry {calibrated.name!r} has no workspace: a certificate over the "
@@ -610,7 +666,8 @@ def certification_problem(
         if I is None and by_session:
             I = by_session.get(names[0], I0)
     P_full, P_robot = em.n_params, robot.n_params
-    E = gauge_equations(nominal if nominal is not None else calibrated, P_full, frames)
+    E = gauge_equations(nominal if nominal is not None else calibrated, P_full, frames,
+                        error_frame=error_frame, p_robot=P_robot)
     Ng, keep = gauge_basis(E)
     names_full = em.parameter_names
     zero = em.zero()
@@ -725,6 +782,7 @@ def certify_hexapod(
     nominal: HexapodGeometry | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
     options: SearchOptions | None = None,
+    error_frame: str = "instrument",
 ) -> Certificate:
     """Certify the deployed ``calibrated`` geometry from the ``measurements`` it came from.
 
@@ -745,7 +803,8 @@ def certify_hexapod(
                                     axis_weights=axis_weights,
                                     identified_frames=identified_frames,
                                     instrument_by_session=instrument_by_session, gains=gains,
-                                    nominal=nominal, max_condition=max_condition)
+                                    nominal=nominal, max_condition=max_condition,
+                                    error_frame=error_frame)
     return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
                            options=options)
 

@@ -194,9 +194,14 @@ class HexapodMechanism(Mechanism):
                 samples: int = 600, map_resolution: int = 11,
                 max_condition: float | None = None, seed: int = 0, prove: bool = True,
                 proof_time: float = 100.0, proof_tolerance: float = 0.15,
-                proof_cells: int = 40000) -> Certificate:
+                proof_cells: int = 40000, frame: str | None = None) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
-        from pincal.mechanisms.hexapod.certification import instrument_model
+        from pincal.mechanisms.hexapod.certification import ERROR_FRAMES, instrument_model
+
+        frame = "instrument" if frame is None else frame
+        if frame not in ERROR_FRAMES:
+            raise UsageError(f"certify: frame {frame!r}: expected one of "
+                             f"{', '.join(ERROR_FRAMES)}")
 
         kappa = None
         if angle_bound is not None:
@@ -206,15 +211,18 @@ class HexapodMechanism(Mechanism):
         model = instrument_model(instrument, calibration.calibrated, targets_platform=targets,
                                  angle_per_length=kappa)
         problem = self.certification_problem(calibration, measurements,
-                                             max_condition=max_condition)
+                                             max_condition=max_condition, error_frame=frame)
         options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed,
                                 prove=prove, prove_time=proof_time, tolerance=proof_tolerance,
                                 prove_cells=proof_cells)
-        return certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
+        cert = certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
+        cert.error_frame = frame if "instrument" in calibration.frames.identified else None
+        return cert
 
     def certification_problem(self, calibration: Calibration, measurements: Measurements, *,
-                              max_condition: float | None = None) -> Any:
+                              max_condition: float | None = None,
+                              error_frame: str = "instrument") -> Any:
         """The certificate's linearised problem for ``calibration`` on ``measurements``: its
         rows weighted as in the fit, each session seen through its own instrument frame,
         the identified frames as nuisance parameters."""
@@ -230,7 +238,8 @@ class HexapodMechanism(Mechanism):
             gains=bool(calibration.options.get("gains")) or any(
                 p.name == "k_1" for p in calibration.parameters),
             nominal=calibration.nominal,
-            max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition)
+            max_condition=DEFAULT_MAX_CONDITION if max_condition is None else max_condition,
+            error_frame=error_frame)
 
     def design_space(self, robot: HexapodGeometry, *, model: str = "physical",
                      components: Sequence[bool] = (True,) * 6,

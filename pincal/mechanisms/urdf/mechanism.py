@@ -197,20 +197,29 @@ class UrdfMechanism(Mechanism):
                 samples: int = 600, map_resolution: int = 11,
                 max_condition: float | None = None, seed: int = 0, prove: bool = True,
                 proof_time: float = 100.0, proof_tolerance: float = 0.15,
-                proof_cells: int = 40000) -> Certificate:
+                proof_cells: int = 40000, frame: str | None = None) -> Certificate:
         """The hexapod's certificates for a URDF robot, in joint space, with a Hessian
         estimate of the remainder and no branch and bound (``prove`` and the proof budgets
         are accepted and have no effect; the certificate says so):
-        :mod:`pincal.mechanisms.urdf.certification`."""
+        :mod:`pincal.mechanisms.urdf.certification`. With the instrument frame identified
+        the pose error is bounded in calibrate's base frame only (``frame="base"``)."""
         from pincal.certificate import SearchOptions
         from pincal.mechanisms.urdf.certification import certify_urdf
+
+        identified = "instrument" in calibration.frames.identified
+        if frame not in (None, "base", "instrument"):
+            raise UsageError(f"certify: frame {frame!r}: expected instrument or base")
+        if frame == "instrument" and identified:
+            raise UsageError("certify: frame 'instrument' is not available for URDF robots: "
+                             "their certificate bounds the pose error in calibrate's base frame "
+                             "(frame 'base')")
 
         if angle_bound is not None and bound is None:
             raise UsageError("an angle bound needs the length bound it pairs with")
         aw = calibration.options.get("axis_weights")
         options = SearchOptions(samples=samples, map_resolution=map_resolution, seed=seed,
                                 prove=False)
-        return certify_urdf(
+        cert = certify_urdf(
             calibration.calibrated, measurements, instrument=instrument, bound=bound,
             angle_bound=angle_bound, confidence=confidence, sigma=sigma, targets=targets,
             rot_weight=calibration.rot_weight,
@@ -222,6 +231,8 @@ class UrdfMechanism(Mechanism):
             nominal=calibration.nominal,
             max_condition=100.0 if max_condition is None else float(max_condition),
             options=options)
+        cert.error_frame = "base" if identified else None
+        return cert
 
     def design_space(self, robot: UrdfRobot, *, model: str = "physical",
                      components: Sequence[bool] = (True,) * 6,
