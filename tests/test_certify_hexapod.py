@@ -287,8 +287,9 @@ def test_a_group_the_data_cannot_determine_is_unbounded_and_the_other_still_cert
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("frames", [("instrument",), ("instrument", "target")])
 def test_identified_frames_bound_the_robots_pose_error_as_the_instrument_sees_it(seed_geometry,
-                                                                               design48):
+                                                                               design48, frames):
     """With the instrument frame identified, the pose error is bounded as the instrument,
     at the calibrated instrument_T_base, sees the robot (the default) or in calibrate's base
     frame (the base joints' best fit to the nominal ones, ``error_frame="base"``): both hold
@@ -300,13 +301,15 @@ def test_identified_frames_bound_the_robots_pose_error_as_the_instrument_sees_it
     rng = np.random.default_rng([22, 1])
     eps = 3e-7  # a very accurate instrument: in the base frame the remainder is large
     actual = random_error_set(1e-4, rng).actual(seed_geometry).replace(
-        instrument_T_base=np.array([1.5, -0.5, 0.2, 0.3, -0.2, 1.2]))
+        instrument_T_base=np.array([1.5, -0.5, 0.2, 0.3, -0.2, 1.2]),
+        output_T_target=np.array([0.2, -0.1, 0.3, 0.1, 0.05, -0.2]) if "target" in frames
+        else None)
     sim = simulate_measurements(seed_geometry, actual, design48,
                                 PoseInstrument(eps / np.sqrt(3), L, "uniform"), rng)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = calibrate_hexapod(seed_geometry, sim.measurements, method="ls",
-                                unknown_frames=("instrument",))
+                                unknown_frames=frames)
     Q = fresh_poses(res.calibrated, 1500, 22)
     bounds = {}
     for frame in ("instrument", "base"):
@@ -314,10 +317,11 @@ def test_identified_frames_bound_the_robots_pose_error_as_the_instrument_sees_it
                                    instrument="pose", bound=eps, confidence=0.95, options=FAST,
                                    error_frame=frame)
         g, s = cert.guaranteed, cert.statistical
-        assert g.identifiable == (res.rank, len(res.parameters), 6)  # 42 of 48, 6 gauge eqs
+        # calibrate's count: 42 of 48 (54 of 60 with the target); 6 gauge equations a frame
+        assert g.identifiable == (res.rank, len(res.parameters), 6 * len(frames))
         assert g.status == "certified", g.message
         assert s.status == "certified"
-        truth = gauge_fixed(actual, seed_geometry, ("instrument",), calibrated=res.calibrated,
+        truth = gauge_fixed(actual, seed_geometry, frames, calibrated=res.calibrated,
                             error_frame=frame)
         e = np.abs(true_pose_errors(res.calibrated, truth, Q))
         pos, rot = max_components(e)

@@ -209,3 +209,30 @@ def test_certify_measurements_without_a_recorded_checksum_cannot_check(calibrate
     folder = pincal.calibrate(robot, meas).write(tmp_path / "mem")  # fitted in memory
     code, _, err = run_cli("certify", folder, "--measurements", calibrated_dir / "meas.csv")
     assert code == 3 and "cannot be checked" in err and "holds no checksum" in err
+
+
+@pytest.mark.slow
+def test_certify_of_a_campaign_with_identified_frames_states_its_frame(tmp_path, run_cli):
+    """The README campaign (instrument and target frames identified): by default the pose
+    error is certified as the instrument sees the robot; --frame base certifies it in
+    calibrate's frames, whose own uncertainty makes it tens of times wider (the 95 % band
+    measured: 0.43 mm against 52.8 mm). The record says which."""
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
+    cal = tmp_path / "cal"
+    code, _, err = run_cli("calibrate", ex / "hexapod.yaml", ex / "day1.csv", ex / "day2.csv",
+                           "--method", "ls", "--gains", "--unknown-frames", "instrument,target",
+                           "--exclude-outliers", "-o", cal)
+    assert code == 0, err
+    bound = {}
+    for frame in ("instrument", "base"):
+        args = ["certify", cal, "--instrument", "pose", "--samples", "0", "--map-resolution", "0",
+                "--no-proof", "--force"] + ([] if frame == "instrument" else ["--frame", frame])
+        code, out, err = run_cli(*args)
+        assert code == 0, err
+        assert ("as the instrument sees it" in out) == (frame == "instrument")
+        cert = json.loads((cal / "certificate.json").read_text())
+        assert cert["error_frame"] == frame and cert["options"]["frame"] == frame
+        bound[frame] = cert["statistical"]["position"]["bound"]
+    assert bound["instrument"] < 0.6 and bound["base"] > 20 * bound["instrument"]  # mm

@@ -232,6 +232,15 @@ def run(args: argparse.Namespace) -> int:
           f"{', kept in its record' if args.measurements is None else ''}); the deployed geometry "
           f"re-linearised with the {what} ({count}; calibrate: {cal.rank} of "
           f"{len(cal.parameters)})")
+    if cert.error_frame == "instrument":
+        print("frame: the pose error as the instrument sees it (at the calibrated "
+              "instrument_T_base" + (" and output_T_target" if "target" in cal.frames.identified
+                                     else "") + "), in base-frame axes (--frame base: in "
+              "calibrate's frames, that convention's own uncertainty included)")
+    elif cert.error_frame == "base":
+        print("frame: the pose error in calibrate's frames (the base" + (
+            " and platform" if "target" in cal.frames.identified else "") + " joints' best fit "
+              "to the nominal ones; that convention's own uncertainty included)")
     if args.measurements is not None:
         print(f"--measurements {args.measurements}: one of the files it was fitted to (SHA-256 "
               "matches)")

@@ -37,8 +37,13 @@ Measurement frames
       position component at the box's corners is 48 times that of ``"instrument"``
       (docs/certificate.md).
 
-    Likewise the platform frame's gauge (the platform joints against the nominal
-    ones) when the target frame was identified. The identifiable count stated is
+    Likewise when the target frame was identified: ``"instrument"`` holds the target
+    frame where the calibration put it (``output_T_target``), so the platform frame is
+    the one the target defines -- the error bounded is that of the robot's target as the
+    instrument sees it, expressed as the platform frame's -- and ``"base"`` the platform
+    joints' best fit to the nominal ones. On the README's campaign (two sessions,
+    gains, both frames identified, 106 poses) the 95 % statistical bound is 0.43 mm with
+    ``"instrument"`` and 52.8 mm with ``"base"``. The identifiable count stated is
     calibrate's: the rank of the column-scaled weighted Jacobian over all the
     model's parameters (frames and gains included) at relative tolerance 1e-7
     (:mod:`pincal.identify.identifiability`); the gauge equations remove exactly
@@ -205,24 +210,27 @@ ERROR_FRAMES = ("instrument", "base")
 
 def gauge_equations(nominal: HexapodGeometry, n_params: int,
                     identified_frames: Sequence[str], *, error_frame: str = "instrument",
-                    p_robot: int = 42) -> Array:
+                    p_robot: int = 42, sessions: int = 1) -> Array:
     """(k, P) rows ``E`` with ``E z = 0`` for every deviation between two geometries in
-    the certificate's gauge (module docstring). With the instrument frame identified:
-    ``error_frame="instrument"``, 6 rows holding the first session's instrument frame
-    (parameters ``p_robot`` .. ``p_robot + 5``) at the calibrated one; ``"base"``, 6 on
-    the base joints (calibrate's gauge). 6 on the platform joints when the target frame
-    was identified."""
+    the certificate's gauge (module docstring). ``error_frame="instrument"``: 6 rows
+    holding the first session's instrument frame (parameters ``p_robot`` .. ``p_robot +
+    5``) at the calibrated one when it was identified, 6 holding the target frame (after
+    the ``sessions`` instrument frames) when it was; ``"base"``: 6 on the base joints, 6
+    on the platform joints (calibrate's gauge)."""
     if error_frame not in ERROR_FRAMES:
         raise ValueError(f"error_frame {error_frame!r}: expected one of {ERROR_FRAMES}")
     rows: list[Array] = []
-    if "instrument" in identified_frames and error_frame == "instrument":
-        E = np.zeros((6, n_params))
-        E[np.arange(6), p_robot + np.arange(6)] = 1.0
-        rows.append(E)
+    if error_frame == "instrument":
+        n_inst = 6 * sessions if "instrument" in identified_frames else 0
+        for frame, first in (("instrument", p_robot), ("target", p_robot + n_inst)):
+            if frame in identified_frames:
+                E = np.zeros((6, n_params))
+                E[np.arange(6), first + np.arange(6)] = 1.0
+                rows.append(E)
+        return np.vstack(rows) if rows else np.zeros((0, n_params))
     for frame, points, offset in (("instrument", nominal.b_base, 4),
                                   ("target", nominal.a_platform, 1)):
-        if frame not in identified_frames or (frame == "instrument"
-                                              and error_frame == "instrument"):
+        if frame not in identified_frames:
             continue
         centred = points - points.mean(axis=0)
         E = np.zeros((6, n_params))
@@ -272,23 +280,31 @@ def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
     frames = set(identified_frames)
     if not frames:
         return actual
-    by_instrument = "instrument" in frames and error_frame == "instrument"
-    g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
-                        base="instrument" in frames and not by_instrument,
-                        platform="target" in frames)
-    if by_instrument:
-        if calibrated is None or calibrated.instrument_T_base is None:
-            raise ValueError("the instrument frame's gauge needs the calibrated geometry "
-                             "with its instrument_T_base")
-        I_true = np.zeros(6) if actual.instrument_T_base is None else np.asarray(
-            actual.instrument_T_base, float)
-        I_cal = np.asarray(calibrated.instrument_T_base, float)
-        Rc, tc = pose_to_transform(I_cal)
+    if error_frame == "base":
+        g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
+                            base="instrument" in frames, platform="target" in frames)
+        return g.replace(instrument_T_base=I, output_T_target=T)
+    if calibrated is None:
+        raise ValueError("the instrument's gauge needs the calibrated geometry (its frames)")
+
+    def inverse(P: Array) -> Array:
+        R, t = pose_to_transform(P)
+        return np.concatenate([-R.T @ t, matrix_to_rpy(R.T)])
+
+    def pose(P: Array | None) -> Array:
+        return np.zeros(6) if P is None else np.asarray(P, float)
+
+    g, I, T = actual, pose(actual.instrument_T_base), pose(actual.output_T_target)
+    if "instrument" in frames:
         # D = I_cal^-1 I_true moves the true base frame to where the instrument sees it.
-        D = compose_poses(np.concatenate([-Rc.T @ tc, matrix_to_rpy(Rc.T)]), I_true)
-        R, t = pose_to_transform(D)
-        g = g.replace(b_base=g.b_base @ R.T + t)
-        I = I_cal.copy()
+        I_cal = pose(calibrated.instrument_T_base)
+        R, t = pose_to_transform(compose_poses(inverse(I_cal), I))
+        g, I = g.replace(b_base=g.b_base @ R.T + t), I_cal
+    if "target" in frames:
+        # D = T_true T_cal^-1 moves the true platform frame to where the target defines it.
+        T_cal = pose(calibrated.output_T_target)
+        Ri, ti = pose_to_transform(inverse(compose_poses(T, inverse(T_cal))))
+        g, T = g.replace(a_platform=g.a_platform @ Ri.T + ti), T_cal
     return g.replace(instrument_T_base=I, output_T_target=T)
 
 
@@ -667,7 +683,8 @@ def certification_problem(
             I = by_session.get(names[0], I0)
     P_full, P_robot = em.n_params, robot.n_params
     E = gauge_equations(nominal if nominal is not None else calibrated, P_full, frames,
-                        error_frame=error_frame, p_robot=P_robot)
+                        error_frame=error_frame, p_robot=P_robot,
+                        sessions=len(names) if isinstance(em, WithMeasurementFrames) else 1)
     Ng, keep = gauge_basis(E)
     names_full = em.parameter_names
     zero = em.zero()
