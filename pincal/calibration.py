@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pincal.exceptions import InputError, UsageError
+from pincal.exceptions import InputError, MissingFileError, UsageError
 from pincal.identify.calibrate import FitObjective, IterationRecord, ParameterEstimate
 from pincal.identify.identifiability import Identifiability
 from pincal.io.folders import FolderKind, json_object, pincal_record
@@ -554,7 +554,7 @@ def calibration_record_path(path: str | os.PathLike[str]) -> Path:
     if not p.exists() and p.name == CALIBRATED_FILE and p.with_name(RECORD_FILE).is_file():
         return p.with_name(RECORD_FILE)  # a calibration that wrote no geometry: the record says why
     if not p.exists():
-        raise InputError("calibration not found: give the folder `pincal calibrate -o DIR` "
+        raise MissingFileError("calibration not found: give the folder `pincal calibrate -o DIR` "
                          "wrote, or its calibrated.yaml", source=str(p))
     if p.name == RECORD_FILE:
         return p

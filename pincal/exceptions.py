@@ -10,9 +10,9 @@ class                     exit  meaning
 ``UsageError``            2     the command was called wrongly (bad option)
 ``InputError``            3     a file or value given by the user is invalid
 ``NumericalError``        4     a computation failed (no convergence, solver)
-``FileSystemError``       5     a file could not be read or written (permission,
-                                read-only file system, no space, file too
-                                large, not a regular file)
+``FileSystemError``       5     a file could not be read or written (not found,
+                                permission, read-only file system, no space,
+                                file too large, not a regular file)
 ``ResourceError``         6     the machine ran out of memory
 ========================  ====  ==============================================
 
@@ -31,6 +31,7 @@ __all__ = [
     "SingularityError",
     "SolverError",
     "FileSystemError",
+    "MissingFileError",
     "ResourceError",
     "PincalWarning",
     "warn",
@@ -152,6 +153,26 @@ class FileSystemError(PincalError):
             return cls(text.replace(f"cannot {action}:", f"cannot {action} a file:", 1),
                        errno=err.errno)
         return cls(f"{where}: {text}", path=str(where), errno=err.errno)
+
+
+class MissingFileError(FileSystemError, InputError):
+    """An input file or folder the user named is not there: exit 5, as every file that
+    could not be read (the README's exit codes).
+
+    It takes :class:`InputError`'s arguments (``message``, ``source``: the path) and is one
+    too, so code that catches an input error still catches it; ``path`` is the path and
+    ``errno`` ``ENOENT``.
+    """
+
+    exit_code = 5
+
+    def __init__(self, message: str = "file not found", *, source: str | None = None,
+                 row: int | None = None, column: str | None = None) -> None:
+        import errno as errno_mod
+
+        InputError.__init__(self, message, source=source, row=row, column=column)
+        self.path = source
+        self.errno = errno_mod.ENOENT
 
 
 def describe_os_error(err: OSError, action: str = "write") -> str:

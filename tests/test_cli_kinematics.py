@@ -117,7 +117,9 @@ def test_usage_errors_exit_2(tmp_path, run_cli):
 def test_unknown_geometry_is_an_input_error(tmp_path, run_cli, geometry):
     (tmp_path / "p.csv").write_text("x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n0,0,3091.2,0,0,0\n")
     code, _, err = run_cli("ik", geometry, tmp_path / "p.csv", "-o", tmp_path / "s.csv")
-    assert code == 3 and "seed-hexapod" in err  # lists the presets
+    # An unknown preset name is an invalid value (3); a geometry file that is not there could
+    # not be read (5, as every missing input file). Both list the presets.
+    assert code == (5 if "/" in geometry else 3) and "seed-hexapod" in err
 
 
 def test_console_script_runs(tmp_path):

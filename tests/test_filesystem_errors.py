@@ -450,3 +450,22 @@ def test_out_of_memory_while_reading_names_the_file_and_its_size(tmp_path, poses
     rc, _, err = run_cli("ik", "seed-hexapod", poses, "-o", tmp_path / "r.csv")
     line = _one_line_error(err)
     assert rc == 6 and f"out of memory while reading {poses} (0 MB); nothing was written" in line
+
+
+def test_a_missing_input_file_exits_5_naming_it(tmp_path, poses, run_cli):
+    """The README's exit codes: 5 when a file could not be read, a missing one included
+    (it exited 3, the code of a file whose content is invalid)."""
+    seed = Path(__file__).resolve().parent.parent / "pincal" / "presets" / "seed-hexapod.yaml"
+    meas, cal, geometry = (tmp_path / n for n in ("no-meas.csv", "no-cal", "no-geometry.yaml"))
+    for missing, args in (
+            (meas, ("calibrate", "seed-hexapod", meas, "-o", tmp_path / "cal")),
+            (meas, ("check", meas)),
+            (meas, ("validate", seed, meas, "--nominal", "seed-hexapod")),
+            (cal, ("certify", cal)),
+            (cal / "calibration.json", ("validate", cal / "calibration.json", poses)),
+            (geometry, ("calibrate", geometry, poses, "-o", tmp_path / "cal")),
+            (geometry, ("check", geometry))):
+        rc, _, err = run_cli(*args)
+        line = _one_line_error(err)
+        assert rc == 5 and f"{missing}: " in line and "not found" in line, (args, rc, line)
+    assert not (tmp_path / "cal").exists()

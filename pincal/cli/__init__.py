@@ -4,7 +4,7 @@ library and print. Each subcommand lives in its own module with a
 
 Exit codes: 0 success, 2 usage error, 3 invalid input data, 4 numerical
 failure (no convergence, solver failure), 5 file system (a file could not be
-read or written: permission, read-only, no space, too large, not a regular
+read or written: not found, permission, read-only, no space, too large, not a regular
 file), 6 out of memory, 1 internal error (a bug), 130 interrupted.
 """
 
@@ -47,8 +47,8 @@ COMMANDS: dict[str, str] = {
 
 #: The exit codes, as ``pincal --help`` prints them (the README lists the same).
 EXIT_CODES = ("Exit codes: 0 ok, 2 usage error, 3 invalid input, 4 numerical failure, "
-              "5 a file could not be read or written (permission, read-only, no space, too "
-              "large, not a regular file), 6 out of memory, 1 internal error (a bug), "
+              "5 a file could not be read or written (not found, permission, read-only, no "
+              "space, too large, not a regular file), 6 out of memory, 1 internal error (a bug), "
               "130 interrupted.")
 
 

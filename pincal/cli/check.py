@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,8 +49,10 @@ def run(args: argparse.Namespace) -> int:
               f"{cal.measurements.source}")
         print(cal.summary())
         return 0
+    if not path.exists():
+        raise MissingFileError(source=str(path))
     if not path.is_file():
-        raise InputError("file not found", source=str(path))
+        raise InputError("is not a file or a calibration folder", source=str(path))
     suffix = path.suffix.lower()
     if suffix in (".yaml", ".yml"):
         from pincal.io.yaml_safe import load_yaml_file

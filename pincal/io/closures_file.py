@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 from pincal.io.atomic import atomic_write
 from pincal.io.xml_safe import read_xml_text
 from pincal.io.yaml_safe import dump_yaml, load_yaml_file
@@ -103,7 +103,7 @@ def read_description(path: str | os.PathLike[str], *, measured_frame: str = "") 
                              "robot.yaml), or give the URDF or its .closures.yaml",
                              source=str(p))
     if not p.is_file():
-        raise InputError("file not found", source=str(p))
+        raise MissingFileError(source=str(p))
     if _is_yaml(p):
         side = p
         data = load_yaml_file(side)
@@ -172,7 +172,7 @@ def load_closed_chain(urdf_path: str | os.PathLike[str],
     if sidecar_path is not None:
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
-            raise InputError("URDF file not found", source=str(urdf_path))
+            raise MissingFileError("URDF file not found", source=str(urdf_path))
         spec = read_closure_spec(sidecar_path, **kw)
         return ClosedChainModel.from_xml(read_xml_text(urdf_path), spec, source=str(urdf_path))
     d = read_description(urdf_path, **kw)

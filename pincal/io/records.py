@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 from pincal.io.atomic import atomic_write
 
 __all__ = ["write_record", "read_record", "MAX_RECORD_BYTES"]
@@ -49,7 +49,9 @@ def read_record(path: str | os.PathLike[str], schema: str) -> dict[str, Any]:
     """The record at ``path``, which must have ``schema`` (kind and version)."""
     p = Path(path)
     if not p.is_file():
-        raise InputError("file not found" if not p.exists() else "is not a file", source=str(p))
+        if not p.exists():
+            raise MissingFileError(source=str(p))
+        raise InputError("is not a file", source=str(p))
     size = p.stat().st_size
     if size > MAX_RECORD_BYTES:
         raise InputError(f"file is {size / 1e6:.0f} MB, above the {MAX_RECORD_BYTES / 1e6:.0f} MB "

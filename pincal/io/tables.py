@@ -27,7 +27,7 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pincal.exceptions import FileSystemError, InputError
+from pincal.exceptions import FileSystemError, InputError, MissingFileError
 from pincal.io.atomic import atomic_open, check_writable
 from pincal.units import ANGLE_UNITS, LENGTH_UNITS, to_si
 
@@ -249,7 +249,7 @@ def _load_text(path: str | os.PathLike[str], source: str, limit: int,
 
         p = Path(path)
         if not p.exists():
-            raise InputError("file not found", source=source)
+            raise MissingFileError(source=source)
         if p.is_dir():
             raise InputError("is a directory, expected a CSV file", source=source)
         size = p.stat().st_size

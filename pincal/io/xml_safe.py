@@ -14,7 +14,7 @@ import os
 import xml.parsers.expat
 from pathlib import Path
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 
 __all__ = ["check_xml_safe", "read_xml_text", "MAX_XML_BYTES"]
 
@@ -55,8 +55,10 @@ def check_xml_safe(text: str | bytes, *, source: str = "<xml>") -> None:
 def read_xml_text(path: str | os.PathLike[str], *, max_bytes: int = MAX_XML_BYTES) -> str:
     """Read an XML file as text after the safety check."""
     p = Path(path)
+    if not p.exists():
+        raise MissingFileError(source=str(p))
     if not p.is_file():
-        raise InputError("file not found", source=str(p))
+        raise InputError("is not a file, expected an XML file", source=str(p))
     size = p.stat().st_size
     if size > max_bytes:
         raise InputError(f"file is {size} bytes, above the {max_bytes} byte limit", source=str(p))

@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 
 __all__ = ["load_yaml_file", "load_yaml_text", "dump_yaml", "MAX_YAML_BYTES"]
 
@@ -97,7 +97,7 @@ def load_yaml_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BY
     """Read and strictly parse a YAML file."""
     p = Path(path)
     if not p.exists():
-        raise InputError("file not found", source=str(p))
+        raise MissingFileError(source=str(p))
     if p.is_dir():
         raise InputError("is a directory, expected a YAML file", source=str(p))
     size = p.stat().st_size

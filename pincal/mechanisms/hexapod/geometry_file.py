@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from pincal.exceptions import InputError
+from pincal.exceptions import InputError, MissingFileError
 from pincal.io.atomic import atomic_write, check_writable
 from pincal.io.yaml_safe import dump_yaml, load_yaml_file
 from pincal.mechanisms.hexapod.geometry import POSE_NAMES, HexapodGeometry, home_leg_lengths
@@ -252,7 +252,7 @@ def load_geometry(spec: str | os.PathLike[str]) -> HexapodGeometry:
             if str(spec) in preset_names():
                 p = preset_path(str(spec))
             else:
-                raise InputError(
+                raise MissingFileError(
                     f"geometry file not found; presets: {', '.join(preset_names())}",
                     source=str(spec),
                 )
