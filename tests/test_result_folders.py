@@ -82,6 +82,20 @@ def test_everything_pincal_writes_into_a_calibration_folder_is_replaced(measured
     assert not _hidden(tmp_path)
 
 
+def test_report_replaces_an_existing_report_only_with_force(measured, tmp_path, run_cli):
+    """It overwrote report.html silently, unlike every other command."""
+    cal = tmp_path / "cal"
+    assert run_cli("calibrate", "seed-hexapod", measured / "m.csv", "-o", cal)[0] == 0
+    (cal / "report.html").write_text("the report I annotated")
+    rc, out, err = run_cli("report", cal, "--no-scene")
+    assert rc == 2 and f"{cal / 'report.html'}: exists; pass --force" in err and "wrote" not in out
+    assert (cal / "report.html").read_text() == "the report I annotated"
+    assert not (cal / "figures").exists()  # refused before anything was written
+    rc, out, err = run_cli("report", cal, "--no-scene", "--force")
+    assert rc == 0 and f"wrote {cal / 'report.html'}" in out, err
+    assert "<html" in (cal / "report.html").read_text().lower()
+
+
 def test_a_json_under_a_pincal_name_pattern_must_be_a_pincal_record(measured, tmp_path, run_cli):
     cal = tmp_path / "cal"
     assert run_cli("calibrate", "seed-hexapod", measured / "m.csv", "-o", cal)[0] == 0
@@ -204,7 +218,7 @@ def test_the_demo_folder_is_replaced_only_when_all_of_it_is_the_demos(demo_run, 
     out = tmp_path / "demo"
     shutil.copytree(demo_run[0], out)
     # What a user may add with pincal itself: the report, a validation, in a run folder too.
-    assert run_cli("report", out, "--no-scene")[0] == 0
+    assert run_cli("report", out, "--no-scene", "--force")[0] == 0  # the demo wrote one
     assert run_cli("report", out / "linf", "--no-scene")[0] == 0
     assert run_cli("validate", out / "ls", out / "validation_measurements.csv",
                    "-o", out / "ls" / "validation_again.json")[0] == 0

@@ -22,6 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("result_dir", metavar="RESULT_DIR")
     p.add_argument("--title")
     p.add_argument("--no-scene", action="store_true", help="leave out the 3-D view")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing RESULT_DIR/report.html (and its figures)")
     p.set_defaults(func=run)
 
 
@@ -33,6 +35,10 @@ def run(args: argparse.Namespace) -> int:
     folder = Path(args.result_dir)
     if folder.is_file():  # a calibration's calibrated.yaml or calibration.json
         folder = folder.parent
+    from pincal.io.atomic import check_writable
+
+    # As every command: an existing output is replaced only with --force (before any figure).
+    check_writable(folder / "report.html", force=args.force)
     path = build_report(folder, title=args.title, scene=not args.no_scene)
     from pincal.calibration import RECORD_FILE, Calibration
 
