@@ -123,7 +123,7 @@ def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, 
 def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     d = calibrated_dir
     code, _, err = run_cli("certify", tmp_path / "nowhere", "--instrument-bound-mm", "0.01")
-    assert code == 3 and "the folder `pincal calibrate -o DIR` wrote" in err
+    assert code == 5 and "the folder `pincal calibrate -o DIR` wrote" in err
     code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "-1")
     assert code == 2 and "positive" in err
     code, _, err = run_cli("certify", d / "cal", "--confidence", "1.5")
