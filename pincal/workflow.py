@@ -368,7 +368,11 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
 def write_certificate(certificate: Certificate, folder: str | os.PathLike[str], *,
                       force: bool = False) -> list[Path]:
     """Write ``certificate.json`` and the PNG maps of the bounds into a calibration folder;
-    the maps first, the record last (each atomically). Returns the files written."""
+    the maps first, the record last (each atomically). Returns the files written.
+
+    A certificate whose guaranteed part is inconsistent (no parameters explain the
+    measurements within the instrument bound) is refused: it certifies nothing, and a
+    file holding it could be taken for a certificate."""
     from pincal.certificate.results import SCHEMA
     from pincal.io.atomic import check_writable
     from pincal.io.records import write_record
@@ -377,6 +381,11 @@ def write_certificate(certificate: Certificate, folder: str | os.PathLike[str], 
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError("not a folder: give the calibration folder", source=str(folder))
+    g = certificate.guaranteed
+    if g is not None and g.status == "inconsistent":
+        raise InputError(f"not written: the instrument bound is inconsistent with the "
+                         f"measurements, so this certifies nothing ({g.message})",
+                         source=str(folder / CERTIFICATE_FILE))
     target = check_writable(folder / CERTIFICATE_FILE, force=force)
     d = certificate.to_dict("mm", "deg")
     pngs = plot_certificate_maps(d, folder) if any(

@@ -107,17 +107,37 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
 
 
 def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, run_cli):
+    """An inconsistent bound certifies nothing: nothing is written, and a certificate.json
+    already there is not replaced (it was, by one a user could take for a certificate)."""
+    import re
+
     d = calibrated_dir
+    record = d / "cal" / "certificate.json"
+    record.write_text("an earlier certificate")
+    before = sorted(p.name for p in (d / "cal").iterdir())
     code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.001",
-                             "--measurements", d / "meas.csv", "--map-resolution", "0",
+                             "--measurements", d / "meas.csv", "--map-resolution", "3",
                              "--no-proof", "--force")
     assert code == 3
     assert "inconsistent" in err and "smallest consistent bound" in err
     assert "conflicting" in err and "P0" in err  # names the measurement ids
-    cert = json.loads((d / "cal" / "certificate.json").read_text())
-    g = cert["guaranteed"]
-    assert g["status"] == "inconsistent" and g["conflicting_measurements"]
-    assert 0.001 < g["smallest_consistent_instrument_bound"] < 0.05
+    assert "nothing was written" in err and f"{record} is unchanged" in err
+    assert "wrote" not in out
+    assert record.read_text() == "an earlier certificate"
+    assert sorted(p.name for p in (d / "cal").iterdir()) == before  # no maps either
+    smallest = float(re.search(r"smallest consistent bound ([\d.e+-]+) mm", err).group(1))
+    assert 0.001 < smallest < 0.05
+    # The front door refuses to write one too.
+    import pincal
+
+    cert = pincal.certify(Calibration.read(d / "cal"), 1e-6, confidence=None, samples=0,
+                          map_resolution=0, prove=False)
+    assert cert.guaranteed.status == "inconsistent"
+    with pytest.raises(pincal.InputError, match="not written: the instrument bound is "
+                                                "inconsistent"):
+        pincal.write_certificate(cert, d / "cal", force=True)
+    assert record.read_text() == "an earlier certificate"
+    record.unlink()
 
 
 def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):

@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "--instrument-bound-deg each component of the rotation-vector error (default: EPS "
             "divided by the calibration's rot weight); position = one target, positions only.\n"
             "Exit codes: 0 certified (a group the measurements do not determine is reported as "
-            "UNBOUNDED); 3 when the bound is inconsistent with the measurements or nothing is "
+            "UNBOUNDED); 3 when the bound is inconsistent with the measurements (then nothing is "
+            "written, an existing certificate.json is left as it was) or nothing is "
             "determined; 4 when the linearisation cannot be trusted over the consistent "
             "parameters (the files are still written and say why); 2 usage errors."
         ),
@@ -208,7 +209,10 @@ def run(args: argparse.Namespace) -> int:
                    proof_cells=args.proof_cells)
     cert.options.update({"instrument_bound_mm": eps_mm, "instrument_bound_deg": ang_deg,
                          "sigma_mm": sigma_mm})
-    written = write_certificate(cert, folder, force=args.force)
+    # An inconsistent guaranteed certificate is no certificate: write nothing (a
+    # certificate.json left behind, or replaced, could be taken for one).
+    inconsistent = cert.guaranteed is not None and cert.guaranteed.status == "inconsistent"
+    written = [] if inconsistent else write_certificate(cert, folder, force=args.force)
     g0 = cert.guaranteed
     urdf = cal.mechanism == "urdf"
     what = ("placement model" if urdf else "physical model") + (
@@ -320,7 +324,9 @@ def run(args: argparse.Namespace) -> int:
                          f"(smallest consistent bound {g.min_consistent_bound * 1e3:.5g} mm; "
                          f"conflicting: "
                          f"{', '.join(c['measurement'] + ' ' + c['component'] for c in g.conflicts[:5])}"
-                         f"{' ...' if len(g.conflicts) > 5 else ''}); see certificate.json")
+                         f"{' ...' if len(g.conflicts) > 5 else ''}); nothing was written"
+                         + (f" ({folder / 'certificate.json'} is unchanged)"
+                            if (folder / "certificate.json").exists() else ""))
             elif g.status == "unbounded":
                 short = "the measurements do not determine the pose error (see above)"
             else:
@@ -338,7 +344,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"statistical: {s.status.upper()}: {s.message}")
             msgs.append("statistical certificate unbounded (see above)")
-    print("wrote " + ", ".join(str(p) for p in written))
+    if written:
+        print("wrote " + ", ".join(str(p) for p in written))
     if msgs:
         raise InputError("no finite certificate: " + " | ".join(msgs))
     if numerical:
