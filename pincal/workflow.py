@@ -306,8 +306,16 @@ def validate(calibration: Calibration, measurements: Measurements, *,
         rot_weight=calibration.rot_weight, sessions=calibration.measurements.session_names)
 
 
+def default_instrument(measurements: Measurements) -> str:
+    """The instrument a certificate assumes when none is named, from what was measured:
+    ``pose`` for full poses (orientation measured), ``position`` for positions only. (The
+    ``points`` instrument -- a pose fitted to measured targets, as ``simulate``'s default --
+    is an assumption about how a pose was obtained that the data cannot show: name it.)"""
+    return "position" if measurements.position_only else "pose"
+
+
 def certify(calibration: Calibration, instrument_bound: float | None = None, *,
-            instrument: str = "points", angle_bound: float | None = None,
+            instrument: str | None = None, angle_bound: float | None = None,
             confidence: float | None = 0.95, sigma: float | None = None,
             targets: ArrayLike | None = None, samples: int = 600, map_resolution: int = 11,
             max_condition: float | None = None, seed: int = 0,
@@ -318,6 +326,9 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
 
     ``instrument_bound`` [m]: every measured coordinate is in error by at most
     this (guaranteed certificate; omit it for the statistical one only);
+    ``instrument``: ``points``, ``pose`` or ``position`` (default ``None``: from the
+    measurements, :func:`default_instrument`: ``pose`` for full poses, ``position`` for
+    positions only);
     ``angle_bound`` [rad] for a pose instrument's rotation components.
     ``confidence``: of the statistical (Scheffé) band, ``None`` for none;
     ``sigma`` [m] the Gaussian noise (default: estimated from the residuals).
@@ -339,6 +350,8 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
         raise InputError(f"{len(measurements)} measurements ({', '.join(measurements.ids[:3])} "
                          f"...) are not the {len(calibration.fit_ids)} the calibration was fitted "
                          "to; certify with those", source=measurements.source)
+    if instrument is None:
+        instrument = default_instrument(meas)
     mech = mechanism(calibration.mechanism)
     cert = mech.certify(calibration, meas, instrument=instrument, bound=instrument_bound,
                         angle_bound=angle_bound, confidence=confidence, sigma=sigma,

@@ -34,8 +34,8 @@ def calibrated_dir(tmp_path_factory):
 def test_certify_writes_certificate_record_and_maps(calibrated_dir, run_cli):
     d = calibrated_dir
     cal = d / "cal"
-    code, out, err = run_cli("certify", cal, "--instrument-bound-mm", "0.01",
-                             "--measurements", d / "meas.csv", "--samples", "150",
+    code, out, err = run_cli("certify", cal, "--instrument", "points", "--instrument-bound-mm",
+                             "0.01", "--measurements", d / "meas.csv", "--samples", "150",
                              "--map-resolution", "5", "--proof-time", "600", "--proof-cells", "1000",
                              "--force")
     assert code == 0, err
@@ -92,8 +92,8 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
     # A budget spent before every cell is bounded proves nothing: the certificate must not
     # turn that into UNBOUNDED ("the measurements do not determine it") nor call it proven.
     d = calibrated_dir
-    code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
-                             "--samples", "60", "--map-resolution", "0", "--proof-cells", "40",
+    code, out, err = run_cli("certify", d / "cal", "--instrument", "points",
+                             "--instrument-bound-mm", "0.01", "--samples", "60", "--map-resolution", "0", "--proof-cells", "40",
                              "--proof-time", "600", "--force")
     assert code == 0, err
     assert "UNBOUNDED" not in out
@@ -115,8 +115,9 @@ def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, 
     record = d / "cal" / "certificate.json"
     record.write_text("an earlier certificate")
     before = sorted(p.name for p in (d / "cal").iterdir())
-    code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.001",
-                             "--measurements", d / "meas.csv", "--map-resolution", "3",
+    code, out, err = run_cli("certify", d / "cal", "--instrument", "points",
+                             "--instrument-bound-mm", "0.001", "--measurements", d / "meas.csv",
+                             "--map-resolution", "3",
                              "--no-proof", "--force")
     assert code == 3
     assert "inconsistent" in err and "smallest consistent bound" in err
@@ -130,7 +131,8 @@ def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, 
     # The front door refuses to write one too.
     import pincal
 
-    cert = pincal.certify(Calibration.read(d / "cal"), 1e-6, confidence=None, samples=0,
+    cert = pincal.certify(Calibration.read(d / "cal"), 1e-6, instrument="points",
+                          confidence=None, samples=0,
                           map_resolution=0, prove=False)
     assert cert.guaranteed.status == "inconsistent"
     with pytest.raises(pincal.InputError, match="not written: the instrument bound is "
@@ -150,8 +152,8 @@ def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     assert code == 2 and "probability" in err
     code, _, err = run_cli("certify", d / "cal", "--proof-time", "0")
     assert code == 2 and "--proof-time" in err
-    code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
-                           "--instrument-bound-deg", "0.001")
+    code, _, err = run_cli("certify", d / "cal", "--instrument", "points",
+                           "--instrument-bound-mm", "0.01", "--instrument-bound-deg", "0.001")
     assert code == 2 and "--instrument pose" in err
     # Measurements that are not the calibrated ones are refused.
     lines = (d / "meas.csv").read_text().splitlines()
@@ -229,3 +231,66 @@ def test_certify_measurements_without_a_recorded_checksum_cannot_check(calibrate
     folder = pincal.calibrate(robot, meas).write(tmp_path / "mem")  # fitted in memory
     code, _, err = run_cli("certify", folder, "--measurements", calibrated_dir / "meas.csv")
     assert code == 3 and "cannot be checked" in err and "holds no checksum" in err
+
+
+# ------------------------------------------------- the instrument follows the data by default
+@pytest.fixture(scope="module")
+def campaign_cal(tmp_path_factory):
+    """The README campaign, calibrated as the README does (poses measured by a 6-D probe)."""
+    from pathlib import Path
+
+    from pincal.cli import main
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
+    cal = tmp_path_factory.mktemp("campaign") / "cal"
+    assert main(["calibrate", str(ex / "hexapod.yaml"), str(ex / "day1.csv"),
+                 str(ex / "day2.csv"), "--method", "ls", "--gains", "--unknown-frames",
+                 "instrument,target", "--exclude-outliers", "-o", str(cal)]) == 0
+    return cal
+
+
+def test_certify_takes_the_instrument_from_the_data(campaign_cal, run_cli, monkeypatch):
+    """The campaign's measurements are poses (quaternions): certify without --instrument
+    assumed the points instrument (it did, as pincal simulate's default); an explicit
+    --instrument still wins. (The computation is stopped once the instrument is chosen:
+    the end-to-end run is the slow test below.)"""
+    from pincal.exceptions import NumericalError
+    from pincal.mechanisms.hexapod.mechanism import HexapodMechanism
+    from pincal.workflow import default_instrument
+
+    seen = []
+
+    def stop(self, calibration, measurements, *, instrument, **kw):  # noqa: ANN001
+        seen.append(instrument)
+        raise NumericalError("stopped by the test")
+
+    monkeypatch.setattr(HexapodMechanism, "certify", stop)
+    for given, expected in ((None, "pose"), ("points", "points"), ("pose", "pose")):
+        extra = () if given is None else ("--instrument", given)
+        code, _, err = run_cli("certify", campaign_cal, *extra, "--force")
+        assert code == 4 and "stopped by the test" in err and seen[-1] == expected, (given, err)
+    # The front door too; position-only data get the position instrument.
+    cal = Calibration.read(campaign_cal)
+    with pytest.raises(NumericalError):
+        import pincal
+
+        pincal.certify(cal)
+    assert seen[-1] == "pose"
+    assert default_instrument(cal.measurements) == "pose"
+    import dataclasses
+
+    from pincal.measurements import POSITION_ONLY
+
+    positions = dataclasses.replace(cal.measurements, components=POSITION_ONLY)
+    assert default_instrument(positions) == "position"
+    assert not (campaign_cal / "certificate.json").exists()
+
+
+@pytest.mark.slow
+def test_the_campaign_certified_without_instrument_is_certified_as_poses(campaign_cal, run_cli):
+    code, out, err = run_cli("certify", campaign_cal, "--samples", "0", "--map-resolution", "0",
+                             "--force")
+    assert code == 0, err
+    assert "instrument: pose (each pose component measured) (from the measurements" in out
+    assert json.loads((campaign_cal / "certificate.json").read_text())["options"]["instrument"] \
+        == "pose"

@@ -380,7 +380,8 @@ def certified(tmp_path_factory):
                  "--noise-mm", str(0.01 / np.sqrt(3)), "--noise-distribution", "uniform",
                  "-o", str(d / "m.csv")]) == 0
     assert main(["calibrate", "seed-hexapod", str(d / "m.csv"), "-o", str(d / "cal")]) == 0
-    args = ["certify", str(d / "cal"), "--instrument-bound-mm", "0.01", "--measurements",
+    args = ["certify", str(d / "cal"), "--instrument", "points", "--instrument-bound-mm", "0.01",
+            "--measurements",
             str(d / "m.csv"), "--samples", "100", "--map-resolution", "3", "--no-proof"]
     assert main(args) == 0
     return d, args

@@ -61,7 +61,7 @@ def check_above_truth(cert, cal, actual, n=300, pointwise=100, seed=7):
 @needs_erd
 def test_ur5_round_trip_guaranteed_above_the_true_error_statistical_finite():
     robot, actual, cal, eps = round_trip("ur5", 2e-7)
-    cert = pincal.certify(cal, eps, samples=200, map_resolution=0)
+    cert = pincal.certify(cal, eps, instrument="points", samples=200, map_resolution=0)
     ratios = check_above_truth(cert, cal, actual)
     # Not absurdly loose either: the bound is within a factor 10 of the truth here (measured
     # about 3.2 for position and 4.6 for orientation).
@@ -89,7 +89,8 @@ def test_delta_round_trip_guaranteed_above_the_true_error():
     the Hessian-estimate remainder needs an accurate instrument here (50 nm); at 2 um the
     certificate refuses (status nonlinear) rather than under-bounding."""
     _, actual, cal, eps = round_trip("delta", 5e-8)
-    cert = pincal.certify(cal, eps, samples=100, map_resolution=0, confidence=None)
+    cert = pincal.certify(cal, eps, instrument="points", samples=100, map_resolution=0,
+                          confidence=None)
     check_above_truth(cert, cal, actual, pointwise=30)
     g = cert.guaranteed
     assert g.identifiable[0] == cal.rank and g.identifiable[1] == len(cal.parameters)
@@ -155,7 +156,8 @@ def test_cli_certifies_a_urdf_calibration_folder(tmp_path, capsys):
     _, actual, cal, eps = round_trip("ur5", 2e-7, n=30)
     folder = tmp_path / "cal"
     cal.write(folder)
-    argv = ["certify", str(folder), "--instrument-bound-mm", f"{eps * 1e3:.9g}",
+    argv = ["certify", str(folder), "--instrument", "points", "--instrument-bound-mm",
+            f"{eps * 1e3:.9g}",
             "--samples", "100", "--map-resolution", "3"]
     assert main(argv) == 0
     out = capsys.readouterr().out

@@ -36,11 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=(
-            "instruments: points = targets on the platform measured as points (a CMM or tracker; "
-            "the pose is their rigid fit; default, as `pincal simulate`), EPS bounds each point "
-            "coordinate; pose = a 6-D tracker, EPS bounds each position component and "
-            "--instrument-bound-deg each component of the rotation-vector error (default: EPS "
-            "divided by the calibration's rot weight); position = one target, positions only.\n"
+            "instruments (default: from the measurements: pose when they hold orientations, "
+            "position when positions only): points = targets on the platform measured as points "
+            "(a CMM or tracker; the pose is their rigid fit, as `pincal simulate`'s default: "
+            "name it for such data), EPS bounds each point coordinate; pose = a 6-D tracker, EPS "
+            "bounds each position component and --instrument-bound-deg each component of the "
+            "rotation-vector error (default: EPS divided by the calibration's rot weight); "
+            "position = one target, positions only.\n"
             "Exit codes: 0 certified (a group the measurements do not determine is reported as "
             "UNBOUNDED); 3 when the bound is inconsistent with the measurements (then nothing is "
             "written, an existing certificate.json is left as it was) or nothing is "
@@ -60,8 +62,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="Gaussian noise standard deviation per coordinate [mm] (default: "
                         "estimated from the residuals); a pose instrument's rotation components "
                         "get S times the angle/length ratio of the bounds (default 1/rot weight)")
-    p.add_argument("--instrument", choices=INSTRUMENTS, default="points",
-                   help="what was measured (default points, as pincal simulate)")
+    p.add_argument("--instrument", choices=INSTRUMENTS, default=None,
+                   help="what was measured (default: from the calibration's measurements: pose "
+                        "when they hold orientations, position when positions only; give "
+                        "points for poses fitted to measured targets, e.g. pincal simulate's "
+                        "default)")
     p.add_argument("--targets-mm", metavar="X,Y,Z;...",
                    help="points instrument: target positions on the platform [mm] (default: "
                         "pincal simulate's four targets)")
@@ -169,14 +174,12 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.proof_tolerance) and args.proof_tolerance > 0):
         raise UsageError(f"--proof-tolerance {args.proof_tolerance}: expected a positive number, "
                          "e.g. 0.15")
-    if ang_deg is not None and args.instrument != "pose":
-        raise UsageError("--instrument-bound-deg applies to --instrument pose only")
     if ang_deg is not None and eps_mm is None:
         raise UsageError("--instrument-bound-deg needs --instrument-bound-mm too")
+    if args.targets_mm is not None and args.instrument != "points":
+        raise UsageError("--targets-mm applies to --instrument points only (give it)")
     targets = None
     if args.targets_mm is not None:
-        if args.instrument != "points":
-            raise UsageError("--targets-mm applies to --instrument points only")
         from pincal.cli.simulate import _targets as parse
 
         targets = parse(args.targets_mm)
@@ -193,13 +196,18 @@ def run(args: argparse.Namespace) -> int:
     meas_path = " + ".join(f for f, _ in fitted) or meas.source or "the calibration's measurements"
     if args.measurements is not None:
         _check_is_a_fitted_file(cal, args.measurements, fitted, folder)
-    if meas.position_only and args.instrument != "position":
+    from pincal.workflow import default_instrument
+
+    instrument = args.instrument or default_instrument(meas)
+    if meas.position_only and instrument != "position":
         raise UsageError(f"{meas_path} holds positions only: use --instrument position")
-    if not meas.position_only and args.instrument == "position":
+    if not meas.position_only and instrument == "position":
         raise UsageError(f"{meas_path} holds full poses: --instrument position is for "
                          "position-only measurements")
+    if ang_deg is not None and instrument != "pose":
+        raise UsageError("--instrument-bound-deg applies to --instrument pose only")
     cert = certify(cal, None if eps_mm is None else float(to_si(eps_mm, "mm")),
-                   instrument=args.instrument,
+                   instrument=instrument,
                    angle_bound=None if ang_deg is None else float(to_si(ang_deg, "deg")),
                    confidence=args.confidence,
                    sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
@@ -237,7 +245,9 @@ def run(args: argparse.Namespace) -> int:
     n_targets = len(targets) if targets is not None else 4
     inst = {"points": f"points ({n_targets} targets, rigid fit)",
             "pose": "pose (each pose component measured)", "position": "position only"}
-    print(f"instrument: {inst[args.instrument]}")
+    print(f"instrument: {inst[instrument]}" + ("" if args.instrument else (
+        " (from the measurements: they hold " + ("positions only" if meas.position_only else
+                                                 "orientations") + "; --instrument to choose)")))
     space = next((c.search.get("workspace") for c in (cert.guaranteed, cert.statistical)
                   if c is not None and c.search.get("workspace")), None)
     if space:
