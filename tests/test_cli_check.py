@@ -134,3 +134,28 @@ def test_check_geometry_takes_a_calibration_in_each_of_its_forms(small, tmp_path
         code, out, err = run_cli("check", tmp_path / "m.csv", "--geometry", given)
         assert code == 0, f"{given}: {err}"
         assert "plausible" in out
+
+
+def test_check_names_the_gross_errors_calibrate_flags(tmp_path, run_cli):
+    """The README campaign's day 1 has two poses with gross errors (P017, P044, see
+    tools/make_example_campaign.py): calibrate warned about them, check said nothing."""
+    import json
+    import re
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
+    options = ("--unknown-frames", "instrument,target", "--gains")
+    code, out, err = run_cli("check", ex / "day1.csv", "--geometry", ex / "hexapod.yaml", *options)
+    assert code == 0, err
+    line = next(ln for ln in out.splitlines() if "gross errors" in ln)
+    flagged_by_check = re.findall(r"(P\d+) \([\d.]+ sigma\)", line)
+    assert flagged_by_check == ["P017", "P044"] and "2 outlying pose(s)" in line
+    code, _, err = run_cli("calibrate", ex / "hexapod.yaml", ex / "day1.csv", "--method", "linf",
+                           *options, "-o", tmp_path / "cal")
+    assert code == 0, err
+    record = json.loads((tmp_path / "cal" / "calibration.json").read_text())
+    assert record["outliers"]["ids"] == flagged_by_check  # the same poses as calibrate's
+    assert "P017" in err and "P044" in err  # which calibrate warned about
+    # The clean day has none, and says on what fit it looked.
+    code, out, err = run_cli("check", ex / "day2.csv", "--geometry", ex / "hexapod.yaml", *options)
+    assert code == 0 and "no gross errors" in out and "robust noise scale 0.04" in out, out + err

@@ -19,7 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "through its record. Geometry and closure files are YAML (.yaml/.yml); URDFs "
             "are read with their .closures.yaml sidecar; CSV files are recognised by their "
             "columns (poses, readings, measurements). --geometry gives the geometry whose "
-            "actuator unit readings use."
+            "actuator unit readings use; with a measurement file it also names the poses "
+            "`pincal calibrate` would flag as gross errors (its own screen: a least-squares "
+            "fit with --unknown-frames and --gains as given)."
         ),
     )
     p.add_argument("file", metavar="FILE", help="a file, or a calibration folder")
@@ -30,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--unknown-frames", metavar="instrument,target",
                    help="the frames the calibration will identify (as for pincal calibrate: "
                         "instrument, target or both, comma-separated)")
+    p.add_argument("--gains", action="store_true",
+                   help="the calibration will identify the actuator gains (as for pincal "
+                        "calibrate): the screen for gross errors fits them too")
     p.set_defaults(func=run)
 
 
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 unit = geometry.reading_unit_si
         names = read_header(path)
         try:
-            return _check_table(path, names, geometry, unit, frames)
+            return _check_table(path, names, geometry, unit, frames, args.gains)
         except InputError as err:
             if geometry is None and "'actuators:' block" in err.detail:
                 raise InputError(err.detail + "; give that geometry to pincal check with "
@@ -125,8 +130,39 @@ def run(args: argparse.Namespace) -> int:
                      "tables (.csv, .txt, ...)", source=str(path))
 
 
+def _gross_errors(geometry: Any, m: Any, frames: tuple[str, ...], gains: bool) -> None:
+    """The poses `pincal calibrate` would flag as gross errors: its own screen (a
+    least-squares fit of the same model and frames, every pose re-scored), run through the
+    front door's calibrate with outliers detected, so check and calibrate agree."""
+    import warnings
+
+    from pincal.exceptions import PincalError
+    from pincal.identify.outliers import outlier_message
+    from pincal.workflow import calibrate
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # calibrate's own warnings: not this file's
+            cal = calibrate(geometry, m, method="ls", unknown_frames=frames, gains=gains,
+                            outliers="detect")
+    except PincalError as err:
+        print(f"  gross errors not screened: a least-squares fit of these poses failed ({err})")
+        return
+    d = cal.outliers or {}
+    if not d.get("count"):
+        print(f"  no gross errors: no pose stands out by more than {d.get('threshold_sigma', 6):g} "
+              f"robust sigmas of a least-squares fit with these options, as pincal calibrate "
+              f"screens them (robust noise scale {d.get('noise_scale_mm', float('nan')):.4g} mm; "
+              "if that is far above the instrument's noise, the fit does not describe the data: "
+              "give --unknown-frames and --gains as you will calibrate)")
+        return
+    print(f"  gross errors: {outlier_message(d['ids'], d['scores_sigma'], d['noise_scale_mm'] / 1e3, d['threshold_sigma'])}; "
+          "pincal calibrate warns about the same poses (--exclude-outliers leaves them out of "
+          "the fit)")
+
+
 def _check_table(path: Path, names: list[str], geometry: Any, unit: str,
-                 frames: tuple[str, ...]) -> int:
+                 frames: tuple[str, ...], gains: bool = False) -> int:
     """What a table holds, read with the reader the command it is for uses."""
     from pincal.io.tables import ORIENTATION, POSITION, read_table, readings_group
 
@@ -158,6 +194,7 @@ def _check_table(path: Path, names: list[str], geometry: Any, unit: str,
             print(f"  plausible on {geometry.name!r}: the measured poses are what the "
                   "readings give (units, gains"
                   + (", frames" if "instrument" not in frames else "") + ")")
+            _gross_errors(geometry, m, frames, gains)
     elif has_readings:
         if joints:
             from pincal.cli.common import read_readings

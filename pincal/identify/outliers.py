@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["OutlierReport", "detect_outliers", "DEFAULT_THRESHOLD"]
+__all__ = ["OutlierReport", "detect_outliers", "outlier_message", "DEFAULT_THRESHOLD"]
 
 Array = NDArray[np.float64]
 #: Scaled residual above which a pose is an outlier (Gaussian noise exceeds 6 sigma
@@ -43,18 +43,28 @@ class OutlierReport:
         return int(len(self.rows))
 
     def message(self) -> str:
-        if not self.count:
-            return "no outliers detected"
-        parts = [f"{i} ({self.scores[r]:.1f} sigma)" for i, r in zip(self.ids, self.rows)]
-        return (f"{self.count} outlying pose(s): {', '.join(parts[:12])}"
-                f"{' ...' if self.count > 12 else ''} (robust noise scale {self.scale * 1e3:.4g} mm, "
-                f"threshold {self.threshold:g} sigma)")
+        return outlier_message(self.ids, [self.scores[r] for r in self.rows], self.scale,
+                               self.threshold)
 
     def to_dict(self) -> dict:
         return {"count": self.count, "rows": [int(r) + 1 for r in self.rows], "ids": self.ids,
                 "scores_sigma": [float(self.scores[r]) for r in self.rows],
                 "noise_scale_mm": self.scale * 1e3, "threshold_sigma": self.threshold,
                 "excluded": self.excluded, "fit_with_outliers": self.fit_with_outliers}
+
+
+def outlier_message(ids: list[str] | tuple[str, ...], scores: list[float], scale: float,
+                    threshold: float) -> str:
+    """The one line that names the outlying poses ``ids`` with their ``scores`` [sigma]:
+    :meth:`OutlierReport.message`, or the same from a record's ``outliers`` (its
+    :meth:`~OutlierReport.to_dict`: ``ids``, ``scores_sigma``, ``noise_scale_mm`` / 1000,
+    ``threshold_sigma``)."""
+    if not len(ids):
+        return "no outliers detected"
+    parts = [f"{i} ({s:.1f} sigma)" for i, s in zip(ids, scores)]
+    return (f"{len(ids)} outlying pose(s): {', '.join(parts[:12])}"
+            f"{' ...' if len(ids) > 12 else ''} (robust noise scale {scale * 1e3:.4g} mm, "
+            f"threshold {threshold:g} sigma)")
 
 
 def detect_outliers(weighted_residuals: Array, ids: list[str] | tuple[str, ...],
