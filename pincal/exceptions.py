@@ -22,6 +22,8 @@ what would be valid.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 __all__ = [
     "PincalError",
     "UsageError",
@@ -104,6 +106,20 @@ class ConvergenceError(NumericalError):
     def __init__(self, message: str, rows: list[int] | None = None) -> None:
         self.rows = list(rows or [])
         super().__init__(message)
+
+    def naming(self, where: str | None, ids: Sequence[str] = (), advice: str = ""
+               ) -> ConvergenceError:
+        """This error as the caller who knows its rows tells it: ``where`` (the file the
+        rows were read from) first, the ``ids`` of its rows (when ``rows`` index them) and
+        ``advice`` (what the user can do) last. Lower layers raise with row numbers only,
+        as they read no files."""
+        text = str(self)
+        names = [str(ids[r - 1]) for r in self.rows if 0 < r <= len(ids)]
+        if names and len(names) == len(self.rows):
+            text += (f" (pose{'s' if len(names) > 1 else ''} {', '.join(names[:10])}"
+                     f"{' ...' if len(names) > 10 else ''})")
+        text = f"{where}: {text}" if where else text
+        return ConvergenceError(f"{text}; {advice}" if advice else text, rows=self.rows)
 
 
 class SingularityError(NumericalError):

@@ -421,3 +421,80 @@ def test_an_unknown_robot_name_lists_every_preset():
         pincal.load_geometry("cal")
     for name in ("seed-hexapod", "6-rus", "delta", "five-bar", "ur5"):
         assert name in str(err.value)
+
+
+# ------------------------------------------------- a robot that does not assemble somewhere
+#: Joint readings [rad] where the 6-RUS does not assemble (found by certify's workspace
+#: search on a calibrated 6-RUS; its nominal does not assemble there either).
+RUS_NOT_ASSEMBLED = [0.279331, -0.32136, -0.448832, 0.277425, -0.455611, -0.281791]
+
+
+def test_simulate_names_the_file_and_pose_where_the_robot_does_not_assemble(tmp_path, capsys):
+    """A perturbed 6-RUS (the new-user trial's case): simulate stopped at "forward
+    kinematics did not converge for rows [3]", naming neither the file nor the pose."""
+    from pincal.cli import main
+
+    poses, actual = tmp_path / "p.csv", tmp_path / "actual.yaml"
+    # The first rows of `pincal plan 6-rus --poses 30`: P003 is where the actual robot
+    # does not assemble (the nominal one does).
+    a, b = 25.783100780887047, 6.445775195221761
+    poses.write_text("id,leg1_motor_deg,leg2_motor_deg,leg3_motor_deg,leg4_motor_deg,"
+                     "leg5_motor_deg,leg6_motor_deg\n"
+                     f"P001,{-19.337325585665287},{-a},{a},0,0,{a}\n"
+                     f"P002,0,{-a},0,{a},{-a},{a}\n"
+                     f"P003,{a},{-b},{-a},{a},{-a},{a}\n")
+    assert main(["perturb", "6-rus", "--sigma-mm", "5", "--seed", "1", "-o", str(actual)]) == 0
+    assert main(["simulate", "6-rus", "6-rus", str(poses), "-o", str(tmp_path / "n.csv")]) == 0
+    capsys.readouterr()
+    code = main(["simulate", "6-rus", str(actual), str(poses), "-o", str(tmp_path / "m.csv")])
+    err = capsys.readouterr().err
+    assert code == 4, err
+    assert f"error: {poses}: forward kinematics did not converge for rows [3]" in err
+    assert "(pose P003)" in err and "smaller perturbation" in err and "singularities" in err
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_certify_says_where_the_robot_does_not_assemble(tmp_path, capsys, monkeypatch):
+    """certify's workspace search met a configuration where the calibrated 6-RUS does not
+    assemble: it said "rows [3, 4]" (of a batch of search poses, meaningless to a user).
+    The certification problem names the configurations; the command the calibration and
+    what to do (the whole certify takes half a minute: the problem's directions here)."""
+    from pincal.cli import main
+    from pincal.exceptions import ConvergenceError
+    from pincal.mechanisms.urdf.certification import certification_problem
+
+    robot = pincal.load_geometry("6-rus")
+    q = configurations(robot, 40, 5)
+    meas = pincal.simulate(robot, robot, readings=q, instrument="pose", seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = pincal.calibrate(robot, meas, method="ls", outliers="off")
+    problem = certification_problem(cal.calibrated, cal.fit_measurements, nominal=robot)
+    Q = np.vstack([q[:2], RUS_NOT_ASSEMBLED])
+    with pytest.raises(ConvergenceError) as info:
+        problem.directions(Q)
+    text = str(info.value)
+    assert "does not assemble at 1 configuration(s) of its joint-space workspace" in text
+    assert "not measured ones" in text and "0.279331, -0.32136" in text and "leg1_motor [rad]" in text
+    assert info.value.rows == [3]
+    # The command: the calibration named, what to do, nothing written.
+    folder = cal.write(tmp_path / "cal")
+
+    def search_fails(*a, **k):
+        problem.directions(Q)
+
+    import pincal.mechanisms.urdf.certification as urdf_certification
+
+    monkeypatch.setattr(urdf_certification, "certify_problem", search_fails)
+    capsys.readouterr()
+    code = main(["certify", str(folder), "--samples", "0", "--map-resolution", "0"])
+    err = capsys.readouterr().err
+    assert code == 4
+    assert f"error: certifying {folder}: the calibrated robot '6-rus' does not assemble" in err
+    assert "nothing was written" in err and "--max-condition" in err
+    assert not (folder / "certificate.json").exists()
+    # Measured rows are named by their ids and file.
+    err = ConvergenceError("forward kinematics did not converge for rows [2]", rows=[2])
+    named = err.naming("meas.csv", ("P001", "P002"), "do this")
+    assert str(named) == ("meas.csv: forward kinematics did not converge for rows [2] "
+                          "(pose P002); do this") and named.rows == [2]

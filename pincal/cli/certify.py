@@ -206,15 +206,26 @@ def run(args: argparse.Namespace) -> int:
                          "position-only measurements")
     if ang_deg is not None and instrument != "pose":
         raise UsageError("--instrument-bound-deg applies to --instrument pose only")
-    cert = certify(cal, None if eps_mm is None else float(to_si(eps_mm, "mm")),
-                   instrument=instrument,
-                   angle_bound=None if ang_deg is None else float(to_si(ang_deg, "deg")),
-                   confidence=args.confidence,
-                   sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
-                   targets=targets, samples=args.samples, map_resolution=args.map_resolution,
-                   max_condition=args.max_condition, seed=args.seed, prove=not args.no_proof,
-                   proof_time=args.proof_time, proof_tolerance=args.proof_tolerance,
-                   proof_cells=args.proof_cells)
+    from pincal.exceptions import ConvergenceError
+
+    try:
+        cert = certify(cal, None if eps_mm is None else float(to_si(eps_mm, "mm")),
+                       instrument=instrument,
+                       angle_bound=None if ang_deg is None else float(to_si(ang_deg, "deg")),
+                       confidence=args.confidence,
+                       sigma=None if sigma_mm is None else float(to_si(sigma_mm, "mm")),
+                       targets=targets, samples=args.samples,
+                       map_resolution=args.map_resolution, max_condition=args.max_condition,
+                       seed=args.seed, prove=not args.no_proof, proof_time=args.proof_time,
+                       proof_tolerance=args.proof_tolerance, proof_cells=args.proof_cells)
+    except ConvergenceError as err:
+        raise err.naming(
+            f"certifying {args.directory}", (),
+            "nothing was written. A robot that does not assemble somewhere cannot be certified "
+            "there: a smaller --max-condition keeps the certified workspace further from "
+            "singularities (where assembly fails first); if the measured poses are the ones "
+            "named, calibrate from poses further from singularities (pincal plan "
+            "--max-condition) or with a smaller perturbation") from None
     cert.options.update({"instrument_bound_mm": eps_mm, "instrument_bound_deg": ang_deg,
                          "sigma_mm": sigma_mm})
     # An inconsistent guaranteed certificate is no certificate: write nothing (a

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 from pincal.choices import NOISE_DISTRIBUTIONS, SIMULATED_INSTRUMENTS
 from pincal.cli.common import add_output, geometry_arg, is_urdf_robot, read_poses
-from pincal.exceptions import UsageError
+from pincal.exceptions import ConvergenceError, UsageError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -66,6 +66,13 @@ def _targets(text: str | None) -> np.ndarray | None:
     return to_si(arr, "mm")
 
 
+#: What to do when the robot does not assemble at some commanded rows.
+NOT_ASSEMBLED = ("the robot (NOMINAL as commanded, or ACTUAL, which moves there) does not "
+                 "assemble at those rows' readings: give ACTUAL a smaller perturbation "
+                 "(pincal perturb --sigma-mm), or command poses further from singularities "
+                 "(pincal plan --max-condition, smaller) or drop those rows")
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -90,10 +97,13 @@ def run(args: argparse.Namespace) -> int:
 
         table = read_readings(args.poses, nominal)
         targets = _targets(args.targets_mm)
-        meas = simulate(nominal, actual, readings=table.values["readings"],
-                        instrument=args.instrument, noise=to_si(args.noise_mm, "mm"),
-                        distribution=args.noise_distribution, targets=targets, seed=args.seed,
-                        ids=tuple(table.passthrough.get("id", ())))
+        try:
+            meas = simulate(nominal, actual, readings=table.values["readings"],
+                            instrument=args.instrument, noise=to_si(args.noise_mm, "mm"),
+                            distribution=args.noise_distribution, targets=targets,
+                            seed=args.seed, ids=tuple(table.passthrough.get("id", ())))
+        except ConvergenceError as err:
+            raise err.naming(args.poses, table.passthrough.get("id", ()), NOT_ASSEMBLED) from None
         write_measurements(args.output, meas, nominal, force=args.force, comments=(
             f"pincal simulate: nominal {nominal.name}, actual {actual.name}, instrument "
             f"{args.instrument}, noise {args.noise_mm} mm, seed {args.seed}; commanded at the "
@@ -121,7 +131,11 @@ def run(args: argparse.Namespace) -> int:
         instrument.distribution = args.noise_distribution
     rng = np.random.default_rng(args.seed)
     ids = tuple(table.passthrough.get("id", ())) or ()
-    sim = simulate_measurements(nominal, actual, poses, instrument, rng, ids=ids, source=args.poses)
+    try:
+        sim = simulate_measurements(nominal, actual, poses, instrument, rng, ids=ids,
+                                    source=args.poses)
+    except ConvergenceError as err:
+        raise err.naming(args.poses, ids, NOT_ASSEMBLED) from None
     units = nominal.metadata.get("units", {"length": "mm", "angle": "deg"})
     comments = (
         f"pincal simulate: nominal {nominal.name}, actual {actual.name}, instrument "

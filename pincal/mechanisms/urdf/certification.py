@@ -75,7 +75,7 @@ from pincal.certificate import (
     certify_problem,
 )
 from pincal.error_models.frames import WithMeasurementFrames
-from pincal.exceptions import InputError, UsageError
+from pincal.exceptions import ConvergenceError, InputError, UsageError
 from pincal.identify.problem import build_problem, row_weights
 from pincal.measurements import Measurements
 from pincal.mechanisms.urdf.calibration import UrdfPlacementModel, joint_design_space, make_model
@@ -198,8 +198,13 @@ def certification_problem(
     units = [p.unit for p in em.parameters]
     zero = em.zero()
     s_meas = np.asarray(measurements.readings, dtype=float)
-    r, pred = em.residuals(zero, s_meas, measurements.poses)
-    J_full = em.jacobian(zero, s_meas, pred)
+    try:
+        r, pred = em.residuals(zero, s_meas, measurements.poses)
+        J_full = em.jacobian(zero, s_meas, pred)
+    except ConvergenceError as err:
+        raise err.naming(measurements.source, measurements.ids,
+                         "the calibrated robot does not assemble at those measured readings"
+                         ) from None
     prob = build_problem(r, J_full, components=comps, weights=weights,
                          parameter_names=names_full)
     if not np.all(np.isfinite(prob.A)) or not np.all(np.isfinite(prob.b)):
@@ -218,7 +223,12 @@ def certification_problem(
         J = model.jacobian(model.zero(), Q, model.predict(model.zero(), Q))
         return (J[:, comp, :] * weights[comp][None, :, None]).reshape(-1, P_full)
 
-    A_n = rows(em_n, s_meas)
+    try:
+        A_n = rows(em_n, s_meas)
+    except ConvergenceError as err:
+        raise err.naming(measurements.source, measurements.ids,
+                         f"the nominal robot {ref.name!r} the calibration started from does "
+                         "not assemble at those measured readings") from None
     if base_parameters is None:
         chosen = analyse_identifiability(A_n, list(names_full), units, prefer=prefer)
         calib = np.asarray(chosen.identifiable_index, dtype=np.int64)
@@ -256,7 +266,10 @@ def certification_problem(
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         out = np.zeros((Q.shape[0], 6, Pb))
         for s in range(0, Q.shape[0], CHUNK):
-            J = _robot_jacobian(r0, Q[s:s + CHUNK])
+            try:
+                J = _robot_jacobian(r0, Q[s:s + CHUNK])
+            except ConvergenceError as err:
+                raise _not_assembled_in_workspace(err, Q[s:s + CHUNK], calibrated) from None
             out[s:s + CHUNK][..., where_robot] = J[..., base_robot]
         return out
 
@@ -291,7 +304,10 @@ def certification_problem(
             for kk, j in zip(where_robot, base_robot):
                 d = np.zeros(P_robot)
                 d[j] = HESSIAN_STEP
-                dJ = (_robot_jacobian(d, Qn) - _robot_jacobian(-d, Qn)) / (2 * HESSIAN_STEP)
+                try:
+                    dJ = (_robot_jacobian(d, Qn) - _robot_jacobian(-d, Qn)) / (2 * HESSIAN_STEP)
+                except ConvergenceError as err:
+                    raise _not_assembled_in_workspace(err, Qn, calibrated) from None
                 H[:, :, where_robot, kk] = dJ[..., base_robot]
             for jj, i in enumerate(todo):
                 cache[keys[i]] = H[jj]
@@ -307,6 +323,20 @@ def certification_problem(
         coordinates=tuple(calibrated.actuated_joints),
         coordinate_units=tuple(calibrated.joint_units),
         identifiable=(int(measured.rank), int(P_full), int(P_full - Pb)))
+
+
+def _not_assembled_in_workspace(err: ConvergenceError, Q: Array,
+                                robot: UrdfRobot) -> ConvergenceError:
+    """A forward-kinematics failure at workspace configurations the certificate evaluated
+    (not measured ones: their row numbers mean nothing to the user), with the readings."""
+    bad = [r for r in err.rows if 0 < r <= len(Q)]
+    units = ", ".join(f"{j} [{u}]" for j, u in zip(robot.actuated_joints, robot.joint_units))
+    first = "; ".join("[" + ", ".join(f"{v:.6g}" for v in Q[r - 1]) + "]" for r in bad[:3])
+    return ConvergenceError(
+        f"the calibrated robot {robot.name!r} does not assemble at {len(bad) or 'some'} "
+        f"configuration(s) of its joint-space workspace that the certificate evaluated (not "
+        f"measured ones; readings of {units}: {first}{' ...' if len(bad) > 3 else ''}): its "
+        f"forward kinematics did not converge there ({err})", rows=bad)
 
 
 def certify_urdf(
