@@ -10,9 +10,9 @@ class                     exit  meaning
 ``UsageError``            2     the command was called wrongly (bad option)
 ``InputError``            3     a file or value given by the user is invalid
 ``NumericalError``        4     a computation failed (no convergence, solver)
-``FileSystemError``       5     a file could not be read or written (permission,
-                                read-only file system, no space, file too
-                                large, not a regular file)
+``FileSystemError``       5     a file could not be read or written (not found,
+                                permission, read-only file system, no space,
+                                file too large, not a regular file)
 ``ResourceError``         6     the machine ran out of memory
 ========================  ====  ==============================================
 
@@ -21,6 +21,8 @@ what would be valid.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 __all__ = [
     "PincalError",
@@ -31,6 +33,7 @@ __all__ = [
     "SingularityError",
     "SolverError",
     "FileSystemError",
+    "MissingFileError",
     "ResourceError",
     "PincalWarning",
     "warn",
@@ -104,6 +107,20 @@ class ConvergenceError(NumericalError):
         self.rows = list(rows or [])
         super().__init__(message)
 
+    def naming(self, where: str | None, ids: Sequence[str] = (), advice: str = ""
+               ) -> ConvergenceError:
+        """This error as the caller who knows its rows tells it: ``where`` (the file the
+        rows were read from) first, the ``ids`` of its rows (when ``rows`` index them) and
+        ``advice`` (what the user can do) last. Lower layers raise with row numbers only,
+        as they read no files."""
+        text = str(self)
+        names = [str(ids[r - 1]) for r in self.rows if 0 < r <= len(ids)]
+        if names and len(names) == len(self.rows):
+            text += (f" (pose{'s' if len(names) > 1 else ''} {', '.join(names[:10])}"
+                     f"{' ...' if len(names) > 10 else ''})")
+        text = f"{where}: {text}" if where else text
+        return ConvergenceError(f"{text}; {advice}" if advice else text, rows=self.rows)
+
 
 class SingularityError(NumericalError):
     """A configuration is at or too near a singularity of the mechanism."""
@@ -152,6 +169,26 @@ class FileSystemError(PincalError):
             return cls(text.replace(f"cannot {action}:", f"cannot {action} a file:", 1),
                        errno=err.errno)
         return cls(f"{where}: {text}", path=str(where), errno=err.errno)
+
+
+class MissingFileError(FileSystemError, InputError):
+    """An input file or folder the user named is not there: exit 5, as every file that
+    could not be read (the README's exit codes).
+
+    It takes :class:`InputError`'s arguments (``message``, ``source``: the path) and is one
+    too, so code that catches an input error still catches it; ``path`` is the path and
+    ``errno`` ``ENOENT``.
+    """
+
+    exit_code = 5
+
+    def __init__(self, message: str = "file not found", *, source: str | None = None,
+                 row: int | None = None, column: str | None = None) -> None:
+        import errno as errno_mod
+
+        InputError.__init__(self, message, source=source, row=row, column=column)
+        self.path = source
+        self.errno = errno_mod.ENOENT
 
 
 def describe_os_error(err: OSError, action: str = "write") -> str:

@@ -34,8 +34,8 @@ def calibrated_dir(tmp_path_factory):
 def test_certify_writes_certificate_record_and_maps(calibrated_dir, run_cli):
     d = calibrated_dir
     cal = d / "cal"
-    code, out, err = run_cli("certify", cal, "--instrument-bound-mm", "0.01",
-                             "--measurements", d / "meas.csv", "--samples", "150",
+    code, out, err = run_cli("certify", cal, "--instrument", "points", "--instrument-bound-mm",
+                             "0.01", "--measurements", d / "meas.csv", "--samples", "150",
                              "--map-resolution", "5", "--proof-time", "600", "--proof-cells", "1000",
                              "--force")
     assert code == 0, err
@@ -92,8 +92,8 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
     # A budget spent before every cell is bounded proves nothing: the certificate must not
     # turn that into UNBOUNDED ("the measurements do not determine it") nor call it proven.
     d = calibrated_dir
-    code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
-                             "--samples", "60", "--map-resolution", "0", "--proof-cells", "40",
+    code, out, err = run_cli("certify", d / "cal", "--instrument", "points",
+                             "--instrument-bound-mm", "0.01", "--samples", "60", "--map-resolution", "0", "--proof-cells", "40",
                              "--proof-time", "600", "--force")
     assert code == 0, err
     assert "UNBOUNDED" not in out
@@ -107,31 +107,53 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
 
 
 def test_certify_reports_an_inconsistent_bound_with_exit_code_3(calibrated_dir, run_cli):
+    """An inconsistent bound certifies nothing: nothing is written, and a certificate.json
+    already there is not replaced (it was, by one a user could take for a certificate)."""
+    import re
+
     d = calibrated_dir
-    code, out, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.001",
-                             "--measurements", d / "meas.csv", "--map-resolution", "0",
+    record = d / "cal" / "certificate.json"
+    record.write_text("an earlier certificate")
+    before = sorted(p.name for p in (d / "cal").iterdir())
+    code, out, err = run_cli("certify", d / "cal", "--instrument", "points",
+                             "--instrument-bound-mm", "0.001", "--measurements", d / "meas.csv",
+                             "--map-resolution", "3",
                              "--no-proof", "--force")
     assert code == 3
     assert "inconsistent" in err and "smallest consistent bound" in err
     assert "conflicting" in err and "P0" in err  # names the measurement ids
-    cert = json.loads((d / "cal" / "certificate.json").read_text())
-    g = cert["guaranteed"]
-    assert g["status"] == "inconsistent" and g["conflicting_measurements"]
-    assert 0.001 < g["smallest_consistent_instrument_bound"] < 0.05
+    assert "nothing was written" in err and f"{record} is unchanged" in err
+    assert "wrote" not in out
+    assert record.read_text() == "an earlier certificate"
+    assert sorted(p.name for p in (d / "cal").iterdir()) == before  # no maps either
+    smallest = float(re.search(r"smallest consistent bound ([\d.e+-]+) mm", err).group(1))
+    assert 0.001 < smallest < 0.05
+    # The front door refuses to write one too.
+    import pincal
+
+    cert = pincal.certify(Calibration.read(d / "cal"), 1e-6, instrument="points",
+                          confidence=None, samples=0,
+                          map_resolution=0, prove=False)
+    assert cert.guaranteed.status == "inconsistent"
+    with pytest.raises(pincal.InputError, match="not written: the instrument bound is "
+                                                "inconsistent"):
+        pincal.write_certificate(cert, d / "cal", force=True)
+    assert record.read_text() == "an earlier certificate"
+    record.unlink()
 
 
 def test_certify_usage_and_input_errors(calibrated_dir, run_cli, tmp_path):
     d = calibrated_dir
     code, _, err = run_cli("certify", tmp_path / "nowhere", "--instrument-bound-mm", "0.01")
-    assert code == 3 and "the folder `pincal calibrate -o DIR` wrote" in err
+    assert code == 5 and "the folder `pincal calibrate -o DIR` wrote" in err
     code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "-1")
     assert code == 2 and "positive" in err
     code, _, err = run_cli("certify", d / "cal", "--confidence", "1.5")
     assert code == 2 and "probability" in err
     code, _, err = run_cli("certify", d / "cal", "--proof-time", "0")
     assert code == 2 and "--proof-time" in err
-    code, _, err = run_cli("certify", d / "cal", "--instrument-bound-mm", "0.01",
-                           "--instrument-bound-deg", "0.001")
+    code, _, err = run_cli("certify", d / "cal", "--instrument", "points",
+                           "--instrument-bound-mm", "0.01", "--instrument-bound-deg", "0.001")
     assert code == 2 and "--instrument pose" in err
     # Measurements that are not the calibrated ones are refused.
     lines = (d / "meas.csv").read_text().splitlines()
@@ -211,20 +233,76 @@ def test_certify_measurements_without_a_recorded_checksum_cannot_check(calibrate
     assert code == 3 and "cannot be checked" in err and "holds no checksum" in err
 
 
+# ------------------------------------------------- the instrument follows the data by default
+@pytest.fixture(scope="module")
+def campaign_cal(tmp_path_factory):
+    """The README campaign, calibrated as the README does (poses measured by a 6-D probe)."""
+    from pathlib import Path
+
+    from pincal.cli import main
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
+    cal = tmp_path_factory.mktemp("campaign") / "cal"
+    assert main(["calibrate", str(ex / "hexapod.yaml"), str(ex / "day1.csv"),
+                 str(ex / "day2.csv"), "--method", "ls", "--gains", "--unknown-frames",
+                 "instrument,target", "--exclude-outliers", "-o", str(cal)]) == 0
+    return cal
+
+
+def test_certify_takes_the_instrument_from_the_data(campaign_cal, run_cli, monkeypatch):
+    """The campaign's measurements are poses (quaternions): certify without --instrument
+    assumed the points instrument (it did, as pincal simulate's default); an explicit
+    --instrument still wins. (The computation is stopped once the instrument is chosen:
+    the end-to-end run is the slow test below.)"""
+    from pincal.exceptions import NumericalError
+    from pincal.mechanisms.hexapod.mechanism import HexapodMechanism
+    from pincal.workflow import default_instrument
+
+    seen = []
+
+    def stop(self, calibration, measurements, *, instrument, **kw):  # noqa: ANN001
+        seen.append(instrument)
+        raise NumericalError("stopped by the test")
+
+    monkeypatch.setattr(HexapodMechanism, "certify", stop)
+    for given, expected in ((None, "pose"), ("points", "points"), ("pose", "pose")):
+        extra = () if given is None else ("--instrument", given)
+        code, _, err = run_cli("certify", campaign_cal, *extra, "--force")
+        assert code == 4 and "stopped by the test" in err and seen[-1] == expected, (given, err)
+    # The front door too; position-only data get the position instrument.
+    cal = Calibration.read(campaign_cal)
+    with pytest.raises(NumericalError):
+        import pincal
+
+        pincal.certify(cal)
+    assert seen[-1] == "pose"
+    assert default_instrument(cal.measurements) == "pose"
+    import dataclasses
+
+    from pincal.measurements import POSITION_ONLY
+
+    positions = dataclasses.replace(cal.measurements, components=POSITION_ONLY)
+    assert default_instrument(positions) == "position"
+    assert not (campaign_cal / "certificate.json").exists()
+
+
 @pytest.mark.slow
-def test_certify_of_a_campaign_with_identified_frames_states_its_frame(tmp_path, run_cli):
+def test_the_campaign_certified_without_instrument_is_certified_as_poses(campaign_cal, run_cli):
+    code, out, err = run_cli("certify", campaign_cal, "--samples", "0", "--map-resolution", "0",
+                             "--force")
+    assert code == 0, err
+    assert "instrument: pose (each pose component measured) (from the measurements" in out
+    assert json.loads((campaign_cal / "certificate.json").read_text())["options"]["instrument"] \
+        == "pose"
+
+
+@pytest.mark.slow
+def test_certify_of_a_campaign_with_identified_frames_states_its_frame(campaign_cal, run_cli):
     """The README campaign (instrument and target frames identified): by default the pose
     error is certified as the instrument sees the robot; --frame base certifies it in
     calibrate's frames, whose own uncertainty makes it tens of times wider (the 95 % band
     measured: 0.43 mm against 52.8 mm). The record says which."""
-    from pathlib import Path
-
-    ex = Path(__file__).resolve().parent.parent / "examples" / "campaign"
-    cal = tmp_path / "cal"
-    code, _, err = run_cli("calibrate", ex / "hexapod.yaml", ex / "day1.csv", ex / "day2.csv",
-                           "--method", "ls", "--gains", "--unknown-frames", "instrument,target",
-                           "--exclude-outliers", "-o", cal)
-    assert code == 0, err
+    cal = campaign_cal
     bound = {}
     for frame in ("instrument", "base"):
         args = ["certify", cal, "--instrument", "pose", "--samples", "0", "--map-resolution", "0",
