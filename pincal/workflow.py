@@ -320,7 +320,7 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
             targets: ArrayLike | None = None, samples: int = 600, map_resolution: int = 11,
             max_condition: float | None = None, seed: int = 0,
             measurements: Measurements | None = None, prove: bool = True,
-            proof_time: float = 100.0, proof_tolerance: float = 0.15,
+            proof_time: float = 100.0, proof_tolerance: float = 0.2,
             proof_cells: int = 40000, frame: str | None = None) -> Certificate:
     """Bounds on the calibrated robot's pose error anywhere in its workspace.
 

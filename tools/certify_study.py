@@ -9,7 +9,7 @@ geometric errors of 0.5–5 mm (per-coordinate standard deviation, ``pincal.pert
 bounded uniform noise (``pincal.simulate(distribution="uniform")``: every coordinate
 in error by at most ``ε = sqrt(3) σ``), an L∞ or least-squares calibration
 (``pincal.calibrate``), then ``pincal.certify(cal, ε)`` with the default proof
-(--proof-time 100 s, tolerance 0.15). Every step goes through the front door.
+(--proof-time 100 s, tolerance 0.2). Every step goes through the front door.
 
 The true error: the deployed robot -- the controller inverts the calibrated geometry,
 the true robot goes to ``FK(true, IK(calibrated, q))`` -- at 10,000 fresh poses per
@@ -243,7 +243,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", default="0-9")
     ap.add_argument("--proof-time", type=float, default=100.0)
-    ap.add_argument("--proof-tolerance", type=float, default=0.15)
+    ap.add_argument("--proof-tolerance", type=float, default=0.2)
     ap.add_argument("--proof-cells", type=int, default=40000)
     ap.add_argument("--fresh", type=int, default=10000)
     ap.add_argument("--design", default="coordinate-exchange",

@@ -118,6 +118,6 @@ class SearchOptions:
     seed: int = 0
     hessian_poses: int = 48
     prove: bool = True
-    tolerance: float = 0.15
+    tolerance: float = 0.2
     prove_time: float = 100.0
     prove_cells: int = 40000

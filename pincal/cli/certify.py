@@ -96,9 +96,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--proof-cells", type=int, default=40000, metavar="N",
                    help="cell budget of the branch and bound (default 40000; unlike the time "
                         "budget, the same on every machine)")
-    p.add_argument("--proof-tolerance", type=float, default=0.15, metavar="T",
+    p.add_argument("--proof-tolerance", type=float, default=0.2, metavar="T",
                    help="stop the branch and bound once the proven bound is within 1 + T of "
-                        "the largest bound attained at a pose (default 0.15)")
+                        "the largest bound attained at a pose (default 0.2)")
     p.add_argument("--frame", choices=("instrument", "base"), default=None,
                    help="when the calibration identified the instrument frame, the frame the "
                         "pose error is bounded in: instrument (a hexapod's default: the robot "

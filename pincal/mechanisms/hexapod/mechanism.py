@@ -193,7 +193,7 @@ class HexapodMechanism(Mechanism):
                 sigma: float | None = None, targets: np.ndarray | None = None,
                 samples: int = 600, map_resolution: int = 11,
                 max_condition: float | None = None, seed: int = 0, prove: bool = True,
-                proof_time: float = 100.0, proof_tolerance: float = 0.15,
+                proof_time: float = 100.0, proof_tolerance: float = 0.2,
                 proof_cells: int = 40000, frame: str | None = None) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
         from pincal.mechanisms.hexapod.certification import ERROR_FRAMES, instrument_model
