@@ -339,10 +339,11 @@ def certify(calibration: Calibration, instrument_bound: float | None = None, *,
     of the largest bound attained at a pose or ``proof_time`` [s] or ``proof_cells``
     are spent (the bound is valid either way, its gap is reported; a budget too
     small to bound every cell leaves the search's bound, marked not proven).
-    ``frame``: when the calibration identified the instrument frame, the frame the pose
+    ``frame``: when the calibration identified measurement frames, the frames the pose
     error is bounded in: ``"instrument"`` (the hexapod's default: the robot as the
-    instrument sees it at the calibrated ``instrument_T_base``) or ``"base"``
-    (calibrate's base frame, fixed by the base joints' best fit to the nominal ones,
+    instrument sees it, at the calibrated ``instrument_T_base`` of the first session and
+    ``output_T_target``; with positions only the platform frame stays calibrate's) or
+    ``"base"`` (calibrate's frames, fixed by the joints' best fits to the nominal ones,
     whose own uncertainty the bound then includes; the URDF mechanisms' only one).
     """
     calibration.require_geometry("certify")

@@ -333,3 +333,38 @@ def test_identified_frames_bound_the_robots_pose_error_as_the_instrument_sees_it
     # the same calibration, seen by its instrument: bounds several times tighter
     assert bounds["base"][0] > 3 * bounds["instrument"][0]
     assert bounds["base"][1] > 3 * bounds["instrument"][1]
+
+
+def test_positions_only_with_the_target_identified_keep_calibrates_platform_frame():
+    """With positions only the target's orientation is not measured: holding the target
+    frame would leave the platform frame free to turn about the target (UNBOUNDED, as the
+    first version of the instrument frame did). The platform frame is then calibrate's
+    (its joints' best fit), the base frame the instrument's; the statistical band is
+    finite and covers the true robot expressed in those frames."""
+    import pincal
+    from pincal.mechanisms import mechanism_of
+    from pincal.mechanisms.hexapod.certification import gauge_fixed, held_frames, instrument_model
+
+    nominal = pincal.load_geometry("seed-hexapod")
+    actual = pincal.perturb(nominal, errors="table4").replace(
+        instrument_T_base=np.array([2.1, -1.4, 0.35, 0.02, -0.03, 1.6]),
+        output_T_target=np.array([0.045, -0.03, 0.055, 0, 0, 0]))
+    poses = pincal.plan(nominal, 60, design="random", seed=1).poses
+    meas = pincal.simulate(nominal, actual, poses, instrument="position", noise=1e-6, seed=3)
+    assert meas.position_only
+    frames = ("instrument", "target")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = pincal.calibrate(nominal, meas, method="ls", unknown_frames=frames)
+    assert held_frames(frames, "instrument", True) == ("instrument",)
+    assert held_frames(frames, "instrument", False) == frames
+    prob = mechanism_of(cal.calibrated).certification_problem(cal, cal.fit_measurements)
+    cert = certify_problem(prob, instrument_model("position", cal.calibrated), bound=None,
+                           confidence=0.95, options=FAST)
+    s = cert.statistical
+    assert s.status == "certified", s.message
+    truth = gauge_fixed(actual, nominal, frames, calibrated=cal.calibrated, position_only=True)
+    Q = fresh_poses(cal.calibrated, 500, 9)
+    e = np.abs(true_pose_errors(cal.calibrated, truth, Q))
+    pos, rot = max_components(e)
+    assert pos <= s.bound("position") and rot <= s.bound("orientation")

@@ -465,7 +465,8 @@ def test_a_missing_input_file_exits_5_naming_it(tmp_path, poses, run_cli):
             (cal, ("certify", cal)),
             (cal / "calibration.json", ("validate", cal / "calibration.json", poses)),
             (geometry, ("calibrate", geometry, poses, "-o", tmp_path / "cal")),
-            (geometry, ("check", geometry))):
+            (geometry, ("check", geometry)),
+            (cal, ("report", cal))):
         rc, _, err = run_cli(*args)
         line = _one_line_error(err)
         assert rc == 5 and f"{missing}: " in line and "not found" in line, (args, rc, line)

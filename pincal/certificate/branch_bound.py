@@ -346,7 +346,7 @@ class _BranchAndBound:
                     break
                 if self.checked[k]:
                     # the remainder may reorder the best few commandable points
-                    top = np.argsort(-cand)[:8]
+                    top = np.unique(np.r_[k, np.argsort(-cand)[:8]])
                     top = top[self.checked[top] & self.feas[top] & np.isfinite(cand[top])]
                     vals = [self.point_value(int(j), list(idx)) for j in top]
                     j = int(np.argmax(vals))

@@ -383,10 +383,10 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         # include the remainder, so the value they are compared with must too).
         inc_rem = {}
         for g, idx in active.items():
-            q_w = worst[g][0] if worst[g][1] >= inc[g] else None
-            if q_w is None:
-                inc_rem[g] = inc[g]
-                continue
+            q_w = worst[g][0]
+            if worst[g][1] < inc[g]:  # a sample or corner stayed the maximum
+                kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
+                q_w = allQ[kk]
             pv_w = ev.exact(q_w[None])[0][0]
             r_w = pointwise_remainder(q_w[None])[0]
             inc_rem[g] = max(inc[g], float(np.max(pv_w[list(idx)] + r_w[list(idx)])))

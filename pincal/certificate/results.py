@@ -331,9 +331,10 @@ class Certificate:
     options: dict[str, Any] = field(default_factory=dict)
     #: The PNG maps written beside the record (file names).
     maps_png: list[str] = field(default_factory=list)
-    #: With the instrument frame identified, the frame the pose error is bounded in:
-    #: ``"instrument"`` (the robot as the instrument sees it at the calibrated
-    #: ``instrument_T_base``) or ``"base"`` (calibrate's base frame); None otherwise.
+    #: With measurement frames identified, the frames the pose error is bounded in:
+    #: ``"instrument"`` (the robot as the instrument sees it, at the calibrated
+    #: ``instrument_T_base`` / ``output_T_target``) or ``"base"`` (calibrate's frames,
+    #: the joints' best fits to the nominal ones); None when no frame was identified.
     error_frame: str | None = None
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
@@ -381,10 +382,10 @@ class Certificate:
                          + (f" ({c.message})" if c.message else ""))
         if lines and self.error_frame == "instrument":
             lines.append("pose error as the instrument sees it (at the calibrated "
-                         "instrument_T_base), in base-frame axes")
+                         "measurement frames), in base-frame axes")
         elif lines and self.error_frame == "base":
-            lines.append("pose error in calibrate's base frame (the base joints' best fit to "
-                         "the nominal ones; that frame's own uncertainty included)")
+            lines.append("pose error in calibrate's frames (the joints' best fits to the "
+                         "nominal ones; those frames' own uncertainty included)")
         return "\n".join(lines) or "no certificate"
 
     @property

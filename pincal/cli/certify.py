@@ -100,13 +100,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop the branch and bound once the proven bound is within 1 + T of "
                         "the largest bound attained at a pose (default 0.2)")
     p.add_argument("--frame", choices=("instrument", "base"), default=None,
-                   help="when the calibration identified the instrument frame, the frame the "
-                        "pose error is bounded in: instrument (a hexapod's default: the robot "
-                        "as the instrument sees it at the calibrated instrument_T_base, what "
-                        "you get when you convert the instrument's poses with it) or base "
-                        "(calibrate's base frame, fixed by the base joints' best fit to the "
-                        "nominal ones; that frame's own uncertainty is then part of the bound; "
-                        "a URDF robot's only one)")
+                   help="when the calibration identified measurement frames (instrument, "
+                        "target), the frames the pose error is bounded in: instrument (a "
+                        "hexapod's default: the robot as the instrument sees it, at the "
+                        "calibrated instrument_T_base of the first session and output_T_target "
+                        "-- what you get when you convert the instrument's poses with them; "
+                        "with positions only the platform frame stays calibrate's) or base "
+                        "(calibrate's frames, fixed by the joints' best fits to the nominal "
+                        "ones; their own uncertainty is then part of the bound; a URDF "
+                        "robot's only one)")
     p.add_argument("--force", action="store_true", help="overwrite an existing certificate.json")
     p.set_defaults(func=run)
 
@@ -256,15 +258,31 @@ def run(args: argparse.Namespace) -> int:
           f"{', kept in its record' if args.measurements is None else ''}); the deployed geometry "
           f"re-linearised with the {what} ({count}; calibrate: {cal.rank} of "
           f"{len(cal.parameters)})")
-    if cert.error_frame == "instrument":
-        print("frame: the pose error as the instrument sees it (at the calibrated "
-              "instrument_T_base" + (" and output_T_target" if "target" in cal.frames.identified
-                                     else "") + "), in base-frame axes (--frame base: in "
-              "calibrate's frames, that convention's own uncertainty included)")
-    elif cert.error_frame == "base":
-        print("frame: the pose error in calibrate's frames (the base" + (
-            " and platform" if "target" in cal.frames.identified else "") + " joints' best fit "
-              "to the nominal ones; that convention's own uncertainty included)")
+    if cert.error_frame is not None:
+        from pincal.mechanisms.hexapod.certification import held_frames
+
+        ident = tuple(cal.frames.identified)
+        held = held_frames(ident, cert.error_frame, meas.position_only) \
+            if cal.mechanism != "urdf" else ()
+        names = list(meas.session_names)
+        where = []
+        if "instrument" in held:
+            where.append("instrument_T_base" + (f" of session {names[0]!r} (the first)"
+                                                if len(names) > 1 else ""))
+        if "target" in held:
+            where.append("output_T_target")
+        fitted_frames = [{"instrument": "base", "target": "platform"}[f] for f in ident
+                         if f not in held]
+        parts = []
+        if where:
+            parts.append("as the instrument sees it, at the calibrated " + " and ".join(where))
+        if fitted_frames:
+            parts.append(f"the {' and '.join(fitted_frames)} frame{'s' if len(fitted_frames) > 1 else ''} "
+                         "calibrate's (the joints' best fit to the nominal ones; its own "
+                         "uncertainty included)")
+        print(f"frame (--frame {cert.error_frame}): the pose error " + "; ".join(parts)
+              + ("" if cal.mechanism == "urdf" or cert.error_frame == "base"
+                 else "; --frame base: in calibrate's frames"))
     if args.measurements is not None:
         print(f"--measurements {args.measurements}: one of the files it was fitted to (SHA-256 "
               "matches)")

@@ -50,6 +50,11 @@ def find_runs(result_dir: str | os.PathLike[str]) -> list[Path]:
     from pincal.calibration import RECORD_FILE
 
     d = Path(result_dir)
+    if not d.exists():
+        from pincal.exceptions import MissingFileError
+
+        raise MissingFileError("not found: expected a calibration folder (pincal calibrate -o "
+                               "DIR) or a folder of them", source=str(d))
     if not d.is_dir():
         raise InputError("not a folder", source=str(d))
     runs = [d] if (d / RECORD_FILE).is_file() else []

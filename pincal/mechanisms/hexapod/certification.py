@@ -41,7 +41,10 @@ Measurement frames
     frame where the calibration put it (``output_T_target``), so the platform frame is
     the one the target defines -- the error bounded is that of the robot's target as the
     instrument sees it, expressed as the platform frame's -- and ``"base"`` the platform
-    joints' best fit to the nominal ones. On the README's campaign (two sessions,
+    joints' best fit to the nominal ones. With positions only the target's orientation is
+    not measured, so holding the target frame would fix no rotation of the platform
+    frame: the platform frame is then calibrate's under both choices (:func:`held_frames`).
+    On the README's campaign (two sessions,
     gains, both frames identified, 106 poses) the 95 % statistical bound is 0.43 mm with
     ``"instrument"`` and 52.8 mm with ``"base"``. The identifiable count stated is
     calibrate's: the rank of the column-scaled weighted Jacobian over all the
@@ -208,32 +211,43 @@ def instrument_model(kind: str, geometry: HexapodGeometry, *,
 ERROR_FRAMES = ("instrument", "base")
 
 
-def gauge_equations(nominal: HexapodGeometry, n_params: int,
-                    identified_frames: Sequence[str], *, error_frame: str = "instrument",
-                    p_robot: int = 42, sessions: int = 1) -> Array:
-    """(k, P) rows ``E`` with ``E z = 0`` for every deviation between two geometries in
-    the certificate's gauge (module docstring). ``error_frame="instrument"``: 6 rows
-    holding the first session's instrument frame (parameters ``p_robot`` .. ``p_robot +
-    5``) at the calibrated one when it was identified, 6 holding the target frame (after
-    the ``sessions`` instrument frames) when it was; ``"base"``: 6 on the base joints, 6
-    on the platform joints (calibrate's gauge)."""
+def held_frames(identified_frames: Sequence[str], error_frame: str,
+                position_only: bool) -> tuple[str, ...]:
+    """The identified frames the certificate's gauge holds at their calibrated values
+    (``error_frame="instrument"``): the instrument, and the target unless the
+    measurements are positions only (the target's orientation is then not measured, so
+    holding it fixes no rotation of the platform frame); the others are fixed by their
+    joints' best fit to the nominal ones (calibrate's gauge)."""
     if error_frame not in ERROR_FRAMES:
         raise ValueError(f"error_frame {error_frame!r}: expected one of {ERROR_FRAMES}")
+    if error_frame == "base":
+        return ()
+    return tuple(f for f in identified_frames
+                 if f == "instrument" or (f == "target" and not position_only))
+
+
+def gauge_equations(nominal: HexapodGeometry, n_params: int,
+                    identified_frames: Sequence[str], *, held: Sequence[str],
+                    p_robot: int, sessions: int) -> Array:
+    """(k, P) rows ``E`` with ``E z = 0`` for every deviation between two geometries in
+    the certificate's gauge (module docstring): for a frame in ``held``
+    (:func:`held_frames`) its six parameters at zero -- the first session's instrument
+    frame (parameters ``p_robot`` .. ``p_robot + 5``), the target frame after the
+    ``sessions`` instrument frames --; for another identified frame six equations on its
+    joints (the base joints for the instrument, the platform joints for the target:
+    their best fit to the nominal ones is the identity, calibrate's gauge)."""
     rows: list[Array] = []
-    if error_frame == "instrument":
-        n_inst = 6 * sessions if "instrument" in identified_frames else 0
-        for frame, first in (("instrument", p_robot), ("target", p_robot + n_inst)):
-            if frame in identified_frames:
-                E = np.zeros((6, n_params))
-                E[np.arange(6), first + np.arange(6)] = 1.0
-                rows.append(E)
-        return np.vstack(rows) if rows else np.zeros((0, n_params))
-    for frame, points, offset in (("instrument", nominal.b_base, 4),
-                                  ("target", nominal.a_platform, 1)):
+    n_inst = 6 * sessions if "instrument" in identified_frames else 0
+    for frame, first, points, offset in (("instrument", p_robot, nominal.b_base, 4),
+                                         ("target", p_robot + n_inst, nominal.a_platform, 1)):
         if frame not in identified_frames:
             continue
-        centred = points - points.mean(axis=0)
         E = np.zeros((6, n_params))
+        if frame in held:
+            E[np.arange(6), first + np.arange(6)] = 1.0
+            rows.append(E)
+            continue
+        centred = points - points.mean(axis=0)
         for i in range(N_LEGS):
             cols = slice(7 * i + offset, 7 * i + offset + 3)
             E[:3, cols] = np.eye(3)  # sum of the deviations
@@ -264,15 +278,16 @@ def gauge_basis(E: Array) -> tuple[Array, NDArray[np.int64]]:
 
 def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
                 identified_frames: Sequence[str], *, calibrated: HexapodGeometry | None = None,
-                error_frame: str = "instrument") -> HexapodGeometry:
-    """``actual`` (its ``instrument_T_base`` the true instrument frame) re-expressed in the
-    certificate's gauge: the robot whose pose errors a certificate of a calibration with
-    identified frames bounds. ``error_frame="instrument"`` (needs ``calibrated``): its base
-    frame moved so that the instrument stands where the calibration put it
-    (``calibrated.instrument_T_base``), i.e. the robot as that instrument sees it;
-    ``"base"``: so that its base joints best match the nominal ones (calibrate's gauge).
-    The platform frame moves so that its joints best match the nominal ones when the
-    target frame was identified."""
+                error_frame: str = "instrument", position_only: bool = False
+                ) -> HexapodGeometry:
+    """``actual`` (its ``instrument_T_base`` / ``output_T_target`` the true frames)
+    re-expressed in the certificate's gauge: the robot whose pose errors a certificate of
+    a calibration with identified frames bounds. A frame the gauge holds
+    (:func:`held_frames`; needs ``calibrated``) moves the robot's frame so that it stands
+    where the calibration put it: the base frame so that the instrument sees the robot
+    from ``calibrated.instrument_T_base``, the platform frame so that the target is at
+    ``calibrated.output_T_target``. Another identified frame moves the robot's frame so
+    that its joints best match the nominal ones (calibrate's gauge)."""
     from pincal.error_models.frames import compose_poses
     from pincal.mechanisms.hexapod.calibration import fix_gauge
     from pincal.rotations import matrix_to_rpy, pose_to_transform
@@ -280,9 +295,11 @@ def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
     frames = set(identified_frames)
     if not frames:
         return actual
-    if error_frame == "base":
-        g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
-                            base="instrument" in frames, platform="target" in frames)
+    held = held_frames(tuple(frames), error_frame, position_only)
+    g, I, T = fix_gauge(actual, nominal, actual.instrument_T_base, actual.output_T_target,
+                        base="instrument" in frames and "instrument" not in held,
+                        platform="target" in frames and "target" not in held)
+    if not held:
         return g.replace(instrument_T_base=I, output_T_target=T)
     if calibrated is None:
         raise ValueError("the instrument's gauge needs the calibrated geometry (its frames)")
@@ -294,13 +311,13 @@ def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
     def pose(P: Array | None) -> Array:
         return np.zeros(6) if P is None else np.asarray(P, float)
 
-    g, I, T = actual, pose(actual.instrument_T_base), pose(actual.output_T_target)
-    if "instrument" in frames:
+    I, T = pose(I), pose(T)
+    if "instrument" in held:
         # D = I_cal^-1 I_true moves the true base frame to where the instrument sees it.
         I_cal = pose(calibrated.instrument_T_base)
         R, t = pose_to_transform(compose_poses(inverse(I_cal), I))
         g, I = g.replace(b_base=g.b_base @ R.T + t), I_cal
-    if "target" in frames:
+    if "target" in held:
         # D = T_true T_cal^-1 moves the true platform frame to where the target defines it.
         T_cal = pose(calibrated.output_T_target)
         Ri, ti = pose_to_transform(inverse(compose_poses(T, inverse(T_cal))))
@@ -683,7 +700,8 @@ def certification_problem(
             I = by_session.get(names[0], I0)
     P_full, P_robot = em.n_params, robot.n_params
     E = gauge_equations(nominal if nominal is not None else calibrated, P_full, frames,
-                        error_frame=error_frame, p_robot=P_robot,
+                        held=held_frames(frames, error_frame, measurements.position_only),
+                        p_robot=P_robot,
                         sessions=len(names) if isinstance(em, WithMeasurementFrames) else 1)
     Ng, keep = gauge_basis(E)
     names_full = em.parameter_names
@@ -822,8 +840,10 @@ def certify_hexapod(
                                     instrument_by_session=instrument_by_session, gains=gains,
                                     nominal=nominal, max_condition=max_condition,
                                     error_frame=error_frame)
-    return certify_problem(problem, instrument, bound=bound, confidence=confidence, sigma=sigma,
-                           options=options)
+    cert = certify_problem(problem, instrument, bound=bound, confidence=confidence,
+                           sigma=sigma, options=options)
+    cert.error_frame = error_frame if identified_frames else None
+    return cert
 
 
 def certify_calibration(result: Any, measurements: Measurements, *,

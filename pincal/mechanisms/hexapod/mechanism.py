@@ -217,7 +217,7 @@ class HexapodMechanism(Mechanism):
                                 prove_cells=proof_cells)
         cert = certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
-        cert.error_frame = frame if "instrument" in calibration.frames.identified else None
+        cert.error_frame = frame if calibration.frames.identified else None
         return cert
 
     def certification_problem(self, calibration: Calibration, measurements: Measurements, *,
