@@ -314,3 +314,18 @@ def test_certify_of_a_campaign_with_identified_frames_states_its_frame(campaign_
         assert cert["error_frame"] == frame and cert["options"]["frame"] == frame
         bound[frame] = cert["statistical"]["position"]["bound"]
     assert bound["instrument"] < 0.6 and bound["base"] > 20 * bound["instrument"]  # mm
+
+
+@pytest.mark.slow
+def test_a_bound_with_the_instrument_taken_from_pose_data_says_what_it_assumed(campaign_cal,
+                                                                              run_cli):
+    """Poses may be a 6-D probe's or fits to measured points, and the data cannot tell: a
+    guaranteed bound read with the instrument taken from the data says which reading it
+    used and how to ask for the other; an explicit --instrument needs no such note."""
+    note = "if the poses are fits to measured points"
+    for extra, expected in (((), True), (("--instrument", "pose"), False)):
+        code, out, err = run_cli("certify", campaign_cal, "--instrument-bound-mm", "0.3",
+                                 "--samples", "0", "--map-resolution", "0", "--no-proof",
+                                 "--force", *extra)
+        assert code in (0, 3, 4), err  # the verdict does not matter here
+        assert (note in out) == expected, out

@@ -295,6 +295,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"instrument: {inst[instrument]}" + ("" if args.instrument else (
         " (from the measurements: they hold " + ("positions only" if meas.position_only else
                                                  "orientations") + "; --instrument to choose)")))
+    if not args.instrument and instrument == "pose" and eps_mm is not None:
+        print("note: the bound is read as each pose component's (a 6-D probe); if the poses "
+              "are fits to measured points (a CMM, a tracker with several targets), say "
+              "--instrument points: the bound is then each point coordinate's, and the pose "
+              "errors it allows differ")
     space = next((c.search.get("workspace") for c in (cert.guaranteed, cert.statistical)
                   if c is not None and c.search.get("workspace")), None)
     if space:
