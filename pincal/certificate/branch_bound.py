@@ -119,7 +119,7 @@ class BranchAndBoundOptions:
     tolerance: float = 0.1
     max_cells: int = 20000
     time_limit: float = 100.0
-    batch: int = 16
+    batch: int = 64
     lp_curvature: bool = False
     max_pivots: int | None = None
     stop_fraction: float = 0.5
