@@ -310,8 +310,11 @@ def test_certify_of_a_campaign_with_identified_frames_states_its_frame(campaign_
         code, out, err = run_cli(*args)
         assert code == 0, err
         assert ("as the instrument sees it" in out) == (frame == "instrument")
+        # the session whose frame is held is named (the campaign has two)
+        assert ("of session 'day1' (the first)" in out) == (frame == "instrument")
         cert = json.loads((cal / "certificate.json").read_text())
         assert cert["error_frame"] == frame and cert["options"]["frame"] == frame
+        assert cert["error_frame_note"] in out
         bound[frame] = cert["statistical"]["position"]["bound"]
     assert bound["instrument"] < 0.6 and bound["base"] > 20 * bound["instrument"]  # mm
 

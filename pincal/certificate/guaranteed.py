@@ -364,12 +364,23 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         inc[g] = max(inc[g], float(v_r[k]))
     t_search = time.perf_counter()
 
+    # The worst pose per group: the refined one, or a sample or corner that stayed the
+    # maximum; its bound's linear part per component, and (rigorous) its remainder.
+    peak = dict(worst)
+    for g, idx in active.items():
+        if worst[g][1] < inc[g]:
+            kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
+            peak[g] = (allQ[kk], inc[g])
+    peak_pv = {g: ev.exact(peak[g][0][None])[0][0] for g in active}
+
     def pointwise_remainder(Q: Array) -> Array:
         """Rigorous remainder (N, 6) at poses ``Q`` (from their linear bounds)."""
         Q = np.atleast_2d(Q)
         lin, _, _ = ev.exact(Q)
         lin = np.nan_to_num(lin, nan=np.inf)
         return problem.cell_remainder(Q, np.zeros_like(Q), lin, pbounds)  # type: ignore[misc]
+
+    peak_rq = {g: pointwise_remainder(peak[g][0][None])[0] for g in active} if rigorous else {}
 
     # The proof over the whole box.
     proof: dict[str, Any] = {}
@@ -381,15 +392,8 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
                                        max_cells=opt.prove_cells)
         # The first target: the search's best poses with their own remainder (cell bounds
         # include the remainder, so the value they are compared with must too).
-        inc_rem = {}
-        for g, idx in active.items():
-            q_w = worst[g][0]
-            if worst[g][1] < inc[g]:  # a sample or corner stayed the maximum
-                kk = int(np.nanargmax(np.nan_to_num(allV[:, list(idx)], nan=-np.inf).max(axis=1)))
-                q_w = allQ[kk]
-            pv_w = ev.exact(q_w[None])[0][0]
-            r_w = pointwise_remainder(q_w[None])[0]
-            inc_rem[g] = max(inc[g], float(np.max(pv_w[list(idx)] + r_w[list(idx)])))
+        inc_rem = {g: max(inc[g], float(np.max((peak_pv[g] + peak_rq[g])[list(idx)])))
+                   for g, idx in active.items()}
         proof, proof_stats = prove_maximum(
             poly, problem, bb_opt,
             remainder=lambda c, h, U: problem.cell_remainder(c, h, U, pbounds),  # type: ignore[misc]
@@ -402,18 +406,15 @@ def certify_guaranteed(problem: CertificationProblem, instrument: InstrumentMode
         cert.groups[g] = GroupBound.infinite(g)
     for g, idx in active.items():
         idx_l = list(idx)
-        q, lin = worst[g]
-        if lin < inc[g]:  # a sample or corner stayed the maximum
-            kk = int(np.nanargmax(np.nan_to_num(allV[:, idx_l], nan=-np.inf).max(axis=1)))
-            q, lin = allQ[kk], inc[g]
-        pv, ps, _ = ev.exact(q[None])
+        q, lin = peak[g]
+        pv = peak_pv[g][None]
         per_axis = {COMPONENT_LABELS[i]: float(pv[0, i]) for i in idx}
         local_gain[g] = first_order_gain(
             lambda Q, gl=idx_l: np.max(ev.exact(Q, groups=gl)[0][:, gl], axis=1),
             problem.bounds, q)
         wc = COMPONENT_LABELS[int(np.asarray(idx_l)[np.argmax(pv[0, idx_l])])]
         if rigorous:
-            rq = pointwise_remainder(q[None])[0]
+            rq = peak_rq[g]
             attained = float(np.max(pv[0, idx_l] + rq[idx_l]))
             r_g = float(np.max(rq[idx_l]))
             pb = proof.get(g)

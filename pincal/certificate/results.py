@@ -336,6 +336,8 @@ class Certificate:
     #: ``instrument_T_base`` / ``output_T_target``) or ``"base"`` (calibrate's frames,
     #: the joints' best fits to the nominal ones); None when no frame was identified.
     error_frame: str | None = None
+    #: The same in words, from the mechanism (which frames are held, which session's).
+    frame_note: str | None = None
 
     def to_dict(self, length_unit: str = "mm", angle_unit: str = "deg") -> dict[str, Any]:
         return {
@@ -350,6 +352,7 @@ class Certificate:
             "options": self.options,
             "maps_png": list(self.maps_png),
             "error_frame": self.error_frame,
+            "error_frame_note": self.frame_note,
         }
 
     @classmethod
@@ -360,7 +363,7 @@ class Certificate:
                    None if s is None else StatisticalCertificate.from_dict(s),
                    dict(d.get("timings_s", {})), dict(d.get("inputs", {})),
                    dict(d.get("options", {})), list(d.get("maps_png", [])),
-                   d.get("error_frame"))
+                   d.get("error_frame"), d.get("error_frame_note"))
 
     def __str__(self) -> str:
         lines = []
@@ -380,12 +383,8 @@ class Certificate:
                        "; proven at the searched poses only, not between them")
             lines.append(f"{kind}: {c.status}; " + ", ".join(parts) + how
                          + (f" ({c.message})" if c.message else ""))
-        if lines and self.error_frame == "instrument":
-            lines.append("pose error as the instrument sees it (at the calibrated "
-                         "measurement frames), in base-frame axes")
-        elif lines and self.error_frame == "base":
-            lines.append("pose error in calibrate's frames (the joints' best fits to the "
-                         "nominal ones; those frames' own uncertainty included)")
+        if lines and self.frame_note:
+            lines.append(f"frame ({self.error_frame}): {self.frame_note}")
         return "\n".join(lines) or "no certificate"
 
     @property

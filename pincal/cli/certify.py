@@ -258,31 +258,8 @@ def run(args: argparse.Namespace) -> int:
           f"{', kept in its record' if args.measurements is None else ''}); the deployed geometry "
           f"re-linearised with the {what} ({count}; calibrate: {cal.rank} of "
           f"{len(cal.parameters)})")
-    if cert.error_frame is not None:
-        from pincal.mechanisms.hexapod.certification import held_frames
-
-        ident = tuple(cal.frames.identified)
-        held = held_frames(ident, cert.error_frame, meas.position_only) \
-            if cal.mechanism != "urdf" else ()
-        names = list(meas.session_names)
-        where = []
-        if "instrument" in held:
-            where.append("instrument_T_base" + (f" of session {names[0]!r} (the first)"
-                                                if len(names) > 1 else ""))
-        if "target" in held:
-            where.append("output_T_target")
-        fitted_frames = [{"instrument": "base", "target": "platform"}[f] for f in ident
-                         if f not in held]
-        parts = []
-        if where:
-            parts.append("as the instrument sees it, at the calibrated " + " and ".join(where))
-        if fitted_frames:
-            parts.append(f"the {' and '.join(fitted_frames)} frame{'s' if len(fitted_frames) > 1 else ''} "
-                         "calibrate's (the joints' best fit to the nominal ones; its own "
-                         "uncertainty included)")
-        print(f"frame (--frame {cert.error_frame}): the pose error " + "; ".join(parts)
-              + ("" if cal.mechanism == "urdf" or cert.error_frame == "base"
-                 else "; --frame base: in calibrate's frames"))
+    if cert.frame_note:
+        print(f"frame (--frame {cert.error_frame}): {cert.frame_note}")
     if args.measurements is not None:
         print(f"--measurements {args.measurements}: one of the files it was fitted to (SHA-256 "
               "matches)")

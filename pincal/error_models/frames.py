@@ -69,6 +69,12 @@ def compose_poses(A: Array, B: Array) -> Array:
     return np.concatenate([t, matrix_to_rpy(Ra @ Rb)], axis=-1)
 
 
+def invert_pose(P: Array) -> Array:
+    """Pose of ``P⁻¹`` for a pose (6,) ``[x, y, z, roll, pitch, yaw]``."""
+    R = rpy_to_matrix(P[3:])
+    return np.concatenate([-R.T @ P[:3], matrix_to_rpy(R.T)])
+
+
 def observed_poses(base_poses: Array, instrument_T_base: Array | None = None,
                    output_T_target: Array | None = None) -> Array:
     """What an instrument sees: ``instrument_T_base . base_T_output . output_T_target``

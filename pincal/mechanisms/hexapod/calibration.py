@@ -109,15 +109,10 @@ def fix_gauge(geometry: HexapodGeometry, nominal: HexapodGeometry, I: np.ndarray
     output_T_target`` is invariant.
     """
     from pincal.error_models.frames import compose_poses
+    from pincal.error_models.frames import invert_pose as inverse
     from pincal.instruments import fit_pose_to_points
     from pincal.mechanisms.hexapod.error_models import base_alignment_pose
     from pincal.rotations import pose_to_transform
-
-    def inverse(P: np.ndarray) -> np.ndarray:
-        R, t = pose_to_transform(P)
-        from pincal.rotations import matrix_to_rpy
-
-        return np.concatenate([-R.T @ t, matrix_to_rpy(R.T)])
 
     a, b = geometry.a_platform.copy(), geometry.b_base.copy()
     if base and I is not None:

@@ -226,6 +226,31 @@ def held_frames(identified_frames: Sequence[str], error_frame: str,
                  if f == "instrument" or (f == "target" and not position_only))
 
 
+def frame_note(identified_frames: Sequence[str], error_frame: str, position_only: bool,
+               sessions: Sequence[str]) -> str:
+    """What a certificate's pose error is measured in, in words (``Certificate.frame_note``):
+    the frames :func:`held_frames` holds, the first of several ``sessions`` named, and the
+    ones left to calibrate's gauge."""
+    held = held_frames(identified_frames, error_frame, position_only)
+    where = []
+    if "instrument" in held:
+        where.append("instrument_T_base" + (f" of session {sessions[0]!r} (the first)"
+                                            if len(sessions) > 1 else ""))
+    if "target" in held:
+        where.append("output_T_target")
+    fitted = [{"instrument": "base", "target": "platform"}[f] for f in identified_frames
+              if f not in held]
+    parts = []
+    if where:
+        parts.append("as the instrument sees it, at the calibrated " + " and ".join(where))
+    if fitted:
+        parts.append(f"the {' and '.join(fitted)} frame{'s' if len(fitted) > 1 else ''} "
+                     "calibrate's (the joints' best fit to the nominal ones; its own "
+                     "uncertainty included)")
+    return ("the pose error " + "; ".join(parts)
+            + ("; --frame base: in calibrate's frames" if held else ""))
+
+
 def gauge_equations(nominal: HexapodGeometry, n_params: int,
                     identified_frames: Sequence[str], *, held: Sequence[str],
                     p_robot: int, sessions: int) -> Array:
@@ -289,8 +314,9 @@ def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
     ``calibrated.output_T_target``. Another identified frame moves the robot's frame so
     that its joints best match the nominal ones (calibrate's gauge)."""
     from pincal.error_models.frames import compose_poses
+    from pincal.error_models.frames import invert_pose as inverse
     from pincal.mechanisms.hexapod.calibration import fix_gauge
-    from pincal.rotations import matrix_to_rpy, pose_to_transform
+    from pincal.rotations import pose_to_transform
 
     frames = set(identified_frames)
     if not frames:
@@ -303,10 +329,6 @@ def gauge_fixed(actual: HexapodGeometry, nominal: HexapodGeometry,
         return g.replace(instrument_T_base=I, output_T_target=T)
     if calibrated is None:
         raise ValueError("the instrument's gauge needs the calibrated geometry (its frames)")
-
-    def inverse(P: Array) -> Array:
-        R, t = pose_to_transform(P)
-        return np.concatenate([-R.T @ t, matrix_to_rpy(R.T)])
 
     def pose(P: Array | None) -> Array:
         return np.zeros(6) if P is None else np.asarray(P, float)
@@ -842,7 +864,10 @@ def certify_hexapod(
                                     error_frame=error_frame)
     cert = certify_problem(problem, instrument, bound=bound, confidence=confidence,
                            sigma=sigma, options=options)
-    cert.error_frame = error_frame if identified_frames else None
+    if identified_frames:
+        cert.error_frame = error_frame
+        cert.frame_note = frame_note(tuple(identified_frames), error_frame,
+                                     measurements.position_only, measurements.session_names)
     return cert
 
 

@@ -196,7 +196,11 @@ class HexapodMechanism(Mechanism):
                 proof_time: float = 100.0, proof_tolerance: float = 0.2,
                 proof_cells: int = 40000, frame: str | None = None) -> Certificate:
         from pincal.certificate import SearchOptions, certify_problem
-        from pincal.mechanisms.hexapod.certification import ERROR_FRAMES, instrument_model
+        from pincal.mechanisms.hexapod.certification import (
+            ERROR_FRAMES,
+            frame_note,
+            instrument_model,
+        )
 
         frame = "instrument" if frame is None else frame
         if frame not in ERROR_FRAMES:
@@ -217,7 +221,11 @@ class HexapodMechanism(Mechanism):
                                 prove_cells=proof_cells)
         cert = certify_problem(problem, model, bound=bound, confidence=confidence, sigma=sigma,
                                options=options)
-        cert.error_frame = frame if calibration.frames.identified else None
+        identified = tuple(calibration.frames.identified)
+        if identified:
+            cert.error_frame = frame
+            cert.frame_note = frame_note(identified, frame, measurements.position_only,
+                                         measurements.session_names)
         return cert
 
     def certification_problem(self, calibration: Calibration, measurements: Measurements, *,

@@ -231,7 +231,10 @@ class UrdfMechanism(Mechanism):
             nominal=calibration.nominal,
             max_condition=100.0 if max_condition is None else float(max_condition),
             options=options)
-        cert.error_frame = "base" if identified else None
+        if calibration.frames.identified:
+            cert.error_frame = "base"
+            cert.frame_note = ("the pose error in calibrate's frames (the robot keeps its "
+                               "calibrated base and tool placements)")
         return cert
 
     def design_space(self, robot: UrdfRobot, *, model: str = "physical",
