@@ -20,7 +20,7 @@ from pincal.design import make_design
 from pincal.instruments import PoseInstrument
 from pincal.mechanisms.hexapod.actuators import WithGains
 from pincal.mechanisms.hexapod.calibration import calibrate_hexapod
-from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures, tight_basis
+from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures, leg_enclosures, tight_basis
 from pincal.mechanisms.hexapod.certification import (
     certification_problem,
     certify_calibration,
@@ -157,6 +157,36 @@ def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, 
     # Small boxes give tight enclosures: the radius is a fraction of the size.
     E0 = cell_enclosures(g, X, H * 0.1, gains=gains)
     assert np.median(E0.d2.r) < 0.1 * np.median(np.abs(E0.d2.m))
+
+
+def test_leg_enclosures_contain_the_leg_quantities_and_match_the_full_ones(seed_geometry):
+    """The remainder's cheap enclosures (no derivatives) hold every sampled leg length,
+    direction, rotation and inverse leg Jacobian over the box, and are exactly those of
+    the curvature enclosures (the same formulas)."""
+    g = seed_geometry
+    lim = g.workspace_absolute()
+    span = lim[:, 1] - lim[:, 0]
+    rng = np.random.default_rng(8)
+    X = rng.uniform(lim[:, 0], lim[:, 1], size=(5, 6))
+    H = np.tile(span * 0.05, (5, 1))
+    E = leg_enclosures(g, X, H)
+    full = cell_enclosures(g, X, H)
+    assert E.ok.all() and E.d2 is None
+    for name in ("G", "lengths", "readings", "u", "R"):
+        a, b = getattr(E, name), getattr(full, name)
+        np.testing.assert_array_equal(a.m, b.m, err_msg=name)
+        np.testing.assert_array_equal(a.r, b.r, err_msg=name)
+    for n in range(len(X)):
+        S = X[n] + rng.uniform(-1, 1, size=(50, 6)) * H[n]
+        R = rpy_to_matrix(S[:, 3:])
+        aR = np.einsum("nij,kj->nki", R, g.a_platform)
+        v = aR + S[:, None, :3] - g.b_base
+        lengths = np.linalg.norm(v, axis=-1)
+        u = v / lengths[..., None]
+        G = np.linalg.inv(np.concatenate([u, np.cross(aR, u)], axis=-1))
+        for iv, x in ((E.lengths, lengths), (E.u, u), (E.R, R), (E.G, G),
+                      (E.readings, inverse_kinematics(g, S))):
+            assert np.all((x >= iv.lo[n] - 1e-12) & (x <= iv.hi[n] + 1e-12))
 
 
 def test_physical_hessians_with_gains_match_finite_differences(seed_geometry):

@@ -25,6 +25,7 @@ from pincal.certificate.intervals import (
     Affine,
     Interval,
     Jet,
+    affine_inverse,
     jet_inverse,
     jet_matmul,
     matmul,
@@ -32,7 +33,7 @@ from pincal.certificate.intervals import (
 )
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 
-__all__ = ["CellEnclosure", "cell_enclosures"]
+__all__ = ["CellEnclosure", "cell_enclosures", "leg_enclosures"]
 
 Array = NDArray[np.float64]
 
@@ -42,13 +43,14 @@ class CellEnclosure:
     """What holds over each box of poses (N boxes).
 
     ``d2`` (N, 6 coordinates k, 6 pose components, P): ``∂²c/∂q_k²`` anywhere in
-    the box (P = 42, or 48 with gains: per leg ``l0, a, b``, then the gains).
+    the box (P = 42, or 48 with gains: per leg ``l0, a, b``, then the gains); None from
+    :func:`leg_enclosures`.
     ``ok`` (N,): ``J_leg`` is proven invertible on the whole box (else the other
     fields are meaningless). ``G`` (N, 6, 6) ``J_leg⁻¹``; ``lengths``,
     ``readings`` (N, 6); ``u`` (N, 6, 3) leg directions; ``R`` (N, 3, 3).
     """
 
-    d2: Interval
+    d2: Interval | None
     ok: NDArray[np.bool_]
     G: Interval
     lengths: Interval
@@ -191,6 +193,41 @@ def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
                          lengths=lengths.v[:, 0].to_interval(),
                          readings=readings.v[:, 0].to_interval(), u=u.v[:, 0].to_interval(),
                          R=R.v[:, 0].to_interval())
+
+
+def leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array) -> CellEnclosure:
+    """The leg quantities of :func:`cell_enclosures` alone (no curvature, ``d2`` None):
+    the same formulas on affine forms without derivatives, an order of magnitude
+    cheaper, for the remainder over many small boxes."""
+    c0 = np.atleast_2d(np.asarray(centres, dtype=float))
+    h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
+    n = c0.shape[0]
+    q = [Affine.variable(c0[:, j], h[:, j], j, 6) for j in range(6)]
+    t = Affine.stack(q[:3], axis=-1)  # (N, 3)
+    cr, sr = q[3].cos(), q[3].sin()
+    cp, sp = q[4].cos(), q[4].sin()
+    cy, sy = q[5].cos(), q[5].sin()
+    rows = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr]]
+    R = Affine.stack([Affine.stack(r, axis=-1) for r in rows], axis=-2)  # (N, 3, 3)
+    aR = matmul(R, geometry.a_platform.T).swapaxes(-1, -2)  # (N, legs, 3)
+    v = aR + t.expand(-2) - geometry.b_base
+    lengths = (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
+    u = v * lengths.recip().expand(-1)
+
+    def cross(a: Affine, b: Affine) -> list[Affine]:
+        return [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]]
+
+    J_leg = Affine.stack([u[..., 0], u[..., 1], u[..., 2]] + cross(aR, u), axis=-1)
+    G, ok = affine_inverse(J_leg)
+    ok = np.all(ok.reshape(n, -1), axis=1)
+    readings = (lengths - geometry.leg_offsets) * (1.0 / geometry.gain_values)
+    return CellEnclosure(d2=None, ok=ok, G=G.to_interval(), lengths=lengths.to_interval(),
+                         readings=readings.to_interval(), u=u.to_interval(),
+                         R=R.to_interval())
 
 
 def _t(j: Jet) -> Jet:

@@ -625,12 +625,23 @@ class _Remainder:
             self._enc_key = key
         return self._enc
 
+    def legs(self, centres: Array, halfwidths: Array) -> Any:
+        """The leg enclosures over the boxes: those of :meth:`enclosures` when it holds
+        these boxes, else :func:`~pincal.mechanisms.hexapod.cell_bounds.leg_enclosures`
+        (no curvature, much cheaper)."""
+        from pincal.mechanisms.hexapod.cell_bounds import leg_enclosures
+
+        key = (np.asarray(centres).tobytes(), np.asarray(halfwidths).tobytes())
+        if getattr(self, "_enc_key", None) == key:
+            return self._enc
+        return leg_enclosures(self.g, centres, halfwidths)
+
     def cells(self, centres: Array, halfwidths: Array, linear: Array, bounds: Any) -> Array:
         """(N, 6) bounds of the remainder of the pose error over each box (``linear``: the
         box's bounds of the linear part); a zero half-width gives the bound at a pose."""
         c0 = np.atleast_2d(centres)
         h = np.atleast_2d(halfwidths)
-        E = self.enclosures(c0, h)
+        E = self.legs(c0, h)
         out = np.full((len(c0), 6), np.inf)
         ok = E.ok & np.all(np.isfinite(np.asarray(linear)), axis=1)
         if not np.any(ok):
