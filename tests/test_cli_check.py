@@ -159,3 +159,18 @@ def test_check_names_the_gross_errors_calibrate_flags(tmp_path, run_cli):
     # The clean day has none, and says on what fit it looked.
     code, out, err = run_cli("check", ex / "day2.csv", "--geometry", ex / "hexapod.yaml", *options)
     assert code == 0 and "no gross errors" in out and "robust noise scale 0.04" in out, out + err
+
+
+def test_check_says_when_gains_or_frames_are_not_used(small, tmp_path, run_cli):
+    """--gains and --unknown-frames shape the gross-error screen, which needs --geometry:
+    without it check said nothing and did not use them."""
+    robot, meas, _ = small
+    pincal.write_measurements(tmp_path / "m.csv", meas, robot)
+    code, out, err = run_cli("check", tmp_path / "m.csv", "--gains", "--unknown-frames",
+                             "instrument")
+    assert code == 0, err
+    assert "--unknown-frames and --gains only change the screen for gross errors" in err
+    assert "needs --geometry GEOMETRY" in err
+    code, out, err = run_cli("check", tmp_path / "m.csv", "--geometry",
+                             pincal.load_geometry("seed-hexapod").name, "--gains")
+    assert code == 0 and "only change the screen" not in err, err

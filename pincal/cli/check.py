@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,13 @@ def run(args: argparse.Namespace) -> int:
 
     frames = parse_frames(args.unknown_frames)
     path = Path(args.file)
+    if (frames or args.gains) and not args.geometry:
+        # They only shape the gross-error screen, which needs the geometry: say so rather
+        # than ignore them (a user who gave them expects that screen to run).
+        given = " and ".join(o for o, on in (("--unknown-frames", bool(frames)),
+                                             ("--gains", args.gains)) if on)
+        print(f"note: {given} only change the screen for gross errors, which needs "
+              "--geometry GEOMETRY; without it they are not used", file=sys.stderr)
     if path.is_dir() or path.name == "calibration.json":
         from pincal.calibration import Calibration
 
