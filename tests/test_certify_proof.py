@@ -258,6 +258,51 @@ def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
     assert np.max(e[:, :3]) <= G.bound("position") and np.max(e[:, 3:]) <= G.bound("orientation")
     pf = G.search["proof"]
     assert pf["cells_evaluated"] > 1 and pf["stopped_by"] == "target reached"
+    for group in ("position", "orientation"):
+        assert pf["attained"][group] <= G.groups[group].attained * (1 + 1e-9)
+
+
+def test_the_proofs_attained_value_is_the_certificates_at_that_pose(small_case, monkeypatch):
+    """The proof compares its cells with the value attained at its best pose; that value
+    must be the certificate's there (exact LPs, their remainder), not one from corner LPs
+    stopped early: their larger linear bounds gave a larger remainder, so a proof could
+    reach its target with the reported gap above 1 + tolerance (1.201 in the study)."""
+    import pincal.certificate.branch_bound as bbm
+
+    g, _, sim, _ = small_case
+    seen = {}
+    original = bbm.prove_maximum
+
+    def spy(poly, problem, options=None, **kw):
+        seen.update(poly=poly, problem=problem, remainder=kw["remainder"])
+        return original(poly, problem, options, **kw)
+
+    monkeypatch.setattr(bbm, "prove_maximum", spy)
+    opts = SearchOptions(samples=100, map_resolution=0, prove_cells=300)
+    cert = certify_hexapod(g, sim.measurements, instrument="pose", bound=EPS, confidence=None,
+                           options=opts)
+    pf = cert.guaranteed.search["proof"]
+    for group in ("position", "orientation"):
+        assert 0 < pf["attained"][group] <= cert.guaranteed.groups[group].attained * (1 + 1e-9)
+    # Corner LPs stopped early (a threshold above every value), then the point's value.
+    poly, problem, remainder = seen["poly"], seen["problem"], seen["remainder"]
+    bb = bbm._BranchAndBound(poly, problem, bbm.BranchAndBoundOptions(), remainder)
+    lim = np.asarray(problem.bounds)
+    bb.threshold = np.full(6, 1.0)
+    key = np.array([[bbm._RES // 3, bbm._RES // 2, bbm._RES // 5, bbm._RES // 2, bbm._RES // 4,
+                     bbm._RES // 2]], dtype=np.int64)
+    k = int(bb.eval_points(key)[0])
+    q = bb.points[k][None]
+    C = problem.directions(q)
+    full = poly.support(np.stack([C, -C], axis=2).reshape(-1, C.shape[-1]))
+    up = full.upper.reshape(6, 2).max(axis=1)
+    assert np.any(bb.f_up[k] > 1.01 * up)  # the stopped LPs' bounds are looser
+    lo = full.lower.reshape(6, 2).max(axis=1)
+    rem = remainder(q, np.zeros_like(q), up[None])[0]
+    for idx in ([0, 1, 2], [3, 4, 5]):
+        assert bb.point_value(k, idx) == pytest.approx(float(np.max(lo[idx] + rem[idx])), rel=1e-9)
+    assert np.all((lim[:, 0] <= q[0]) & (q[0] <= lim[:, 1]))
+
 
 
 def test_rigorous_remainder_covers_the_exact_errors_at_the_polytopes_vertices(small_case):

@@ -324,10 +324,27 @@ class _BranchAndBound:
             return float(np.max(self.f_lo[k, idx]))
         r = self._point_rem.get(k)
         if r is None:
+            self._solve_exactly(k)
             q = self.points[k][None]
             r = self.remainder(q, np.zeros_like(q), self.f_up[k][None])[0]
             self._point_rem[k] = r
         return float(np.max(self.f_lo[k, idx] + r[idx]))
+
+    def _solve_exactly(self, k: int) -> None:
+        """Solve point ``k``'s corner LPs that stopped early (below the threshold) to
+        optimality: the pointwise remainder grows with every component's linear bound,
+        and the certificate states the remainder from the exact values, so the value a
+        cell is compared with must use them too (else the proof's target sits above
+        ``1 + tol`` times the attained value the certificate reports)."""
+        up, lo = self.f_up[k] / (1 + _SAFETY), self.f_lo[k]
+        if np.all(up <= lo + 1e-9 * np.maximum(np.abs(lo), 1e-300)):
+            return
+        C = self.problem.directions(self.points[k][None])  # (1, 6, P)
+        S = np.stack([C, -C], axis=2).reshape(-1, C.shape[-1])
+        r = self.poly.support(S, max_pivots=self.opt.max_pivots)
+        self.f_up[k] = np.minimum(self.f_up[k], r.upper.reshape(6, 2).max(axis=1) * (1 + _SAFETY))
+        self.f_lo[k] = np.maximum(
+            self.f_lo[k], np.where(np.isfinite(r.lower), r.lower, -np.inf).reshape(6, 2).max(axis=1))
 
     def best(self) -> dict[str, tuple[float, int]]:
         """Per group the largest attained value (:meth:`point_value`) at a commandable
@@ -486,5 +503,7 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
     stats = {"cells_evaluated": int(bb.n_cells), "corner_points": int(bb.n_points),
              "lps": int(poly.lp_count - bb.lp_count0), "lps_curvature": int(bb.n_lp_curv),
              "open_cells": len(open_ids), "stopped_by": stop or "target reached",
-             "time_s": time.perf_counter() - t0, "tolerance": opt.tolerance}
+             "time_s": time.perf_counter() - t0, "tolerance": opt.tolerance,
+             "attained": {g: float(out[g].attained) for g in names},
+             "attained_pose": {g: [float(x) for x in out[g].attained_pose] for g in names}}
     return out, stats
