@@ -16,7 +16,9 @@ readings) that bound the linearisation remainder.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,6 +123,18 @@ def tight_basis(geometry: HexapodGeometry, gains: bool) -> Array:
     return T
 
 
+def _rpy_matrix(roll: Any, pitch: Any, yaw: Any, st: Callable[..., Any]) -> Any:
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` of enclosures (jets or affine forms), stacked
+    with ``st`` into the last two axes."""
+    cr, sr = roll.cos(), roll.sin()
+    cp, sp = pitch.cos(), pitch.sin()
+    cy, sy = yaw.cos(), yaw.sin()
+    rows = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr]]
+    return st([st(r, axis=-1) for r in rows], axis=-2)
+
+
 def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array, *,
                     gains: bool = False) -> CellEnclosure:
     """Enclosures over the boxes ``centres ± halfwidths`` (N, 6) [m, rad] (module
@@ -140,13 +154,7 @@ def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
         q.append(Jet(x, x.constant_like(np.broadcast_to(eye[j], (n, 6))),
                      x.constant_like(np.zeros((n, 1)))))
     t = stack(q[:3], axis=-1)  # (N, 6, 3)
-    cr, sr = q[3].cos(), q[3].sin()
-    cp, sp = q[4].cos(), q[4].sin()
-    cy, sy = q[5].cos(), q[5].sin()
-    rows = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr]]
-    R = stack([stack(r, axis=-1) for r in rows], axis=-2)  # (N, 6, 3, 3)
+    R = _rpy_matrix(q[3], q[4], q[5], stack)  # (N, 6, 3, 3)
     aR = _t(_mul_const(R, geometry.a_platform.T))  # (N, 6, legs, 3)
     v = aR + _expand(t, -2) - geometry.b_base
     lengths = (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
@@ -204,13 +212,7 @@ def leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array)
     n = c0.shape[0]
     q = [Affine.variable(c0[:, j], h[:, j], j, 6) for j in range(6)]
     t = Affine.stack(q[:3], axis=-1)  # (N, 3)
-    cr, sr = q[3].cos(), q[3].sin()
-    cp, sp = q[4].cos(), q[4].sin()
-    cy, sy = q[5].cos(), q[5].sin()
-    rows = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr]]
-    R = Affine.stack([Affine.stack(r, axis=-1) for r in rows], axis=-2)  # (N, 3, 3)
+    R = _rpy_matrix(q[3], q[4], q[5], Affine.stack)  # (N, 3, 3)
     aR = matmul(R, geometry.a_platform.T).swapaxes(-1, -2)  # (N, legs, 3)
     v = aR + t.expand(-2) - geometry.b_base
     lengths = (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
