@@ -170,12 +170,17 @@ def test_leg_enclosures_contain_the_leg_quantities_and_match_the_full_ones(seed_
     X = rng.uniform(lim[:, 0], lim[:, 1], size=(5, 6))
     H = np.tile(span * 0.05, (5, 1))
     E = leg_enclosures(g, X, H)
-    full = cell_enclosures(g, X, H)
     assert E.ok.all() and E.d2 is None
-    for name in ("G", "lengths", "readings", "u", "R"):
-        a, b = getattr(E, name), getattr(full, name)
-        np.testing.assert_array_equal(a.m, b.m, err_msg=name)
-        np.testing.assert_array_equal(a.r, b.r, err_msg=name)
+    rev = g.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
+    for geo, gains, width in ((g, False, 1.0), (g, False, 0.0), (rev, True, 1.0), (g, False, 6.0)):
+        a_all = leg_enclosures(geo, X, H * width)
+        b_all = cell_enclosures(geo, X, H * width, gains=gains)
+        np.testing.assert_array_equal(a_all.ok, b_all.ok)  # (6x: some boxes not ok)
+        for name in ("G", "lengths", "readings", "u", "R"):
+            a, b = getattr(a_all, name), getattr(b_all, name)
+            ok = a_all.ok
+            np.testing.assert_allclose(a.m[ok], b.m[ok], rtol=1e-12, atol=0, err_msg=name)
+            np.testing.assert_allclose(a.r[ok], b.r[ok], rtol=1e-9, atol=1e-300, err_msg=name)
     for n in range(len(X)):
         S = X[n] + rng.uniform(-1, 1, size=(50, 6)) * H[n]
         R = rpy_to_matrix(S[:, 3:])
@@ -259,7 +264,7 @@ def test_branch_and_bound_proves_a_bound_above_every_pose(small_case):
     pf = G.search["proof"]
     assert pf["cells_evaluated"] > 1 and pf["stopped_by"] == "target reached"
     for group in ("position", "orientation"):
-        assert pf["attained"][group] <= G.groups[group].attained * (1 + 1e-9)
+        assert pf["attained_si"][group] <= G.groups[group].attained * (1 + 1e-9)
 
 
 def test_the_proofs_attained_value_is_the_certificates_at_that_pose(small_case, monkeypatch):
@@ -283,7 +288,7 @@ def test_the_proofs_attained_value_is_the_certificates_at_that_pose(small_case, 
                            options=opts)
     pf = cert.guaranteed.search["proof"]
     for group in ("position", "orientation"):
-        assert 0 < pf["attained"][group] <= cert.guaranteed.groups[group].attained * (1 + 1e-9)
+        assert 0 < pf["attained_si"][group] <= cert.guaranteed.groups[group].attained * (1 + 1e-9)
     # Corner LPs stopped early (a threshold above every value), then the point's value.
     poly, problem, remainder = seen["poly"], seen["problem"], seen["remainder"]
     bb = bbm._BranchAndBound(poly, problem, bbm.BranchAndBoundOptions(), remainder)
@@ -301,6 +306,7 @@ def test_the_proofs_attained_value_is_the_certificates_at_that_pose(small_case, 
     rem = remainder(q, np.zeros_like(q), up[None])[0]
     for idx in ([0, 1, 2], [3, 4, 5]):
         assert bb.point_value(k, idx) == pytest.approx(float(np.max(lo[idx] + rem[idx])), rel=1e-9)
+    assert np.all(bb.f_up[k] >= up) and np.all(bb.f_lo[k] <= up)  # still bounds
     assert np.all((lim[:, 0] <= q[0]) & (q[0] <= lim[:, 1]))
 
 
@@ -499,3 +505,51 @@ def test_a_certificate_without_the_proof_says_so(small_case):
     assert cert.guaranteed.status == "certified"
     assert "proven at the searched poses only, not between them" in str(cert)
     assert "whole workspace box" not in str(cert)
+
+
+def test_a_proof_without_a_commandable_corner_writes_its_certificate(small_case, tmp_path):
+    """With every corner of the box outside the stroke and a one-cell budget the proof
+    attains nothing: its record says so (None), the certificate is still written (it had
+    failed on a non-finite number) and keeps the search's attained value."""
+    import itertools
+    import json
+
+    import pincal
+
+    g, _, sim, _ = small_case
+    corners = np.array(list(itertools.product(*g.workspace_absolute())))
+    m = 0.98 * np.min(np.max(np.abs(inverse_kinematics(g, corners)), axis=1))
+    narrow = g.replace(stroke=(-m, m))
+    cert = certify_hexapod(narrow, sim.measurements, instrument="pose", bound=EPS,
+                           confidence=None,
+                           options=SearchOptions(samples=100, map_resolution=0, prove_cells=1))
+    G = cert.guaranteed
+    assert G.status == "certified"
+    pf = G.search["proof"]
+    assert pf["attained_si"] == {"position": None, "orientation": None}
+    assert pf["attained_pose_si"] == {"position": None, "orientation": None}
+    for gb in G.groups.values():
+        assert 0 < gb.attained <= gb.bound
+    pincal.write_certificate(cert, tmp_path)
+    record = json.loads((tmp_path / "certificate.json").read_text())
+    assert "proof" in json.dumps(record)
+
+
+def test_a_box_too_large_for_the_enclosures_is_split_not_an_error(small_case):
+    """A box whose leg lengths' affine range reaches zero made the enclosures raise, and
+    certify crashed on a workspace 1.6 times the seed robot's; such a box is now marked not
+    ok (to be split), the other boxes of the batch unchanged."""
+    _, _, sim, res = small_case
+    g = res.calibrated.replace(workspace=res.calibrated.workspace * 1.6)
+    lim = g.workspace_absolute()
+    c0, h = lim.mean(axis=1), 0.5 * (lim[:, 1] - lim[:, 0])
+    boxes_c, boxes_h = np.array([c0, c0]), np.array([h, 0.01 * h])
+    for enclose in (cell_enclosures, leg_enclosures):
+        E = enclose(g, boxes_c, boxes_h)
+        alone = enclose(g, boxes_c[1:], boxes_h[1:])
+        assert not E.ok[0] and E.ok[1]
+        np.testing.assert_array_equal(E.G.m[1], alone.G.m[0])
+        np.testing.assert_array_equal(E.lengths.r[1], alone.lengths.r[0])
+    cert = certify_hexapod(g, sim.measurements, instrument="pose", bound=EPS, confidence=None,
+                           options=SearchOptions(samples=100, map_resolution=0, prove_cells=3))
+    assert cert.guaranteed.status == "certified"

@@ -337,7 +337,7 @@ class _BranchAndBound:
         cell is compared with must use them too (else the proof's target sits above
         ``1 + tol`` times the attained value the certificate reports)."""
         up, lo = self.f_up[k] / (1 + _SAFETY), self.f_lo[k]
-        if np.all(up <= lo + 1e-9 * np.maximum(np.abs(lo), 1e-300)):
+        if np.all(np.isfinite(lo) & (up <= lo + 1e-9 * np.abs(lo) + 1e-12)):
             return
         C = self.problem.directions(self.points[k][None])  # (1, 6, P)
         S = np.stack([C, -C], axis=2).reshape(-1, C.shape[-1])
@@ -496,7 +496,9 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
         else:
             proven, worst = 0.0, None
         val, k = best[g]
-        out[g] = ProvenBound(g, proven, val, bb.points[k] if bb.n_points else np.full(d, np.nan),
+        # No commandable corner yet (a tiny budget, corners outside the stroke): no pose.
+        pose = bb.points[k] if bb.n_points and np.isfinite(val) else np.full(d, np.nan)
+        out[g] = ProvenBound(g, proven, val, pose,
                              complete=not stop and all(
                                  np.max(cells[i][2][idx]) <= T[gi] * (1 + 1e-12) for i in open_ids),
                              worst_cell=worst)
@@ -504,6 +506,10 @@ def prove_maximum(poly: Polytope, problem: CertificationProblem,
              "lps": int(poly.lp_count - bb.lp_count0), "lps_curvature": int(bb.n_lp_curv),
              "open_cells": len(open_ids), "stopped_by": stop or "target reached",
              "time_s": time.perf_counter() - t0, "tolerance": opt.tolerance,
-             "attained": {g: float(out[g].attained) for g in names},
-             "attained_pose": {g: [float(x) for x in out[g].attained_pose] for g in names}}
+             # [m, rad]; None where no commandable corner was found
+             "attained_si": {g: float(out[g].attained) if np.isfinite(out[g].attained) else None
+                             for g in names},
+             "attained_pose_si": {g: [float(x) for x in out[g].attained_pose]
+                                  if np.all(np.isfinite(out[g].attained_pose)) else None
+                                  for g in names}}
     return out, stats

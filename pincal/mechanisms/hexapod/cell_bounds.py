@@ -140,7 +140,54 @@ def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
     """Enclosures over the boxes ``centres ± halfwidths`` (N, 6) [m, rad] (module
     docstring), computed with affine forms in the box's six coordinates (first-order
     dependencies cancel exactly); a zero half-width gives the values at that pose.
-    ``d2`` is in the tight coordinates of :func:`tight_basis`."""
+    ``d2`` is in the tight coordinates of :func:`tight_basis`. A box too large for the
+    enclosures (a leg length's range reaching zero) is returned with ``ok`` False, to be
+    split, not as an error."""
+    return _guarded(_cell_enclosures, geometry, centres, halfwidths, gains)
+
+
+def leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array) -> CellEnclosure:
+    """The leg quantities of :func:`cell_enclosures` alone (no curvature, ``d2`` None):
+    the same formulas on affine forms without derivatives, several times cheaper (8x for
+    one pose, ~50x for a thousand boxes), for the remainder at poses and over small
+    boxes."""
+    return _guarded(_leg_enclosures, geometry, centres, halfwidths, False)
+
+
+def _guarded(f: Callable[..., CellEnclosure], geometry: HexapodGeometry, centres: Array,
+             halfwidths: Array, gains: bool) -> CellEnclosure:
+    """``f`` over all boxes; if some box makes it fail (the affine range of a leg length
+    reaching zero, which only very large boxes do), box by box, the failing ones replaced
+    by the values at their centre and marked not ``ok`` (their fields then mean nothing,
+    as for a leg Jacobian not proven invertible)."""
+    c0 = np.atleast_2d(np.asarray(centres, dtype=float))
+    h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
+    try:
+        return f(geometry, c0, h, gains=gains)
+    except ValueError:
+        pass
+    parts, bad = [], np.zeros(len(c0), dtype=bool)
+    for i in range(len(c0)):
+        try:
+            parts.append(f(geometry, c0[i:i + 1], h[i:i + 1], gains=gains))
+        except ValueError:
+            bad[i] = True
+            parts.append(f(geometry, c0[i:i + 1], np.zeros_like(h[i:i + 1]), gains=gains))
+
+    def cat(name: str) -> Interval | None:
+        xs = [getattr(p, name) for p in parts]
+        if xs[0] is None:
+            return None
+        return Interval(np.concatenate([x.m for x in xs]), np.concatenate([x.r for x in xs]))
+
+    ok = np.concatenate([p.ok for p in parts]) & ~bad
+    return CellEnclosure(d2=cat("d2"), ok=ok, G=cat("G"), lengths=cat("lengths"),  # type: ignore[arg-type]
+                         readings=cat("readings"), u=cat("u"), R=cat("R"))  # type: ignore[arg-type]
+
+
+def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array, *,
+                     gains: bool = False) -> CellEnclosure:
+    """:func:`cell_enclosures` without the guard."""
     c0 = np.atleast_2d(np.asarray(centres, dtype=float))
     h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
     n = c0.shape[0]
@@ -203,10 +250,10 @@ def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
                          R=R.v[:, 0].to_interval())
 
 
-def leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array) -> CellEnclosure:
-    """The leg quantities of :func:`cell_enclosures` alone (no curvature, ``d2`` None):
-    the same formulas on affine forms without derivatives, an order of magnitude
-    cheaper, for the remainder over many small boxes."""
+def _leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array,
+                    gains: bool = False) -> CellEnclosure:
+    """:func:`leg_enclosures` without the guard (``gains`` unused: the readings are
+    enclosed either way)."""
     c0 = np.atleast_2d(np.asarray(centres, dtype=float))
     h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
     n = c0.shape[0]
