@@ -169,8 +169,8 @@ def test_check_says_when_gains_or_frames_are_not_used(small, tmp_path, run_cli):
     code, out, err = run_cli("check", tmp_path / "m.csv", "--gains", "--unknown-frames",
                              "instrument")
     assert code == 0, err
-    assert "--unknown-frames and --gains only change the screen for gross errors" in err
-    assert "needs --geometry GEOMETRY" in err
+    assert "--unknown-frames and --gains only change the checks of a measurement file" in err
+    assert "which need --geometry GEOMETRY" in err
     code, out, err = run_cli("check", tmp_path / "m.csv", "--geometry",
                              pincal.load_geometry("seed-hexapod").name, "--gains")
-    assert code == 0 and "only change the screen" not in err, err
+    assert code == 0 and "only change the checks" not in err, err

@@ -44,13 +44,6 @@ def run(args: argparse.Namespace) -> int:
 
     frames = parse_frames(args.unknown_frames)
     path = Path(args.file)
-    if (frames or args.gains) and not args.geometry:
-        # They only shape the gross-error screen, which needs the geometry: say so rather
-        # than ignore them (a user who gave them expects that screen to run).
-        given = " and ".join(o for o, on in (("--unknown-frames", bool(frames)),
-                                             ("--gains", args.gains)) if on)
-        print(f"note: {given} only change the screen for gross errors, which needs "
-              "--geometry GEOMETRY; without it they are not used", file=sys.stderr)
     if path.is_dir() or path.name == "calibration.json":
         from pincal.calibration import Calibration
 
@@ -117,6 +110,15 @@ def run(args: argparse.Namespace) -> int:
 
         geometry: Any = None
         unit = "m"
+        if (frames or args.gains) and not args.geometry:
+            # They shape the checks against a geometry (the poses against the readings,
+            # the gross-error screen), which need it: say so rather than ignore them.
+            given = " and ".join(o for o, on in (("--unknown-frames", bool(frames)),
+                                                 ("--gains", args.gains)) if on)
+            print(f"note: {given} only change the checks of a measurement file against a "
+                  "geometry (its poses against its readings, the screen for gross errors), "
+                  "which need --geometry GEOMETRY; without it they are not used",
+                  file=sys.stderr)
         if args.geometry:
             from pincal.cli.common import calibration_or_geometry, is_urdf_robot
 
