@@ -16,6 +16,12 @@ import pytest
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "golden" / "demo.json").read_text())
 REL = 1e-9
+#: The L-infinity run is reproducible to about 1e-4 only across machines: its re-linearised
+#: iterations stop at a step tolerance, and which vertex of the minimax LP each one takes
+#: depends on the BLAS build's rounding. Measured on an AMD EPYC machine against the
+#: golden file's: 1.4e-4 relative in the parameter RMS error, 1.2e-4 of the largest
+#: parameter correction, <= 1.2e-4 in every indicator (least squares: 1e-9 holds).
+REL_LINF = 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -39,14 +45,16 @@ def test_calibration_numbers_are_unchanged(demo, method):
     _, summary = demo
     gold = GOLDEN["runs"][method]
     run = summary["runs"][method]
+    rel = REL_LINF if method == "linf" else REL
     assert run["iterations"] == gold["iterations"] and run["rank"] == gold["rank"]
-    _close(run["parameter_rms_error_mm"], gold["parameter_rms_error_mm"], "parameter RMS error")
+    _close(run["parameter_rms_error_mm"], gold["parameter_rms_error_mm"], "parameter RMS error",
+           rel=rel)
     for part in ("validation", "fit"):
         for group in ("position", "orientation"):
             for key, value in gold[part][group].items():
-                _close(run[part][group][key], value, f"{method} {part} {group} {key}")
+                _close(run[part][group][key], value, f"{method} {part} {group} {key}", rel=rel)
     for key, value in gold["certificate_95"].items():
-        _close(run["certificate_95"][key], value, f"{method} certificate {key}")
+        _close(run["certificate_95"][key], value, f"{method} certificate {key}", rel=rel)
 
 
 @pytest.mark.parametrize("method", ["linf", "ls"])
@@ -59,5 +67,6 @@ def test_parameter_estimates_are_unchanged(demo, method):
     scale = max(abs(v) for v in gold.values())
     got = {p.name: p.value for p in cal.parameters}
     assert set(got) == set(gold)
+    tol = (REL_LINF if method == "linf" else REL) * scale
     for name, value in gold.items():
-        _close(got[name], value, f"{method} {name}", rel=0.0, abs_=REL * scale)
+        _close(got[name], value, f"{method} {name}", rel=0.0, abs_=tol)
