@@ -64,6 +64,19 @@ def test_shipped_closed_chains_assemble_at_home(name):
     assert pincal.forward_kinematics(robot, robot.home_readings[None]).shape == (1, 6)
 
 
+def _same_text_and_numbers(a: str, b: str, rel: float = 1e-12) -> bool:
+    """The same text, numbers equal to ``rel`` (the builders' trigonometry rounds
+    differently in the last of 15 digits on other CPUs / BLAS builds)."""
+    import re
+
+    num = re.compile(r"-?\d+\.?\d*(?:[eE][-+]?\d+)?")
+    if num.sub("#", a) != num.sub("#", b):
+        return False
+    xs, ys = [float(x) for x in num.findall(a)], [float(y) for y in num.findall(b)]
+    return len(xs) == len(ys) and all(abs(x - y) <= rel * max(abs(x), abs(y), 1.0)
+                                      for x, y in zip(xs, ys, strict=True))
+
+
 def test_committed_builder_urdf_is_fresh():
     from pincal.io.yaml_safe import dump_yaml
     from pincal.mechanisms.urdf.builders import BUILDERS
@@ -71,8 +84,13 @@ def test_committed_builder_urdf_is_fresh():
 
     for name, build in BUILDERS.items():
         xml, spec = build()
-        assert (_folder() / f"{name}.urdf").read_text() == xml, f"run tools/regen_urdf.py ({name})"
-        assert (_folder() / f"{name}.closures.yaml").read_text() == dump_yaml(spec.to_dict())
+        assert _same_text_and_numbers((_folder() / f"{name}.urdf").read_text(), xml), \
+            f"run tools/regen_urdf.py ({name})"
+        assert _same_text_and_numbers((_folder() / f"{name}.closures.yaml").read_text(),
+                                      dump_yaml(spec.to_dict())), f"run tools/regen_urdf.py ({name})"
+    # ... and the comparison still sees a changed number or word.
+    assert not _same_text_and_numbers('<origin xyz="0.0 0.375" />', '<origin xyz="0.0 0.376" />')
+    assert not _same_text_and_numbers('<origin xyz="0 1" />', '<origin rpy="0 1" />')
 
 
 def test_sidecar_v1_reads_and_v2_round_trips():
