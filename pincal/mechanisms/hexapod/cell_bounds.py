@@ -66,16 +66,17 @@ def _mul_const(A: Jet, B: Array) -> Jet:
     return Jet(matmul(A.v, B), matmul(A.d1, B), matmul(A.d2, B))
 
 
-def _split(j: Jet) -> list[Jet]:
-    return [j[..., i] for i in range(j.shape[-1])]
+def _cross(a: Any, b: Any) -> list[Any]:
+    """The three components of the cross products along the last axis (jets or affine
+    forms)."""
+    return [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]]
 
 
-def _cross(a: Jet, b: Jet) -> Jet:
-    """Cross products along the last axis."""
-    x = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    y = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    z = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return stack([x, y, z], axis=-1)
+def _norm(v: Any) -> Any:
+    """Euclidean norms along the last axis (of length 3; jets or affine forms)."""
+    return (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
 
 
 def leg_frames(geometry: HexapodGeometry) -> tuple[Array, Array, Array, Array]:
@@ -204,9 +205,9 @@ def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Arra
     R = _rpy_matrix(q[3], q[4], q[5], stack)  # (N, 6, 3, 3)
     aR = _t(_mul_const(R, geometry.a_platform.T))  # (N, 6, legs, 3)
     v = aR + _expand(t, -2) - geometry.b_base
-    lengths = (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
+    lengths = _norm(v)
     u = v * _expand(lengths.recip(), -1)
-    J_leg = stack([u[..., 0], u[..., 1], u[..., 2]] + _split(_cross(aR, u)), axis=-1)
+    J_leg = stack([u[..., 0], u[..., 1], u[..., 2]] + _cross(aR, u), axis=-1)
     G, ok = jet_inverse(J_leg)  # (N, 6, 6 pose, legs)
     ok = np.all(ok.reshape(n, -1), axis=1)
     # Coefficients of each leg's parameters in the tight coordinates (tight_basis).
@@ -253,7 +254,8 @@ def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Arra
 def _leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array,
                     gains: bool = False) -> CellEnclosure:
     """:func:`leg_enclosures` without the guard (``gains`` unused: the readings are
-    enclosed either way)."""
+    enclosed either way). The leg part of :func:`_cell_enclosures` on plain affine forms:
+    through the jets (with no direction) it costs 5 times more per pose."""
     c0 = np.atleast_2d(np.asarray(centres, dtype=float))
     h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
     n = c0.shape[0]
@@ -262,15 +264,10 @@ def _leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
     R = _rpy_matrix(q[3], q[4], q[5], Affine.stack)  # (N, 3, 3)
     aR = matmul(R, geometry.a_platform.T).swapaxes(-1, -2)  # (N, legs, 3)
     v = aR + t.expand(-2) - geometry.b_base
-    lengths = (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]).sqrt()
+    lengths = _norm(v)
     u = v * lengths.recip().expand(-1)
 
-    def cross(a: Affine, b: Affine) -> list[Affine]:
-        return [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]]
-
-    J_leg = Affine.stack([u[..., 0], u[..., 1], u[..., 2]] + cross(aR, u), axis=-1)
+    J_leg = Affine.stack([u[..., 0], u[..., 1], u[..., 2]] + _cross(aR, u), axis=-1)
     G, ok = affine_inverse(J_leg)
     ok = np.all(ok.reshape(n, -1), axis=1)
     readings = (lengths - geometry.leg_offsets) * (1.0 / geometry.gain_values)

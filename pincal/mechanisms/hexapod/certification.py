@@ -613,13 +613,17 @@ class _Remainder:
         return out[:, self.comp].reshape(-1)
 
     # -- boxes of commanded poses
+    @staticmethod
+    def _box_key(centres: Array, halfwidths: Array) -> tuple[bytes, bytes]:
+        return np.asarray(centres).tobytes(), np.asarray(halfwidths).tobytes()
+
     def enclosures(self, centres: Array, halfwidths: Array) -> Any:
         """:func:`~pincal.mechanisms.hexapod.cell_bounds.cell_enclosures`, the last batch
         cached (the branch and bound asks for the curvature and the remainder of the same
         boxes in turn)."""
         from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures
 
-        key = (np.asarray(centres).tobytes(), np.asarray(halfwidths).tobytes())
+        key = self._box_key(centres, halfwidths)
         if getattr(self, "_enc_key", None) != key:
             self._enc = cell_enclosures(self.g, centres, halfwidths, gains=self.L.gains)
             self._enc_key = key
@@ -631,8 +635,7 @@ class _Remainder:
         (no curvature, much cheaper)."""
         from pincal.mechanisms.hexapod.cell_bounds import leg_enclosures
 
-        key = (np.asarray(centres).tobytes(), np.asarray(halfwidths).tobytes())
-        if getattr(self, "_enc_key", None) == key:
+        if getattr(self, "_enc_key", None) == self._box_key(centres, halfwidths):
             return self._enc
         return leg_enclosures(self.g, centres, halfwidths)
 
