@@ -174,7 +174,7 @@ def test_leg_enclosures_contain_the_leg_quantities_and_match_the_full_ones(seed_
     rev = g.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
     for geo, gains, width in ((g, False, 1.0), (g, False, 0.0), (rev, True, 1.0), (g, False, 6.0)):
         a_all = leg_enclosures(geo, X, H * width)
-        b_all = cell_enclosures(geo, X, H * width, gains=gains)
+        b_all = cell_enclosures(geo, X, H * width, gains=gains, order=1)
         np.testing.assert_array_equal(a_all.ok, b_all.ok)  # (6x: some boxes not ok)
         for name in ("G", "lengths", "readings", "u", "R"):
             a, b = getattr(a_all, name), getattr(b_all, name)

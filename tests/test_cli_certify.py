@@ -93,7 +93,7 @@ def test_certify_a_proof_budget_too_small_leaves_the_search_bound_marked_not_pro
     # turn that into UNBOUNDED ("the measurements do not determine it") nor call it proven.
     d = calibrated_dir
     code, out, err = run_cli("certify", d / "cal", "--instrument", "points",
-                             "--instrument-bound-mm", "0.01", "--samples", "60", "--map-resolution", "0", "--proof-cells", "40",
+                             "--instrument-bound-mm", "0.01", "--samples", "60", "--map-resolution", "0", "--proof-cells", "2",
                              "--proof-time", "600", "--force")
     assert code == 0, err
     assert "UNBOUNDED" not in out

@@ -202,6 +202,10 @@ def as_interval(x: Interval | ArrayLike) -> Interval:
 def matmul(A, B):  # noqa: ANN001, ANN201
     """Batched ``A @ B`` (the last two axes): intervals (midpoint-radius with rounding
     allowance), or affine forms when either operand is one."""
+    for x in (A, B):  # higher-order forms (pincal.certificate.taylor) bring their own
+        mm = getattr(type(x), "_matmul", None)
+        if mm is not None:
+            return mm(A, B)
     if isinstance(A, Affine) or isinstance(B, Affine):
         return affine_matmul(A, B)
     A, B = as_interval(A), as_interval(B)
@@ -371,7 +375,10 @@ def jet_matmul(A: Jet, B: Jet) -> Jet:
 
 def jet_inverse(A: Jet) -> tuple[Jet, NDArray[np.bool_]]:
     """The jet of ``A⁻¹``: ``G = A⁻¹``, ``G' = −G A' G``, ``G'' = 2 G A' G A' G − G A'' G``."""
-    G, ok = affine_inverse(A.v) if isinstance(A.v, Affine) else inverse(A.v)
+    if hasattr(A.v, "_inverse"):  # higher-order forms (pincal.certificate.taylor)
+        G, ok = A.v._inverse()
+    else:
+        G, ok = affine_inverse(A.v) if isinstance(A.v, Affine) else inverse(A.v)
     GA1 = matmul(G, A.d1)
     d1 = -matmul(GA1, G)
     d2 = 2.0 * matmul(GA1, matmul(GA1, G)) - matmul(matmul(G, A.d2), G)

@@ -6,9 +6,9 @@ The deployed robot's first-order pose error at a commanded pose ``q`` is
 u_iᵀ]`` on its own ``l0_i, a_i, b_i`` (and the reading ``s_i`` on its gain
 ``k_i``), ``u_i`` the unit leg vector of ``v_i = R a_i + t − b_i`` and ``R =
 Rz(yaw) Ry(pitch) Rx(roll)`` (:mod:`~pincal.mechanisms.hexapod.error_models`).
-:func:`cell_enclosures` evaluates exactly these formulas in interval
-arithmetic with second-order jets (:mod:`pincal.certificate.intervals`) over a
-box of poses, once per pose coordinate, which encloses ``∂²c/∂q_k²`` over the
+:func:`cell_enclosures` evaluates exactly these formulas with second-order
+jets (:mod:`pincal.certificate.intervals`) of second-order Taylor forms
+(:mod:`pincal.certificate.taylor`) over a box of poses, once per pose coordinate, which encloses ``∂²c/∂q_k²`` over the
 whole box -- what the certificate's interpolation bound needs -- together with
 the leg quantities over the box (``J_leg⁻¹``, leg lengths, directions,
 readings) that bound the linearisation remainder.
@@ -16,6 +16,7 @@ readings) that bound the linearisation remainder.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +34,7 @@ from pincal.certificate.intervals import (
     matmul,
     stack,
 )
+from pincal.certificate.taylor import Quadratic, sum_of_products
 from pincal.mechanisms.hexapod.geometry import N_LEGS, HexapodGeometry
 
 __all__ = ["CellEnclosure", "cell_enclosures", "leg_enclosures"]
@@ -137,21 +139,27 @@ def _rpy_matrix(roll: Any, pitch: Any, yaw: Any, st: Callable[..., Any]) -> Any:
 
 
 def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array, *,
-                    gains: bool = False) -> CellEnclosure:
+                    gains: bool = False, order: int = 2) -> CellEnclosure:
     """Enclosures over the boxes ``centres ± halfwidths`` (N, 6) [m, rad] (module
-    docstring), computed with affine forms in the box's six coordinates (first-order
-    dependencies cancel exactly); a zero half-width gives the values at that pose.
-    ``d2`` is in the tight coordinates of :func:`tight_basis`. A box too large for the
-    enclosures (a leg length's range reaching zero) is returned with ``ok`` False, to be
-    split, not as an error."""
-    return _guarded(_cell_enclosures, geometry, centres, halfwidths, gains)
+    docstring), computed with Taylor forms in the box's six coordinates: ``order`` 2,
+    second-order forms (:class:`~pincal.certificate.taylor.Quadratic`: first- and
+    second-order dependencies cancel exactly; ``d2``'s radius is 1/7 of the affine one
+    on the study's cells, at 4-5 times the cost), or 1, affine forms. A zero
+    half-width gives the values at that pose. ``d2`` is in the tight coordinates of
+    :func:`tight_basis`. A box too large for the enclosures (a leg length's range
+    reaching zero) is returned with ``ok`` False, to be split, not as an error."""
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 (affine) or 2 (second-order Taylor forms), not {order!r}")
+    form = Quadratic if order == 2 else Affine
+    return _guarded(functools.partial(_cell_enclosures, form=form), geometry, centres,
+                    halfwidths, gains)
 
 
 def leg_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array) -> CellEnclosure:
     """The leg quantities of :func:`cell_enclosures` alone (no curvature, ``d2`` None):
-    the same formulas on affine forms without derivatives, several times cheaper (8x for
-    one pose, ~50x for a thousand boxes), for the remainder at poses and over small
-    boxes."""
+    the same formulas on affine forms without derivatives (those of ``order=1``), many
+    times cheaper (8x for one pose, ~50x for a thousand boxes against the affine
+    enclosures), for the remainder at poses and over small boxes."""
     return _guarded(_leg_enclosures, geometry, centres, halfwidths, False)
 
 
@@ -187,8 +195,8 @@ def _guarded(f: Callable[..., CellEnclosure], geometry: HexapodGeometry, centres
 
 
 def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array, *,
-                     gains: bool = False) -> CellEnclosure:
-    """:func:`cell_enclosures` without the guard."""
+                     gains: bool = False, form: Any = Affine) -> CellEnclosure:
+    """:func:`cell_enclosures` without the guard (``form``: the enclosures' type)."""
     c0 = np.atleast_2d(np.asarray(centres, dtype=float))
     h = np.atleast_2d(np.asarray(halfwidths, dtype=float))
     n = c0.shape[0]
@@ -198,7 +206,7 @@ def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Arra
     # Values have a direction axis of length 1 (shared); derivatives broadcast over 6.
     q = []
     for j in range(6):
-        x = Affine.variable(c0[:, j:j + 1], h[:, j:j + 1], j, 6)
+        x = form.variable(c0[:, j:j + 1], h[:, j:j + 1], j, 6)
         q.append(Jet(x, x.constant_like(np.broadcast_to(eye[j], (n, 6))),
                      x.constant_like(np.zeros((n, 1)))))
     t = stack(q[:3], axis=-1)  # (N, 6, 3)
@@ -233,7 +241,11 @@ def _cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Arra
     m = stack(parts, axis=-1)  # (N, 6, legs, npl)
     # c = G m per leg; only its second derivative is needed: (G m)'' = G'' m + 2 G' m' + G m''.
     Ge, me = _expand(G, -1), _expand(m, -3)  # (N, 6, 6 pose, legs, 1), (N, 6, 1, legs, npl)
-    c2 = Ge.d2 * me.v + 2.0 * (Ge.d1 * me.d1) + Ge.v * me.d2
+    terms = [(Ge.d2, me.v, 1.0), (Ge.d1, me.d1, 2.0), (Ge.v, me.d2, 1.0)]
+    if form is Quadratic:
+        c2 = sum_of_products(terms)  # the same bound, without the intermediate forms
+    else:
+        c2 = Ge.d2 * me.v + 2.0 * (Ge.d1 * me.d1) + Ge.v * me.d2
     def flat(x: Interval, lead: int) -> Interval:
         geo = Interval(x.m[..., :7].reshape(lead, 6, 7 * N_LEGS) if lead == n else
                        x.m[..., :7].reshape(n, 6, 6, 7 * N_LEGS),
