@@ -344,6 +344,45 @@ def test_rigorous_remainder_covers_the_exact_errors_at_the_polytopes_vertices(sm
     assert np.max(rho_rows / rows) < 0.1  # and small: the certificate stays informative
 
 
+def test_the_remainder_over_cells_from_local_anchors_is_smaller_and_covers(small_case,
+                                                                          monkeypatch):
+    """Over small cells the remainder starts from an anchor pose near the cell (shared by
+    the cells around it): never larger than from the fixed anchors, smaller on most cells,
+    and still above the exact nonlinear error sampled over each cell."""
+    from pincal.mechanisms.hexapod import certification as hc
+
+    g, actual, sim, res = small_case
+    pr = certification_problem(g, sim.measurements)
+    rows = InstrumentModel("pose").row_bounds(EPS, pr.measured_poses, pr.components,
+                                              pr.weights, pr.rot_weight)
+    poly = Polytope(pr.A, pr.b, rows)
+    lim = g.workspace_absolute()
+    span = lim[:, 1] - lim[:, 0]
+    rng = np.random.default_rng(10)
+    C = rng.uniform(lim[:, 0] + span / 8, lim[:, 1] - span / 8, size=(12, 6))
+    H = np.tile(span / 16, (12, 1))
+    Z = poly.support(rng.normal(size=(30, 42))).vertex
+    S = C[:, None] + rng.choice([-1.0, 1.0, 0.0], size=(12, 8, 6)) * H[:, None]
+    dirs = pr.directions(S.reshape(-1, 6))
+    lin = np.max(np.abs(np.einsum("nip,kp->nik", dirs, Z)), axis=2).reshape(12, 8, 6)
+    lin = lin.max(axis=1) * 1.5 + 1e-9
+    local = pr.cell_remainder(C, H, lin, ParameterBounds(poly))
+    monkeypatch.setattr(hc._Remainder, "_local_anchors",
+                        lambda self, b, c0, h: (np.full((len(c0), 6), np.inf),
+                                                np.zeros((len(c0), 6, 3)),
+                                                np.zeros((len(c0), 3, 3))))
+    fixed = pr.cell_remainder(C, H, lin, ParameterBounds(poly))
+    assert np.all(local <= fixed * (1 + 1e-12))
+    assert np.median(local / fixed) < 0.9
+    em = PhysicalModel(g)
+    worst = 0.0
+    for z in Z:
+        exact = true_pose_errors(g, em.geometry(z), S.reshape(-1, 6))
+        nl = np.abs(exact - np.einsum("nip,p->ni", dirs, z)).reshape(12, 8, 6)
+        worst = max(worst, float(np.max(nl / local[:, None])))
+    assert worst <= 1.0
+
+
 def test_a_bound_near_the_smallest_consistent_one_warns_with_both_numbers(small_case):
     g, actual, sim, res = small_case
     pr = certification_problem(g, sim.measurements)

@@ -192,8 +192,9 @@ class Polytope:
                              self._vertex(np.array(B), np.array(side))[None])
 
     def _add_cache_many(self, B: NDArray[np.int64], side: Array, w: Array,
-                        limit: int = 2000) -> None:
-        Binv = np.linalg.inv(self.M[B])
+                        limit: int = 2000, Binv: Array | None = None) -> None:
+        if Binv is None:
+            Binv = np.linalg.inv(self.M[B])
         for k in range(B.shape[0]):
             self._cache_B.append(B[k].copy())
             self._cache_side.append(side[k].copy())
@@ -425,7 +426,9 @@ class Polytope:
         good = np.nonzero(optimal & (viol <= 1e-9))[0]
         if good.size:
             pick = good[:: max(1, good.size // 128)]
-            self._add_cache_many(B[pick], side[pick], wv[pick])
+            # the final bases' inverses (refactorised at least every 50 pivots) are
+            # accurate enough to warm-start from: each LP checks its own optimality
+            self._add_cache_many(B[pick], side[pick], wv[pick], Binv=Binv_out[pick])
         self.lp_count += K
         self.pivot_count += int(piv.sum())
         return upper, lower, exact, wv, piv, B, side

@@ -378,6 +378,11 @@ class _Layout:
         return 42 + i
 
 
+#: The remainder over a cell starts from an anchor pose at most this many cell widths
+#: away per coordinate (:meth:`_Remainder._local_anchors`).
+LOCAL_ANCHOR = 2.0
+
+
 class _Remainder:
     """Rigorous bounds of the linearisation remainder (module docstring)."""
 
@@ -512,6 +517,44 @@ class _Remainder:
         N = np.linalg.norm(bounds.lp(F), axis=-1)  # (n, 6)
         cache["anchors"] = (Q, N, u, R)
         return cache["anchors"]
+
+    def _anchor_values(self, bounds: Any, Q: Array) -> tuple[Array, Array, Array]:
+        """At poses ``Q``: LP bounds of each leg's ``|P⊥(R δa − δb)|``, leg directions and
+        rotations (what an anchor holds)."""
+        from pincal.rotations import rpy_to_matrix
+
+        R = rpy_to_matrix(Q[:, 3:])
+        aR = np.einsum("nij,kj->nki", R, self.g.a_platform)
+        v = aR + Q[:, None, :3] - self.g.b_base
+        u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+        return np.linalg.norm(bounds.lp(self._perp_functionals(R, u)), axis=-1), u, R
+
+    def _local_anchors(self, bounds: Any, c0: Array, h: Array) -> tuple[Array, Array, Array]:
+        """Per box an anchor near it: the centre of the box ``LOCAL_ANCHOR`` times wider per
+        coordinate on the workspace's dyadic grid (shared by the cells inside it, computed
+        once each), so that the remainder's change from the anchor stays of the cell's
+        size instead of the workspace's (the fixed anchors are up to a quarter of the
+        workspace away)."""
+        cache = bounds.__dict__.setdefault("_hexapod", {}).setdefault("local", {})
+        box = self.g.workspace_absolute()
+        lo, span = box[:, 0], np.where(box[:, 1] > box[:, 0], box[:, 1] - box[:, 0], 1.0)
+        # the smallest dyadic fraction of the span at least LOCAL_ANCHOR cell widths wide
+        level = np.clip(np.floor(-np.log2(np.maximum(LOCAL_ANCHOR * 2 * h / span, 1e-300))),
+                        0, 40).astype(np.int64)
+        W = span * np.exp2(-level.astype(float))
+        idx = np.floor((c0 - lo) / W).astype(np.int64)
+        idx = np.minimum(np.maximum(idx, 0), (2 ** level) - 1)
+        keys = [tuple(k) for k in np.concatenate([level, idx], axis=1)]
+        new = list(dict.fromkeys(k for k in keys if k not in cache))
+        if new:
+            K = np.array(new)
+            Q = lo + (K[:, 6:] + 0.5) * span * np.exp2(-K[:, :6].astype(float))
+            N, u, R = self._anchor_values(bounds, Q)
+            for j, k in enumerate(new):
+                cache[k] = (N[j], u[j], R[j])
+        vals = [cache[k] for k in keys]
+        return (np.array([v[0] for v in vals]), np.array([v[1] for v in vals]),
+                np.array([v[2] for v in vals]))
 
     def _frame_norms(self, bounds: Any) -> tuple[float, float, float]:
         """Bounds of ``|ρ_I|`` (instrument rotation), ``|τ_T|``, ``|ρ_T|`` (target)."""
@@ -657,10 +700,22 @@ class _Remainder:
         span = np.where(box[:, 1] > box[:, 0], box[:, 1] - box[:, 0], 1.0)
         d2 = (((c0[:, None, :] - AQ[None]) / span) ** 2).sum(axis=2)
         k = np.argmin(d2, axis=1)  # nearest anchor
-        # Over the box, P⊥(q) R(q) differs from the anchor's by <= 2|u - u_a| + |R - R_a|.
-        du = np.linalg.norm(np.abs(E.u.m[ok] - Au[k]) + E.u.r[ok], axis=-1)  # (n, 6)
-        dR = np.linalg.norm((np.abs(E.R.m[ok] - AR[k]) + E.R.r[ok]).reshape(n, -1), axis=1)
-        Nperp = AN[k] + (2 * du + dR[:, None]) * co["a"][None] + 2 * du * co["b"][None]
+
+        def from_anchor(N_a: Array, u_a: Array, R_a: Array) -> Array:
+            # Over the box, P⊥(q) R(q) differs from the anchor's by <= 2|u - u_a| + |R - R_a|.
+            du = np.linalg.norm(np.abs(E.u.m[ok] - u_a) + E.u.r[ok], axis=-1)  # (n, 6)
+            dR = np.linalg.norm((np.abs(E.R.m[ok] - R_a) + E.R.r[ok]).reshape(n, -1), axis=1)
+            return N_a + (2 * du + dR[:, None]) * co["a"][None] + 2 * du * co["b"][None]
+
+        Nperp = from_anchor(AN[k], Au[k], AR[k])
+        boxes = np.any(h[ok] > 0, axis=1)
+        if np.any(boxes):  # cells: also from a local anchor, the smaller bound (both hold)
+            loc = self._local_anchors(bounds, c0[boxes], h[ok][boxes])
+            Nl = np.full_like(Nperp, np.inf)
+            N_a, u_a, R_a = (np.zeros((n,) + x.shape[1:]) for x in loc)
+            N_a[boxes], u_a[boxes], R_a[boxes] = loc
+            Nl[boxes] = from_anchor(N_a, u_a, R_a)[boxes]
+            Nperp = np.minimum(Nperp, Nl)
         Na = np.broadcast_to(co["a"], (n, N_LEGS))
         Npar = co["l0"][None] + (E.readings.mag[ok] * co["k"][None] if self.L.gains else 0.0)
         rho, _, _ = self._legs(E.G.mag[ok], E.lengths.lo[ok], self.a_norm, Nperp, Na, Npar, lin)
