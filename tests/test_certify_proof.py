@@ -383,6 +383,30 @@ def test_the_remainder_over_cells_from_local_anchors_is_smaller_and_covers(small
     assert worst <= 1.0
 
 
+def test_the_curvatures_centre_norm_is_bounded_by_the_smaller_box(small_case):
+    """``‖mid‖_P`` without LPs: the smaller of the box in the mechanism's basis and the
+    principal box of the polytope -- never below the LP value, never above either box."""
+    import pincal.certificate.branch_bound as bbm
+
+    g, actual, sim, res = small_case
+    pr = certification_problem(g, sim.measurements)
+    rows = InstrumentModel("pose").row_bounds(EPS, pr.measured_poses, pr.components,
+                                              pr.weights, pr.rot_weight)
+    poly = Polytope(pr.A, pr.b, rows)
+    bb = bbm._BranchAndBound(poly, pr, bbm.BranchAndBoundOptions(), None)
+    lim = g.workspace_absolute()
+    rng = np.random.default_rng(12)
+    Q = rng.uniform(lim[:, 0], lim[:, 1], size=(4, 6))
+    mid = pr.cell_curvature(Q, np.zeros_like(Q)).mid  # (4, 6, 6, Pb) curvatures at poses
+    got = bb._mid_norm(mid)
+    box = np.abs(mid) @ bb.Z
+    flat = mid.reshape(-1, mid.shape[-1]) @ bb.basis
+    r = poly.support(np.vstack([flat, -flat]))
+    exact = np.maximum(r.upper[: len(flat)], r.upper[len(flat):]).reshape(got.shape)
+    assert np.all(got >= exact * (1 - 1e-9)) and np.all(got <= box * (1 + 1e-12))
+    assert np.mean(got < 0.99 * box) > 0.6  # the principal box is mostly the smaller (97 % here)
+
+
 def test_a_bound_near_the_smallest_consistent_one_warns_with_both_numbers(small_case):
     g, actual, sim, res = small_case
     pr = certification_problem(g, sim.measurements)

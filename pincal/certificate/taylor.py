@@ -408,7 +408,7 @@ def _const_matmul(K: Quadratic | Array, X: Quadratic, *, left: bool) -> Quadrati
 def quadratic_inverse(A: Quadratic) -> tuple[Quadratic, NDArray[np.bool_]]:
     """Taylor form of ``A⁻¹`` (batched square matrices) and which are proven
     invertible: ``C = mid(A)⁻¹``, ``E = C A − I``, ``A⁻¹ = (I + E)⁻¹ C = C − E C + E² C
-    − E³ (I + E)⁻¹ C`` with ``|E³ (I + E)⁻¹| <= Σ_{n>=3} Fⁿ <= F³ + (F³ 𝟙) φ/(1 − φ) 𝟙ᵀ``,
+    − E³ (I + E)⁻¹ C`` with ``|E³ (I + E)⁻¹| <= Σ_{n>=3} Fⁿ <= F³ + F⁴ + F⁵ + (F⁵ 𝟙) φ/(1 − φ) 𝟙ᵀ``,
     ``F = mag(E)``, ``φ = ‖F‖∞ < 1``; on the column-equilibrated matrix
     (:func:`~pincal.certificate.intervals.column_scales`), as the affine inverse."""
     s = column_scales(A.c)
@@ -431,8 +431,13 @@ def quadratic_inverse(A: Quadratic) -> tuple[Quadratic, NDArray[np.bool_]]:
         phi = F.sum(axis=-1).max(axis=-1)
         ok = np.isfinite(phi) & (phi < 1.0)
         sf = np.where(ok, phi, 0.5)[..., None, None]
+        # Σ_{n>=3} Fⁿ = F³ + F⁴ + F⁵ + Σ_{m>=1} F⁵ Fᵐ, the last at most (F⁵ 𝟙) φ/(1 − φ) 𝟙ᵀ
+        # (every entry of Fᵐ is at most φᵐ); three explicit terms, since the geometric
+        # tail spreads each row's sum over all its columns
         F3 = F @ F @ F
-        B3 = F3 + F3.sum(axis=-1, keepdims=True) * (sf / (1.0 - sf))
+        F4 = F3 @ F
+        F5 = F4 @ F
+        B3 = F3 + F4 + F5 + F5.sum(axis=-1, keepdims=True) * (sf / (1.0 - sf))
         E2 = quadratic_matmul(E, E)
         G = quadratic_matmul(E2, C) - quadratic_matmul(E, C) + C
         G = Quadratic(G.c, G.a, G.q, _up(G.e + (B3 @ np.abs(C)) * (1 + (n + 2) * ROUND)))
