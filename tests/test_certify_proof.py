@@ -367,6 +367,18 @@ def test_the_remainder_over_cells_from_local_anchors_is_smaller_and_covers(small
     lin = np.max(np.abs(np.einsum("nip,kp->nik", dirs, Z)), axis=2).reshape(12, 8, 6)
     lin = lin.max(axis=1) * 1.5 + 1e-9
     local = pr.cell_remainder(C, H, lin, ParameterBounds(poly))
+    # The leg vectors' bound over each cell holds at every sampled pose and vertex (the
+    # remainder's other terms would hide a wrong one).
+    rem = pr.cell_remainder.__self__
+    E = rem.legs(C, H)
+    Nperp = rem.perp_bounds(ParameterBounds(poly), C, H, E.u, E.R)
+    Sf = S.reshape(-1, 6)
+    Rs = rpy_to_matrix(Sf[:, 3:])
+    v = np.einsum("nij,kj->nki", Rs, g.a_platform) + Sf[:, None, :3] - g.b_base
+    Fp = rem._perp_functionals(Rs, v / np.linalg.norm(v, axis=-1, keepdims=True))
+    exact = np.linalg.norm(np.einsum("nlcp,kp->nklc", Fp, Z), axis=-1).max(axis=1)
+    assert np.all(exact.reshape(12, 8, 6) <= Nperp[:, None] * (1 + 1e-9))
+    assert np.max(exact.reshape(12, 8, 6).max(axis=1) / Nperp) > 0.3  # and not vacuous
     monkeypatch.setattr(hc._Remainder, "_local_anchors",
                         lambda self, b, c0, h: (np.full((len(c0), 6), np.inf),
                                                 np.zeros((len(c0), 6, 3)),

@@ -124,6 +124,21 @@ def test_a_sum_of_products_formed_at_once_is_the_sum_of_the_products():
             assert np.all((Si.lo <= v) & (v <= Si.hi))
 
 
+def test_magnitude_sums_are_rounded_up_for_their_own_summation():
+    """Found in review: Σ|a_j| in round-to-nearest can lose (n − 1) units in the last
+    place; six terms of just under half an ulp each were lost entirely, and the range
+    missed the value at ε = 1 (affine forms too)."""
+    from fractions import Fraction
+
+    t = 2.0**-53 - 2.0**-63
+    a = np.array([1.0, t, t, t, t, t])
+    exact = Fraction(1) + 5 * Fraction(t)
+    q = Quadratic(0.0, a, np.zeros(21), 0.0).to_interval()
+    assert Fraction(float(q.hi)) >= exact and Fraction(float(-q.lo)) >= exact
+    f = Affine(0.0, a, 0.0).to_interval()
+    assert Fraction(float(f.hi)) >= exact
+
+
 def test_taylor_forms_of_intervals_and_constants():
     X = Quadratic.variable(np.array([0.5, 2.0]), 0.1, 0, 1)
     Y = X * Interval(np.array([1.0, -1.0]), 0.25) + 3.0

@@ -40,7 +40,8 @@ Cell bound (why it is sound)
 Curvature ``S_k``
     The mechanism encloses ``∂²c_i/∂q_k²`` over the whole cell,
     ``[mid − rad, mid + rad]`` elementwise, by evaluating its own formulas in
-    interval / affine arithmetic (:mod:`~pincal.certificate.intervals`), in a basis
+    interval, affine or second-order Taylor arithmetic
+    (:mod:`~pincal.certificate.intervals`, :mod:`~pincal.certificate.taylor`), in a basis
     of the parameter space it chooses (``ζ = B z``) so that the enclosure stays
     tight. Then ``S_k = ‖mid‖_P + Σ_j rad_j Z_j`` with ``Z_j = max_{z∈P} |ζ_j|``
     (``2P`` LPs once), and ``‖mid‖_P`` the smaller of its box bound ``Σ_j |mid_j| Z_j``

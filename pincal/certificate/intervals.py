@@ -49,6 +49,7 @@ __all__ = ["Interval", "Affine", "Jet", "inverse", "affine_inverse", "jet_invers
 Array = NDArray[np.float64]
 #: Relative rounding allowance per operation (4 units of the unit roundoff).
 ROUND = 4.0 * np.finfo(float).eps / 2.0
+_EPS = float(np.finfo(float).eps)
 _TINY = 1e-300
 
 
@@ -191,7 +192,7 @@ class Interval:
     def sum(self, axis: int | tuple[int, ...]) -> Interval:
         m = np.sum(self.m, axis=axis)
         k = np.prod([self.m.shape[a] for a in np.atleast_1d(axis)])
-        return Interval(m, _up(np.sum(self.r, axis=axis)
+        return Interval(m, _up(np.sum(self.r, axis=axis) * (1.0 + (k + 1) * _EPS)
                                + k * ROUND * np.sum(np.abs(self.m), axis=axis)))
 
 
@@ -201,7 +202,8 @@ def as_interval(x: Interval | ArrayLike) -> Interval:
 
 def matmul(A, B):  # noqa: ANN001, ANN201
     """Batched ``A @ B`` (the last two axes): intervals (midpoint-radius with rounding
-    allowance), or affine forms when either operand is one."""
+    allowance), or affine forms when either operand is one, or the product a form type
+    defines (``_matmul``: the Taylor forms of :mod:`pincal.certificate.taylor`)."""
     for x in (A, B):  # higher-order forms (pincal.certificate.taylor) bring their own
         mm = getattr(type(x), "_matmul", None)
         if mm is not None:
@@ -211,7 +213,7 @@ def matmul(A, B):  # noqa: ANN001, ANN201
     A, B = as_interval(A), as_interval(B)
     m = A.m @ B.m
     k = A.m.shape[-1]
-    r = np.abs(A.m) @ B.r + A.r @ (np.abs(B.m) + B.r)
+    r = (np.abs(A.m) @ B.r + A.r @ (np.abs(B.m) + B.r)) * (1.0 + (k + 2) * _EPS)
     r += (k + 2) * ROUND * (np.abs(A.m) @ np.abs(B.m))
     return Interval(m, _up(r))
 
@@ -434,7 +436,8 @@ class Affine:
 
     @property
     def rad(self) -> Array:
-        return np.abs(self.a).sum(axis=0) + self.e
+        # rounded up for the summation's own rounding (at most (n + 1) u relative)
+        return (np.abs(self.a).sum(axis=0) + self.e) * (1.0 + (self.n + 2) * _EPS)
 
     def to_interval(self) -> Interval:
         return Interval(self.c, _up(self.rad + ROUND * np.abs(self.c)))
@@ -548,20 +551,24 @@ class Affine:
 
     def sin(self) -> Affine:
         r = self.rad
-        return self._smooth(np.sin(self.c), np.cos(self.c),
-                            np.minimum(1.0, np.abs(np.sin(self.c)) + r))
+        s, co = np.sin(self.c), np.cos(self.c)
+        out = self._smooth(s, co, np.minimum(1.0, np.abs(s) + r))
+        # NumPy's sin and cos are faithful to a few units in the last place (as Interval's)
+        return Affine(out.c, out.a, _up(out.e + ROUND * (np.abs(s) + np.abs(co) * r)))
 
     def cos(self) -> Affine:
         r = self.rad
-        return self._smooth(np.cos(self.c), -np.sin(self.c),
-                            np.minimum(1.0, np.abs(np.cos(self.c)) + r))
+        s, co = np.sin(self.c), np.cos(self.c)
+        out = self._smooth(co, -s, np.minimum(1.0, np.abs(co) + r))
+        return Affine(out.c, out.a, _up(out.e + ROUND * (np.abs(co) + np.abs(s) * r)))
 
     def sum(self, axis: int) -> Affine:
         assert axis < 0, "use negative axes with affine forms"
         k = self.c.shape[axis]
         c = self.c.sum(axis=axis)
         a = self.a.sum(axis=axis)
-        e = self.e.sum(axis=axis) + k * ROUND * (np.abs(self.c) + np.abs(self.a).sum(axis=0)).sum(axis=axis)
+        mag = np.abs(self.c) + np.abs(self.a).sum(axis=0) + self.e
+        e = self.e.sum(axis=axis) * (1.0 + (k + 1) * _EPS) + k * ROUND * mag.sum(axis=axis)
         return self._round(c, a, e)
 
 

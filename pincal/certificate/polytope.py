@@ -426,8 +426,8 @@ class Polytope:
         good = np.nonzero(optimal & (viol <= 1e-9))[0]
         if good.size:
             pick = good[:: max(1, good.size // 128)]
-            # the final bases' inverses (refactorised at least every 50 pivots) are
-            # accurate enough to warm-start from: each LP checks its own optimality
+            # the final bases' inverses, to warm-start from; their accuracy only affects
+            # the warm start (every LP's bound corrects for its multipliers' residual)
             self._add_cache_many(B[pick], side[pick], wv[pick], Binv=Binv_out[pick])
         self.lp_count += K
         self.pivot_count += int(piv.sum())

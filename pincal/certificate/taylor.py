@@ -16,8 +16,9 @@ second-order expansion at the centre with a bound of the third derivative over t
 range. Sound for the same reasons as the affine forms (every operation returns a
 form containing the exact result for every value of the symbols), and with the
 same rounding allowance (module :mod:`~pincal.certificate.intervals`), plus, for
-products, ``ROUND`` times the product of the operands' magnitudes (which covers
-the rounding of coefficients that cancel).
+products, ``2 ROUND`` times the product of the operands' magnitudes (which covers
+the rounding of coefficients that cancel), and sums of magnitudes rounded up for
+their own summation.
 
 The quadratic part's range: ``q_jj ε_j² ∈ [min(0, q_jj), max(0, q_jj)]`` and
 ``|q_ij ε_i ε_j| <= |q_ij|`` for ``i < j``, which :meth:`Quadratic.to_interval`
@@ -33,6 +34,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pincal.certificate.intervals import ROUND, Interval, _up, column_scales
+
+_EPS = float(np.finfo(float).eps)  # twice the unit roundoff
+
+
+def _summed(x: Array, k: int) -> Array:
+    """A sum of ``k`` non-negative floating-point terms, rounded up for the rounding of the
+    summation itself (at most ``(k − 1) u`` relative)."""
+    return x * (1.0 + (k + 1) * _EPS)
 
 __all__ = ["Quadratic", "quadratic_matmul", "quadratic_inverse", "sum_of_products"]
 
@@ -118,14 +127,16 @@ class Quadratic:
     def lin(self) -> Array:
         """``Σ |a_j|``: the linear part's largest magnitude."""
         if self._lin is None:
-            self._lin = np.zeros(self.c.shape) if self.const else np.abs(self.a).sum(axis=0)
+            self._lin = (np.zeros(self.c.shape) if self.const
+                         else _summed(np.abs(self.a).sum(axis=0), self.n))
         return self._lin
 
     @property
     def qmag(self) -> Array:
         """``Σ |q_ij|``: the quadratic part's largest magnitude."""
         if self._qmag is None:
-            self._qmag = np.zeros(self.c.shape) if self.const else np.abs(self.q).sum(axis=0)
+            self._qmag = (np.zeros(self.c.shape) if self.const
+                          else _summed(np.abs(self.q).sum(axis=0), self.q.shape[0]))
         return self._qmag
 
     @property
@@ -137,10 +148,13 @@ class Quadratic:
         """The range, with the diagonal quadratic terms centred (``ε² ∈ [0, 1]``)."""
         _, _, diag = _pairs(self.n)
         qd = self.q[diag]
+        half = 0.5 * np.abs(qd).sum(axis=0)
         centre = self.c + 0.5 * qd.sum(axis=0)
-        r = (self.lin + 0.5 * np.abs(qd).sum(axis=0) + np.abs(self.q[~diag]).sum(axis=0)
-             + self.e)
-        return Interval(centre, _up(r + ROUND * (np.abs(centre) + np.abs(self.c))))
+        r = (self.lin + _summed(half, self.n)
+             + _summed(np.abs(self.q[~diag]).sum(axis=0), self.q.shape[0]) + self.e)
+        # the centre's sum of n + 1 terms: its rounding is at most (n + 1) u of their sizes
+        return Interval(centre, _summed(_up(r + ROUND * (np.abs(centre) + np.abs(self.c))
+                                            + (self.n + 1) * _EPS * (np.abs(self.c) + half)), 4))
 
     @property
     def m(self) -> Array:  # the Interval view
@@ -177,6 +191,9 @@ class Quadratic:
 
     def __getitem__(self, key: object) -> Quadratic:
         k = key if isinstance(key, tuple) else (key,)
+        # basic indexing only: advanced indices would move axes before the symbols'
+        assert all(isinstance(x, (int, slice, type(Ellipsis))) or x is None for x in k), \
+            "index Taylor forms with integers, slices and ... only"
         lead = (slice(None),) + k
         return Quadratic(self.c[key], self.a[lead], self.q[lead], self.e[key])
 
@@ -297,18 +314,28 @@ class Quadratic:
 
     def sin(self) -> Quadratic:
         s, co = np.sin(self.c), np.cos(self.c)
-        return self._smooth(s, co, -s, np.minimum(1.0, np.abs(co) + self.rad))
+        out = self._smooth(s, co, -s, np.minimum(1.0, np.abs(co) + self.rad))
+        return out._widened(ROUND * (np.abs(s) + np.abs(co) * self.rad))
 
     def cos(self) -> Quadratic:
         s, co = np.sin(self.c), np.cos(self.c)
-        return self._smooth(co, -s, -co, np.minimum(1.0, np.abs(s) + self.rad))
+        out = self._smooth(co, -s, -co, np.minimum(1.0, np.abs(s) + self.rad))
+        return out._widened(ROUND * (np.abs(co) + np.abs(s) * self.rad))
+
+    def _widened(self, extra: Array) -> Quadratic:
+        """The same form with ``extra`` more error (NumPy's sin and cos are faithful to a
+        few units in the last place, not correctly rounded: the allowance of
+        :class:`~pincal.certificate.intervals.Interval`'s sin and cos)."""
+        out = Quadratic(self.c, self.a, self.q, _up(self.e + extra), const=self.const)
+        out._lin, out._qmag = self._lin, self._qmag
+        return out
 
     def sum(self, axis: int) -> Quadratic:
         assert axis < 0, "use negative axes with Taylor forms"
         k = self.c.shape[axis]
-        mag = np.abs(self.c) + np.abs(self.a).sum(axis=0) + np.abs(self.q).sum(axis=0)
+        mag = np.abs(self.c) + self.lin + self.qmag + self.e
         return self._round(self.c.sum(axis=axis), self.a.sum(axis=axis), self.q.sum(axis=axis),
-                           self.e.sum(axis=axis) + k * ROUND * mag.sum(axis=axis))
+                           _summed(self.e.sum(axis=axis), k) + k * ROUND * mag.sum(axis=axis))
 
     # -- linear algebra (dispatched to by intervals.matmul and intervals.jet_inverse)
     @staticmethod
@@ -323,9 +350,13 @@ def quadratic_matmul(A: Quadratic | Array, B: Quadratic | Array) -> Quadratic:
     """Batched ``A @ B`` (last two axes) of Taylor forms (or a float matrix and a form):
     the products of the linear parts become quadratic terms; the rest, as for the
     elementwise product, summed over the inner index."""
+    if not isinstance(B, Quadratic):
+        if isinstance(A, Quadratic) and not A.const:
+            return _const_matmul(B, A, left=False)
+        B = A.constant_like(B)  # type: ignore[union-attr]  # both constant
     if not isinstance(A, Quadratic) or A.const:
         return _const_matmul(A, B, left=True)  # type: ignore[arg-type]
-    if not isinstance(B, Quadratic) or B.const:
+    if B.const:
         return _const_matmul(B, A, left=False)
     k = A.c.shape[-1]
     c = A.c @ B.c
@@ -428,7 +459,7 @@ def quadratic_inverse(A: Quadratic) -> tuple[Quadratic, NDArray[np.bool_]]:
                     pass
         E = quadratic_matmul(C, As) - np.eye(n)
         F = _up(np.abs(E.c) + E.rad)
-        phi = F.sum(axis=-1).max(axis=-1)
+        phi = _summed(F.sum(axis=-1), n).max(axis=-1)
         ok = np.isfinite(phi) & (phi < 1.0)
         sf = np.where(ok, phi, 0.5)[..., None, None]
         # Σ_{n>=3} Fⁿ = F³ + F⁴ + F⁵ + Σ_{m>=1} F⁵ Fᵐ, the last at most (F⁵ 𝟙) φ/(1 − φ) 𝟙ᵀ

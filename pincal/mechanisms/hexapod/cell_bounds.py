@@ -8,10 +8,11 @@ u_iᵀ]`` on its own ``l0_i, a_i, b_i`` (and the reading ``s_i`` on its gain
 Rz(yaw) Ry(pitch) Rx(roll)`` (:mod:`~pincal.mechanisms.hexapod.error_models`).
 :func:`cell_enclosures` evaluates exactly these formulas with second-order
 jets (:mod:`pincal.certificate.intervals`) of second-order Taylor forms
-(:mod:`pincal.certificate.taylor`) over a box of poses, once per pose coordinate, which encloses ``∂²c/∂q_k²`` over the
-whole box -- what the certificate's interpolation bound needs -- together with
-the leg quantities over the box (``J_leg⁻¹``, leg lengths, directions,
-readings) that bound the linearisation remainder.
+(:mod:`pincal.certificate.taylor`) over a box of poses, once per pose
+coordinate, which encloses ``∂²c/∂q_k²`` over the whole box -- what the
+certificate's interpolation bound needs -- together with the leg quantities
+over the box (``J_leg⁻¹``, leg lengths, directions, readings) that bound the
+linearisation remainder.
 """
 
 from __future__ import annotations
@@ -144,7 +145,7 @@ def cell_enclosures(geometry: HexapodGeometry, centres: Array, halfwidths: Array
     docstring), computed with Taylor forms in the box's six coordinates: ``order`` 2,
     second-order forms (:class:`~pincal.certificate.taylor.Quadratic`: first- and
     second-order dependencies cancel exactly; ``d2``'s radius is 1/7 of the affine one
-    on the study's cells, at 4-5 times the cost), or 1, affine forms. A zero
+    on the study's cells, at about 3.5 times the cost), or 1, affine forms. A zero
     half-width gives the values at that pose. ``d2`` is in the tight coordinates of
     :func:`tight_basis`. A box too large for the enclosures (a leg length's range
     reaching zero) is returned with ``ok`` False, to be split, not as an error."""

@@ -93,6 +93,7 @@ from pincal.certificate import (
     SearchOptions,
     certify_problem,
 )
+from pincal.certificate.intervals import Interval
 from pincal.error_models.base import ErrorModel
 from pincal.error_models.frames import WithMeasurementFrames
 from pincal.exceptions import InputError
@@ -682,6 +683,34 @@ class _Remainder:
             return self._enc
         return leg_enclosures(self.g, centres, halfwidths)
 
+    def perp_bounds(self, bounds: Any, c0: Array, h: Array, u: Interval, R: Interval) -> Array:
+        """(n, 6) bounds over each box ``c0 ± h`` of every leg's ``|P⊥(q)(R(q) δa − δb)|``
+        over the consistent set (``u``, ``R``: the box's enclosures of the leg directions
+        and the rotation): from the nearest fixed anchor and, for boxes, from a local one
+        (:meth:`_local_anchors`), the smaller (both hold for any anchor pose: over the box,
+        ``P⊥(q) R(q)`` differs from the anchor's by at most ``2|u − u_a| + |R − R_a|``)."""
+        n = len(c0)
+        co = self._coordinates(bounds)
+        AQ, AN, Au, AR = self._anchors(bounds)
+        box = self.g.workspace_absolute()
+        span = np.where(box[:, 1] > box[:, 0], box[:, 1] - box[:, 0], 1.0)
+        k = np.argmin((((c0[:, None, :] - AQ[None]) / span) ** 2).sum(axis=2), axis=1)
+
+        def from_anchor(N_a: Array, u_a: Array, R_a: Array) -> Array:
+            du = np.linalg.norm(np.abs(u.m - u_a) + u.r, axis=-1)  # (n, 6)
+            dR = np.linalg.norm((np.abs(R.m - R_a) + R.r).reshape(n, -1), axis=1)
+            return N_a + (2 * du + dR[:, None]) * co["a"][None] + 2 * du * co["b"][None]
+
+        Nperp = from_anchor(AN[k], Au[k], AR[k])
+        boxes = np.any(h > 0, axis=1)
+        if np.any(boxes):
+            loc = self._local_anchors(bounds, c0[boxes], h[boxes])
+            N_a, u_a, R_a = (np.zeros((n,) + x.shape[1:]) for x in loc)
+            N_a[boxes], u_a[boxes], R_a[boxes] = loc
+            Nl = np.where(boxes[:, None], from_anchor(N_a, u_a, R_a), np.inf)
+            Nperp = np.minimum(Nperp, Nl)
+        return Nperp
+
     def cells(self, centres: Array, halfwidths: Array, linear: Array, bounds: Any) -> Array:
         """(N, 6) bounds of the remainder of the pose error over each box (``linear``: the
         box's bounds of the linear part); a zero half-width gives the bound at a pose."""
@@ -695,27 +724,7 @@ class _Remainder:
         c0, lin = c0[ok], np.asarray(linear)[ok]
         n = len(c0)
         co = self._coordinates(bounds)
-        AQ, AN, Au, AR = self._anchors(bounds)
-        box = self.g.workspace_absolute()
-        span = np.where(box[:, 1] > box[:, 0], box[:, 1] - box[:, 0], 1.0)
-        d2 = (((c0[:, None, :] - AQ[None]) / span) ** 2).sum(axis=2)
-        k = np.argmin(d2, axis=1)  # nearest anchor
-
-        def from_anchor(N_a: Array, u_a: Array, R_a: Array) -> Array:
-            # Over the box, P⊥(q) R(q) differs from the anchor's by <= 2|u - u_a| + |R - R_a|.
-            du = np.linalg.norm(np.abs(E.u.m[ok] - u_a) + E.u.r[ok], axis=-1)  # (n, 6)
-            dR = np.linalg.norm((np.abs(E.R.m[ok] - R_a) + E.R.r[ok]).reshape(n, -1), axis=1)
-            return N_a + (2 * du + dR[:, None]) * co["a"][None] + 2 * du * co["b"][None]
-
-        Nperp = from_anchor(AN[k], Au[k], AR[k])
-        boxes = np.any(h[ok] > 0, axis=1)
-        if np.any(boxes):  # cells: also from a local anchor, the smaller bound (both hold)
-            loc = self._local_anchors(bounds, c0[boxes], h[ok][boxes])
-            Nl = np.full_like(Nperp, np.inf)
-            N_a, u_a, R_a = (np.zeros((n,) + x.shape[1:]) for x in loc)
-            N_a[boxes], u_a[boxes], R_a[boxes] = loc
-            Nl[boxes] = from_anchor(N_a, u_a, R_a)[boxes]
-            Nperp = np.minimum(Nperp, Nl)
+        Nperp = self.perp_bounds(bounds, c0, h[ok], E.u[ok], E.R[ok])
         Na = np.broadcast_to(co["a"], (n, N_LEGS))
         Npar = co["l0"][None] + (E.readings.mag[ok] * co["k"][None] if self.L.gains else 0.0)
         rho, _, _ = self._legs(E.G.mag[ok], E.lengths.lo[ok], self.a_norm, Nperp, Na, Npar, lin)
