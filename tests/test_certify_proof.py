@@ -124,8 +124,8 @@ def test_rotation_composition_bound_holds_and_is_tight():
     assert max(ratios) <= 1.0 and max(ratios) > 0.8
 
 
-@pytest.mark.parametrize("gains", [False, True])
-def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, gains):
+@pytest.mark.parametrize("gains,order", [(False, 2), (True, 2), (False, 1)])
+def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, gains, order):
     g = seed_geometry
     if gains:
         g = g.replace(reading_unit="rev", gains=np.full(6, 0.005), stroke=(-180.0, 180.0))
@@ -135,8 +135,9 @@ def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, 
     span = lim[:, 1] - lim[:, 0]
     rng = np.random.default_rng(4)
     X = rng.uniform(lim[:, 0], lim[:, 1], size=(6, 6))
-    H = np.tile(span * 0.03, (6, 1))
-    E = cell_enclosures(g, X, H, gains=gains)
+    H = np.tile(span * (0.03 if order == 1 else 1 / 16), (6, 1))  # 1/8 wide: a proof's end
+    X = np.clip(X, lim[:, 0] + H[0], lim[:, 1] - H[0])
+    E = cell_enclosures(g, X, H, gains=gains, order=order)
     assert E.ok.all()
 
     def c_tight(Q):
@@ -144,6 +145,7 @@ def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, 
 
     for n in range(len(X)):
         S = X[n] + rng.uniform(-1, 1, size=(20, 6)) * H[n]
+        S[:8] = X[n] + rng.choice([-1.0, 1.0], size=(8, 6)) * H[n]  # corners too
         for k in range(6):
             hs = 1e-4 * span[k]
             e = np.zeros(6)
@@ -155,7 +157,7 @@ def test_hexapod_curvature_enclosures_contain_finite_differences(seed_geometry, 
         s = inverse_kinematics(g, S)
         assert np.all((s >= E.readings.lo[n] - 1e-12) & (s <= E.readings.hi[n] + 1e-12))
     # Small boxes give tight enclosures: the radius is a fraction of the size.
-    E0 = cell_enclosures(g, X, H * 0.1, gains=gains)
+    E0 = cell_enclosures(g, X, H * 0.1, gains=gains, order=order)
     assert np.median(E0.d2.r) < 0.1 * np.median(np.abs(E0.d2.m))
 
 

@@ -8,9 +8,7 @@ import pytest
 
 from pincal.certificate.intervals import Affine, Interval, Jet, affine_inverse, matmul
 from pincal.certificate.taylor import Quadratic, quadratic_inverse, sum_of_products
-from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures, tight_basis
-from pincal.mechanisms.hexapod.error_models import PhysicalModel
-from pincal.mechanisms.hexapod.kinematics import inverse_kinematics
+from pincal.mechanisms.hexapod.cell_bounds import cell_enclosures
 
 FD_STEP = 1e-4
 FD_TOL = 1e-4  # finite-difference second derivatives at FD_STEP are this accurate here
@@ -163,28 +161,6 @@ def ends_of_a_proof(seed_geometry):
     rng = np.random.default_rng(13)
     X = rng.uniform(lim[:, 0] + span / 8, lim[:, 1] - span / 8, size=(6, 6))
     return g, X, np.tile(span / 16, (6, 1)), span
-
-
-def test_second_order_curvature_enclosures_contain_finite_differences(ends_of_a_proof):
-    g, X, H, span = ends_of_a_proof
-    em = PhysicalModel(g)
-    T = tight_basis(g, False)
-    E = cell_enclosures(g, X, H, order=2)
-    assert E.ok.all()
-
-    def c_tight(Q):
-        return em.jacobian(em.zero(), inverse_kinematics(g, Q), Q) @ T
-
-    rng = np.random.default_rng(14)
-    for n in range(len(X)):
-        S = X[n] + rng.choice([-1.0, 1.0, 0.3, -0.7], size=(16, 6)) * H[n]
-        for k in range(6):
-            hs = 1e-4 * span[k]
-            e = np.zeros(6)
-            e[k] = hs
-            d2 = (c_tight(S + e) - 2 * c_tight(S) + c_tight(S - e)) / hs**2
-            tol = 1e-5 * (np.abs(d2).max() + 1)
-            assert np.all(d2 >= E.d2.lo[n, k] - tol) and np.all(d2 <= E.d2.hi[n, k] + tol)
 
 
 def test_second_order_enclosures_are_several_times_tighter(ends_of_a_proof):

@@ -387,7 +387,33 @@ def jet_inverse(A: Jet) -> tuple[Jet, NDArray[np.bool_]]:
     return Jet(G, d1, d2), ok
 
 
-class Affine:
+class _FormArithmetic:
+    """What affine and Taylor forms derive from their coefficients and their ``+``, unary
+    ``−`` and ``*``."""
+
+    __slots__ = ()
+
+    @property
+    def n(self) -> int:
+        """The number of symbols (the box's coordinates)."""
+        return self.a.shape[0]  # type: ignore[attr-defined]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.c.shape  # type: ignore[attr-defined]
+
+    def __sub__(self, other: object):  # noqa: ANN204
+        o = self._coerce(other)  # type: ignore[attr-defined]
+        return self + (-(o if o is not None else np.asarray(other, dtype=float)))  # type: ignore[operator]
+
+    def __rsub__(self, other: object):  # noqa: ANN204
+        return (-self) + other  # type: ignore[operator]
+
+    def square(self):  # noqa: ANN201
+        return self * self  # type: ignore[operator]
+
+
+class Affine(_FormArithmetic):
     """Affine forms ``x = c + Σ_j a_j ε_j + e ε*`` with ``ε_j, ε* ∈ [−1, 1]``.
 
     The ``n`` noise symbols ``ε_j`` are the coordinates of a box (``q_j = q0_j + h_j
@@ -425,14 +451,6 @@ class Affine:
     def constant_like(self, x: ArrayLike) -> Affine:
         x = np.asarray(x, dtype=float)
         return Affine(x, np.zeros((self.n,) + x.shape), np.zeros(x.shape))
-
-    @property
-    def n(self) -> int:
-        return self.a.shape[0]
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return self.c.shape
 
     @property
     def rad(self) -> Array:
@@ -509,13 +527,6 @@ class Affine:
 
     __radd__ = __add__
 
-    def __sub__(self, other: object) -> Affine:
-        o = self._coerce(other)
-        return self + (-(o if o is not None else np.asarray(other, dtype=float)))
-
-    def __rsub__(self, other: object) -> Affine:
-        return (-self) + other
-
     def __mul__(self, other: object) -> Affine:
         o = self._coerce(other)
         if o is None:
@@ -528,9 +539,6 @@ class Affine:
         return self._round(c, a, e)
 
     __rmul__ = __mul__
-
-    def square(self) -> Affine:
-        return self * self
 
     def _smooth(self, f0: Array, f1: Array, f2max: Array) -> Affine:
         r = self.rad

@@ -33,7 +33,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pincal.certificate.intervals import ROUND, Interval, _up, column_scales
+from pincal.certificate.intervals import ROUND, Interval, _FormArithmetic, _up, column_scales
 
 _EPS = float(np.finfo(float).eps)  # twice the unit roundoff
 
@@ -71,7 +71,7 @@ def _lead(x: Array, k: int, shape: tuple[int, ...]) -> Array:
     return np.broadcast_to(x, (x.shape[0],) + tuple(shape))
 
 
-class Quadratic:
+class Quadratic(_FormArithmetic):
     """Second-order forms ``c + Σ a_j ε_j + Σ_{i<=j} q_ij ε_i ε_j + e ε*`` (module
     docstring); ``a`` has the symbols on its leading axis (``(n,) + shape``), ``q`` the
     ``n (n + 1) / 2`` pairs ``i <= j`` (numpy's ``triu_indices`` order)."""
@@ -115,14 +115,6 @@ class Quadratic:
         return None
 
     # -- views
-    @property
-    def n(self) -> int:
-        return self.a.shape[0]
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return self.c.shape
-
     @property
     def lin(self) -> Array:
         """``Σ |a_j|``: the linear part's largest magnitude."""
@@ -244,13 +236,6 @@ class Quadratic:
 
     __radd__ = __add__
 
-    def __sub__(self, other: object) -> Quadratic:
-        o = self._coerce(other)
-        return self + (-(o if o is not None else np.asarray(other, dtype=float)))
-
-    def __rsub__(self, other: object) -> Quadratic:
-        return (-self) + other
-
     def __mul__(self, other: object) -> Quadratic:
         o = self._coerce(other)
         if o is None:
@@ -279,9 +264,6 @@ class Quadratic:
         return Quadratic(c, a, q, _up(e))
 
     __rmul__ = __mul__
-
-    def square(self) -> Quadratic:
-        return self * self
 
     def _smooth(self, f0: Array, f1: Array, f2: Array, f3max: Array) -> Quadratic:
         """``f(x)`` from ``f, f', f''`` at ``c`` and ``|f'''| <= f3max`` over the range:
