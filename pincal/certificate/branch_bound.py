@@ -45,8 +45,9 @@ Curvature ``S_k``
     of the parameter space it chooses (``ζ = B z``) so that the enclosure stays
     tight. Then ``S_k = ‖mid‖_P + Σ_j rad_j Z_j`` with ``Z_j = max_{z∈P} |ζ_j|``
     (``2P`` LPs once), and ``‖mid‖_P`` the smaller of its box bound ``Σ_j |mid_j| Z_j``
-    and its bound by the polytope's principal box, or an LP (all upper bounds). A cell the enclosure cannot handle (a leg Jacobian
-    not proven invertible on it) has no bound and is split.
+    and its bound by the polytope's principal box, or an LP (all upper bounds). A cell
+    the enclosure cannot handle (a leg Jacobian not proven invertible on it) has no
+    bound and is split.
 
 Remainder
     Each cell's bound adds the mechanism's rigorous bound of the linearisation
