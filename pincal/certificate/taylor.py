@@ -148,14 +148,6 @@ class Quadratic(_FormArithmetic):
         return Interval(centre, _summed(_up(r + ROUND * (np.abs(centre) + np.abs(self.c))
                                             + (self.n + 1) * _EPS * (np.abs(self.c) + half)), 4))
 
-    @property
-    def m(self) -> Array:  # the Interval view
-        return self.to_interval().m
-
-    @property
-    def r(self) -> Array:
-        return self.to_interval().r
-
     def _round(self, c: Array, a: Array, q: Array, e: Array) -> Quadratic:
         out = Quadratic(c, a, q, e)
         out.e = _up(e + ROUND * (np.abs(c) + out.lin + out.qmag))
@@ -245,23 +237,7 @@ class Quadratic(_FormArithmetic):
             return self._scaled(o.c, o.e)
         if self.const:
             return o._scaled(self.c, self.e)
-        c = self.c * o.c
-        nd = c.ndim
-        # coefficients aligned with the value's axes, not broadcast (numpy does that once)
-        xa, ya = _align(self.a, nd), _align(o.a, nd)
-        I, J, diag = _pairs(self.n)
-        quad = xa[I] * ya[J]
-        quad += xa[J] * ya[I]
-        quad[diag] *= 0.5
-        a = xa * o.c + ya * self.c
-        q = _align(self.q, nd) * o.c + _align(o.q, nd) * self.c + quad
-        Lx, Ly = self.lin, o.lin
-        rx, ry = Lx + self.qmag + self.e, Ly + o.qmag + o.e
-        # (l+q+ξ)(l'+q'+ξ') − l l' is at most rad rad' − lin lin' (module docstring); the
-        # last term covers the rounding of every coefficient (each is at most that large)
-        e = (np.abs(self.c) * o.e + np.abs(o.c) * self.e + rx * ry - Lx * Ly
-             + 2.0 * ROUND * (np.abs(self.c) + rx) * (np.abs(o.c) + ry))
-        return Quadratic(c, a, q, _up(e))
+        return sum_of_products([(self, o, 1.0)])
 
     __rmul__ = __mul__
 
@@ -365,33 +341,39 @@ def quadratic_matmul(A: Quadratic | Array, B: Quadratic | Array) -> Quadratic:
 def sum_of_products(terms: Sequence[tuple[Quadratic, Quadratic, float]]) -> Quadratic:
     """``Σ w x y`` over ``(x, y, w)`` (elementwise products of Taylor forms, ``w`` a float),
     formed in one pass: the same bound as summing the products one by one, without the
-    intermediate forms (the hexapod's curvature is three such products of large arrays)."""
+    intermediate forms (the hexapod's curvature is three such products of large arrays).
+    The products keep ``x``'s and ``y``'s linear parts' product as quadratic terms; the
+    rest, ``(l+q+ξ)(l'+q'+ξ') − l l'``, is at most ``rad rad' − lin lin'``."""
     c = sum(w * x.c * y.c for x, y, w in terms)
     nd = c.ndim
-    shape = c.shape
-    n = terms[0][0].n
-    I, J, diag = _pairs(n)
-    a = np.zeros((n,) + shape)
-    q = np.zeros((len(I),) + shape)
-    quad = np.zeros((len(I),) + shape)
-    e = np.zeros(shape)
-    rnd = np.zeros(shape)
-    for x, y, w in terms:
+    I, J, diag = _pairs(terms[0][0].n)
+    a = q = quad = e = rnd = None
+    for x, y, w in terms:  # (the first term's arrays are the accumulators)
         xa, ya = _align(x.a, nd), _align(y.a, nd)
-        wxa = w * xa
-        a += wxa * y.c
-        a += (w * ya) * x.c
-        quad += wxa[I] * ya[J]
-        quad += wxa[J] * ya[I]
-        q += _align(x.q, nd) * (w * y.c)
-        q += _align(y.q, nd) * (w * x.c)
+        wxa = xa if w == 1.0 else w * xa
+        wya = ya if w == 1.0 else w * ya
+        ta = wxa * y.c
+        ta += wya * x.c
+        tquad = wxa[I] * ya[J]
+        tquad += wxa[J] * ya[I]
+        tq = _align(x.q, nd) * (w * y.c)
+        tq += _align(y.q, nd) * (w * x.c)
         rx, ry = x.rad, y.rad
-        e += abs(w) * (np.abs(x.c) * y.e + np.abs(y.c) * x.e + rx * ry - x.lin * y.lin)
-        rnd += abs(w) * (np.abs(x.c) + rx) * (np.abs(y.c) + ry)
+        te = abs(w) * (np.abs(x.c) * y.e + np.abs(y.c) * x.e + rx * ry - x.lin * y.lin)
+        trnd = abs(w) * (np.abs(x.c) + rx) * (np.abs(y.c) + ry)
+        if a is None:
+            a, q, quad, e, rnd = ta, tq, tquad, te, trnd
+        else:
+            a += ta
+            q += tq
+            quad += tquad
+            e += te
+            rnd += trnd
     quad[diag] *= 0.5  # x_i y_i was counted twice on the diagonal
     q += quad
-    # every coefficient is a sum of at most 4 products per term, each at most ``rnd``
-    return Quadratic(c, a, q, _up(np.maximum(e, 0.0) + (2 + 2 * len(terms)) * ROUND * rnd))
+    # every coefficient is a sum of at most 4 products per term, and the terms' products
+    # together are at most ``rnd``: rounded by at most (4 T + 1) u rnd <= 2 T ROUND rnd
+    return Quadratic(c, a, q, _up(np.maximum(e, 0.0) + 2 * len(terms) * ROUND * rnd))
 
 
 def _const_matmul(K: Quadratic | Array, X: Quadratic, *, left: bool) -> Quadratic:

@@ -499,8 +499,6 @@ class _Remainder:
             return cache["anchors"]
         import itertools
 
-        from pincal.rotations import rpy_to_matrix
-
         box = self.g.workspace_absolute()
         centre = box.mean(axis=1)
         pts = [centre] + [np.array(c) for c in itertools.product(*box)]
@@ -510,12 +508,7 @@ class _Remainder:
                 p[k] = box[k, side]
                 pts.append(p)
         Q = np.array(pts)
-        R = rpy_to_matrix(Q[:, 3:])
-        aR = np.einsum("nij,kj->nki", R, self.g.a_platform)
-        v = aR + Q[:, None, :3] - self.g.b_base
-        u = v / np.linalg.norm(v, axis=-1, keepdims=True)
-        F = self._perp_functionals(R, u)
-        N = np.linalg.norm(bounds.lp(F), axis=-1)  # (n, 6)
+        N, u, R = self._anchor_values(bounds, Q)
         cache["anchors"] = (Q, N, u, R)
         return cache["anchors"]
 
